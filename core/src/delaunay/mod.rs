@@ -1,0 +1,846 @@
+//! Delaunay tessellation in 2D and 3D, written for the PFEM hot loop.
+//!
+//! Incremental Bowyer–Watson insertion with exact predicates, BRIO/Hilbert insertion order and a
+//! visibility walk from the last created simplex. The convex hull is closed with *ghost* simplices
+//! through a vertex at infinity ([`INF`]), so every facet has a neighbour and hull points need no
+//! special cases. Points on collinear/coplanar rows, exact lattices (co-circular everywhere) and
+//! near-duplicates are handled exactly; exact duplicates are skipped and reported (or rejected).
+//!
+//! Storage is flat: per simplex its vertex ids and its neighbours, a neighbour being encoded as
+//! `cell << 2 | mirror_slot` (the slot of this simplex in the neighbour's neighbour array), which
+//! makes re-linking after an insertion or a flip a constant-time write.
+//!
+//! [`Delaunay::repair`] (in `repair.rs`) restores the Delaunay property after the points moved,
+//! by flips, local rebuilds where simplices inverted, and a full rebuild only as a last resort.
+
+mod check;
+mod repair;
+mod topology;
+
+pub use repair::RepairReport;
+
+use crate::math::{Dim, Vector, VertexArray};
+use crate::spatial_sort::brio_order;
+
+/// The vertex at infinity closing the convex hull.
+pub const INF: u32 = u32::MAX;
+/// Marks a free simplex slot (stored in the first vertex entry).
+const DEAD: u32 = u32::MAX - 1;
+/// "No cell".
+const NONE: u32 = u32::MAX;
+/// Cells are addressed with 30 bits in the neighbour encoding.
+const MAX_CELLS: usize = 1 << 30;
+
+/// Why a tessellation could not be built or updated.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum DelaunayError {
+    /// Not enough points for one simplex.
+    #[error("a {dim} Delaunay tessellation needs at least {needed} points, got {got}")]
+    TooFewPoints {
+        /// "2D" or "3D".
+        dim: &'static str,
+        /// D + 1.
+        needed: usize,
+        /// Points given.
+        got: usize,
+    },
+    /// A coordinate is NaN or infinite.
+    #[error("point {index} has a non-finite coordinate {coords:?}")]
+    NonFinite {
+        /// Index of the point.
+        index: usize,
+        /// Its coordinates.
+        coords: Vec<f64>,
+    },
+    /// The points do not span the space.
+    #[error("all {points} distinct points are {what}: a {dim} tessellation needs {needed} affinely independent points")]
+    Degenerate {
+        /// "2D" or "3D".
+        dim: &'static str,
+        /// Number of points.
+        points: usize,
+        /// "coincident", "collinear" or "coplanar".
+        what: &'static str,
+        /// D + 1.
+        needed: usize,
+    },
+    /// Two points coincide and duplicates are rejected.
+    #[error("point {index} coincides with point {other} at {coords:?}")]
+    Duplicate {
+        /// The later point.
+        index: usize,
+        /// The point already in the tessellation.
+        other: usize,
+        /// The shared coordinates.
+        coords: Vec<f64>,
+    },
+    /// `repair` was given a different number of points than the tessellation holds.
+    #[error(
+        "the tessellation holds {expected} points but {got} positions were given; insert or remove points explicitly"
+    )]
+    PointCountMismatch {
+        /// Points in the tessellation.
+        expected: usize,
+        /// Positions given.
+        got: usize,
+    },
+    /// More simplices than the 30-bit cell addressing allows.
+    #[error("the tessellation would need more than {MAX_CELLS} simplices")]
+    TooLarge,
+}
+
+/// What to do with points that coincide exactly with an earlier point.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Duplicates {
+    /// Leave them out of the tessellation and list them in [`Delaunay::duplicates`].
+    #[default]
+    Skip,
+    /// Fail with [`DelaunayError::Duplicate`].
+    Reject,
+}
+
+/// Counters of the work done, for diagnostics and benchmarks.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Counters {
+    /// Points inserted.
+    pub inserted: u64,
+    /// Walk steps while locating points.
+    pub walk_steps: u64,
+    /// Simplices removed by insertion cavities.
+    pub cavity_cells: u64,
+}
+
+/// A Delaunay tessellation over an indexed point set.
+#[derive(Debug, Clone)]
+pub struct Delaunay<D: Dim> {
+    /// Coordinates in insertion order (local vertex ids): walks and predicates touch memory
+    /// in the order the curve visits space, whatever the caller's point order.
+    pos: Vec<D::Point>,
+    /// Local id -> caller's point index.
+    to_user: Vec<u32>,
+    /// Caller's point index -> local id (NONE when unknown).
+    to_local: Vec<u32>,
+    verts: Vec<D::Simplex>,
+    nbrs: Vec<D::Simplex>,
+    free: Vec<u32>,
+    /// Per local vertex: whether it is a vertex of the tessellation now.
+    is_vtx: Vec<bool>,
+    /// Per local vertex: one live cell having it as a vertex, or NONE when it is not a vertex.
+    /// Maintained lazily: insertion does not update it (see `vertex_cells_valid`).
+    vertex_cell: Vec<u32>,
+    vertex_cells_valid: bool,
+    /// Exact duplicates as caller indices: (skipped point, vertex it coincides with).
+    duplicates: Vec<(u32, u32)>,
+    policy: Duplicates,
+    mark: Vec<u32>,
+    epoch: u32,
+    hint: u32,
+    rng: u64,
+    scratch: Scratch<D>,
+    counters: Counters,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct BoundaryFacet {
+    cell: u32,
+    slot: u8,
+    outer: u32,
+}
+
+#[derive(Debug, Clone)]
+struct Scratch<D: Dim> {
+    stack: Vec<u32>,
+    cavity: Vec<u32>,
+    boundary: Vec<BoundaryFacet>,
+    new_verts: Vec<D::Simplex>,
+    new_cells: Vec<u32>,
+    ridges: RidgeTable,
+}
+
+impl<D: Dim> Default for Scratch<D> {
+    fn default() -> Self {
+        Self {
+            stack: Vec::new(),
+            cavity: Vec::new(),
+            boundary: Vec::new(),
+            new_verts: Vec::new(),
+            new_cells: Vec::new(),
+            ridges: RidgeTable::new(),
+        }
+    }
+}
+
+/// Where a point falls in the current tessellation.
+enum Location {
+    /// Inside or on the boundary of a finite cell.
+    Cell(u32),
+    /// Strictly outside the convex hull, beyond the hull facet of this ghost cell.
+    Hull(u32),
+    /// On an existing vertex.
+    Vertex(u32),
+}
+
+#[inline(always)]
+fn enc(cell: u32, slot: usize) -> u32 {
+    (cell << 2) | slot as u32
+}
+#[inline(always)]
+fn cell_of(e: u32) -> u32 {
+    e >> 2
+}
+#[inline(always)]
+fn slot_of(e: u32) -> usize {
+    (e & 3) as usize
+}
+
+impl<D: Dim> Delaunay<D> {
+    /// Tessellates all points; exact duplicates are skipped and listed.
+    pub fn new(pts: &[D::Point]) -> Result<Self, DelaunayError> {
+        Self::with_policy(pts, Duplicates::Skip)
+    }
+
+    /// Tessellates all points with the given duplicate policy.
+    pub fn with_policy(pts: &[D::Point], policy: Duplicates) -> Result<Self, DelaunayError> {
+        check_points::<D>(pts)?;
+        if pts.len() < D::V {
+            return Err(DelaunayError::TooFewPoints { dim: D::NAME, needed: D::V, got: pts.len() });
+        }
+        if pts.len() * (D::N * D::N + 4) > MAX_CELLS {
+            return Err(DelaunayError::TooLarge);
+        }
+        let order = brio_order::<D>(pts);
+        let mut t = Self::empty(pts.len(), policy);
+        t.pos = order.iter().map(|&i| pts[i as usize]).collect();
+        for (l, &u) in order.iter().enumerate() {
+            t.to_local[u as usize] = l as u32;
+        }
+        t.to_user = order;
+        t.is_vtx = vec![false; pts.len()];
+        let pos = std::mem::take(&mut t.pos);
+        let chosen = t.start(&pos)?;
+        for l in 0..pos.len() as u32 {
+            if !chosen.contains(&l) {
+                t.insert_local(&pos, l)?;
+            }
+        }
+        t.pos = pos;
+        t.refresh_vertex_cells();
+        Ok(t)
+    }
+
+    fn empty(n: usize, policy: Duplicates) -> Self {
+        // Finite cells (2n in 2D, about 6.7n in 3D) plus ghosts on the hull.
+        let cap = if D::N == 2 { 2 * n + n / 16 + 64 } else { 7 * n + n / 8 + 64 };
+        Self {
+            pos: Vec::new(),
+            to_user: Vec::new(),
+            to_local: vec![NONE; n],
+            is_vtx: Vec::new(),
+            verts: Vec::with_capacity(cap),
+            nbrs: Vec::with_capacity(cap),
+            free: Vec::new(),
+            vertex_cell: Vec::new(),
+            vertex_cells_valid: false,
+            duplicates: Vec::new(),
+            policy,
+            mark: Vec::with_capacity(cap),
+            epoch: 2,
+            hint: 0,
+            rng: 0x2545_F491_4F6C_DD1D,
+            scratch: Scratch::default(),
+            counters: Counters::default(),
+        }
+    }
+
+    /// Creates the first simplex and its ghosts from the first affinely independent points of
+    /// the insertion order (local ids `0..`); returns the chosen local ids.
+    fn start(&mut self, pos: &[D::Point]) -> Result<Vec<u32>, DelaunayError> {
+        let mut chosen: Vec<u32> = vec![0];
+        let mut refs: Vec<&D::Point> = vec![&pos[0]];
+        for (l, p) in pos.iter().enumerate().skip(1) {
+            refs.push(p);
+            if D::affinely_independent(&refs) {
+                chosen.push(l as u32);
+                if chosen.len() == D::V {
+                    break;
+                }
+            } else {
+                refs.pop();
+            }
+        }
+        if chosen.len() < D::V {
+            let what = match chosen.len() {
+                1 => "coincident",
+                2 => "collinear",
+                _ => "coplanar",
+            };
+            return Err(DelaunayError::Degenerate { dim: D::NAME, points: pos.len(), what, needed: D::V });
+        }
+        let mut s = D::Simplex::default();
+        for (k, &v) in chosen.iter().enumerate() {
+            s[k] = v;
+        }
+        if orient_cell::<D>(pos, &s) < 0.0 {
+            s.as_mut().swap(0, 1);
+        }
+        // Cell 0 is the finite simplex; cell 1 + i is the ghost beyond its facet i, ordered so
+        // that replacing INF by a point outside that facet gives a positive simplex.
+        let mut cells = vec![s];
+        for i in 0..D::V {
+            let mut g = s;
+            g[i] = INF;
+            g.as_mut().swap((i + 1) % D::V, (i + 2) % D::V);
+            cells.push(g);
+        }
+        let ids: Vec<u32> = cells.iter().map(|c| self.alloc(*c)).collect();
+        self.link_closed(&ids);
+        for &v in &chosen {
+            self.is_vtx[v as usize] = true;
+        }
+        self.hint = 0;
+        Ok(chosen)
+    }
+
+    /// Links every facet among cells that close a complex on their own (the first simplex and
+    /// its ghosts), matching facets by their vertex sets.
+    fn link_closed(&mut self, cells: &[u32]) {
+        let mut facets: Vec<(D::Facet, u32, usize)> = Vec::new();
+        for &c in cells {
+            for i in 0..D::V {
+                facets.push((topology::facet_key::<D>(&self.verts[c as usize], i).0, c, i));
+            }
+        }
+        facets.sort_unstable();
+        for pair in facets.chunks(2) {
+            let ((_, a, i), (_, b, j)) = (pair[0], pair[1]);
+            self.nbrs[a as usize][i] = enc(b, j);
+            self.nbrs[b as usize][j] = enc(a, i);
+        }
+    }
+
+    fn alloc(&mut self, s: D::Simplex) -> u32 {
+        if let Some(c) = self.free.pop() {
+            self.verts[c as usize] = s;
+            c
+        } else {
+            let c = self.verts.len() as u32;
+            self.verts.push(s);
+            self.nbrs.push(D::Simplex::default());
+            self.mark.push(0);
+            c
+        }
+    }
+
+    fn release(&mut self, c: u32) {
+        self.verts[c as usize][0] = DEAD;
+        self.free.push(c);
+    }
+
+    /// Inserts the caller's point `v` (position `pts[v]`) into the tessellation. Points not seen
+    /// before get a new local id; a point that was removed is inserted again.
+    pub fn insert(&mut self, pts: &[D::Point], v: u32) -> Result<(), DelaunayError> {
+        let p = pts[v as usize];
+        if !p.is_finite() {
+            return Err(DelaunayError::NonFinite { index: v as usize, coords: p.coords().to_vec() });
+        }
+        if self.verts.len() + 4 * D::N * D::N >= MAX_CELLS {
+            return Err(DelaunayError::TooLarge);
+        }
+        self.grow(v as usize + 1);
+        let l = match self.to_local[v as usize] {
+            NONE => {
+                let l = self.pos.len() as u32;
+                self.pos.push(p);
+                self.to_user.push(v);
+                self.is_vtx.push(false);
+                self.to_local[v as usize] = l;
+                l
+            }
+            l => {
+                if self.is_vtx[l as usize] {
+                    return Ok(());
+                }
+                self.pos[l as usize] = p;
+                l
+            }
+        };
+        let pos = std::mem::take(&mut self.pos);
+        let r = self.insert_local(&pos, l);
+        self.pos = pos;
+        self.vertex_cells_valid = false;
+        r
+    }
+
+    /// Inserts local vertex `l` (position `pos[l]`).
+    fn insert_local(&mut self, pos: &[D::Point], l: u32) -> Result<(), DelaunayError> {
+        let p = &pos[l as usize];
+        let start = match self.locate(pos, p) {
+            Location::Vertex(w) => {
+                let (u, o) = (self.to_user[l as usize], self.to_user[w as usize]);
+                if self.policy == Duplicates::Reject {
+                    return Err(DelaunayError::Duplicate {
+                        index: u as usize,
+                        other: o as usize,
+                        coords: p.coords().to_vec(),
+                    });
+                }
+                self.duplicates.push((u, o));
+                self.is_vtx[l as usize] = false;
+                return Ok(());
+            }
+            Location::Cell(c) | Location::Hull(c) => c,
+        };
+        self.dig_cavity(pos, p, start);
+        self.fill_cavity(l);
+        self.is_vtx[l as usize] = true;
+        self.counters.inserted += 1;
+        Ok(())
+    }
+
+    #[inline]
+    fn next_rand(&mut self) -> u64 {
+        // xorshift64: only used to vary the walk's first facet.
+        let mut x = self.rng;
+        x ^= x << 13;
+        x ^= x >> 7;
+        x ^= x << 17;
+        self.rng = x;
+        x
+    }
+
+    #[inline(always)]
+    fn is_ghost(&self, c: u32) -> bool {
+        self.verts[c as usize].contains(INF)
+    }
+
+    #[inline(always)]
+    fn is_alive(&self, c: u32) -> bool {
+        (c as usize) < self.verts.len() && self.verts[c as usize][0] != DEAD
+    }
+
+    /// Does point `p` conflict with cell `c` (lie strictly inside its circumsphere, or for a
+    /// ghost, strictly beyond its hull facet or inside the facet's circle when on its hyperplane)?
+    #[inline]
+    fn conflicts(&self, pos: &[D::Point], c: u32, p: &D::Point) -> bool {
+        conflicts::<D>(pos, &self.verts[c as usize], p)
+    }
+
+    /// Visibility walk from the hint towards `p`.
+    fn locate(&mut self, pos: &[D::Point], p: &D::Point) -> Location {
+        let mut s = self.hint;
+        if !self.is_alive(s) {
+            s = self.any_finite_cell();
+        }
+        if self.is_ghost(s) {
+            let k = self.verts[s as usize].position(INF).unwrap();
+            s = cell_of(self.nbrs[s as usize][k]);
+        }
+        let mut prev = NONE;
+        let limit = 4 * self.verts.len() as u64 + 64;
+        let mut steps = 0u64;
+        'walk: loop {
+            steps += 1;
+            if steps > limit {
+                // Never reached on a valid tessellation; a guard against an endless walk.
+                return self.locate_brute(pos, p);
+            }
+            let vs = self.verts[s as usize];
+            let start = (self.next_rand() % D::V as u64) as usize;
+            for k in 0..D::V {
+                let i = (start + k) % D::V;
+                let n = cell_of(self.nbrs[s as usize][i]);
+                if n == prev {
+                    continue;
+                }
+                if orient_replace::<D>(pos, &vs, i, p) < 0.0 {
+                    if self.is_ghost(n) {
+                        self.counters.walk_steps += steps;
+                        return Location::Hull(n);
+                    }
+                    prev = s;
+                    s = n;
+                    continue 'walk;
+                }
+            }
+            self.counters.walk_steps += steps;
+            for &w in vs.as_ref() {
+                if pos[w as usize] == *p {
+                    return Location::Vertex(w);
+                }
+            }
+            return Location::Cell(s);
+        }
+    }
+
+    fn locate_brute(&self, pos: &[D::Point], p: &D::Point) -> Location {
+        for c in 0..self.verts.len() as u32 {
+            if !self.is_alive(c) || self.is_ghost(c) {
+                continue;
+            }
+            let vs = self.verts[c as usize];
+            if (0..D::V).all(|i| orient_replace::<D>(pos, &vs, i, p) >= 0.0) {
+                if let Some(&w) = vs.as_ref().iter().find(|&&w| pos[w as usize] == *p) {
+                    return Location::Vertex(w);
+                }
+                return Location::Cell(c);
+            }
+        }
+        for c in 0..self.verts.len() as u32 {
+            if self.is_alive(c) && self.is_ghost(c) && self.conflicts(pos, c, p) {
+                return Location::Hull(c);
+            }
+        }
+        unreachable!("a point is inside the hull or beyond one of its facets")
+    }
+
+    fn any_finite_cell(&self) -> u32 {
+        (0..self.verts.len() as u32)
+            .find(|&c| self.is_alive(c) && !self.is_ghost(c))
+            .expect("tessellation has a finite cell")
+    }
+
+    fn bump_epoch(&mut self) {
+        if self.epoch >= u32::MAX - 4 {
+            self.mark.iter_mut().for_each(|m| *m = 0);
+            self.epoch = 2;
+        }
+        self.epoch += 2;
+    }
+
+    /// Collects the cells in conflict with `p` (connected, starting at `start`) and the facets
+    /// bounding them.
+    fn dig_cavity(&mut self, pos: &[D::Point], p: &D::Point, start: u32) {
+        self.bump_epoch();
+        let (inside, outside) = (self.epoch, self.epoch + 1);
+        let mut sc = std::mem::take(&mut self.scratch);
+        sc.cavity.clear();
+        sc.boundary.clear();
+        sc.stack.clear();
+        self.mark[start as usize] = inside;
+        sc.cavity.push(start);
+        sc.stack.push(start);
+        while let Some(c) = sc.stack.pop() {
+            for i in 0..D::V {
+                let e = self.nbrs[c as usize][i];
+                let n = cell_of(e);
+                let m = self.mark[n as usize];
+                if m == inside {
+                    continue;
+                }
+                if m != outside {
+                    if self.conflicts(pos, n, p) {
+                        self.mark[n as usize] = inside;
+                        sc.cavity.push(n);
+                        sc.stack.push(n);
+                        continue;
+                    }
+                    self.mark[n as usize] = outside;
+                }
+                sc.boundary.push(BoundaryFacet { cell: c, slot: i as u8, outer: e });
+            }
+        }
+        self.counters.cavity_cells += sc.cavity.len() as u64;
+        self.scratch = sc;
+    }
+
+    /// Replaces the cavity by the cone from local vertex `v` over its boundary.
+    fn fill_cavity(&mut self, v: u32) {
+        let mut sc = std::mem::take(&mut self.scratch);
+        sc.new_verts.clear();
+        for b in &sc.boundary {
+            let mut s = self.verts[b.cell as usize];
+            s[b.slot as usize] = v;
+            sc.new_verts.push(s);
+        }
+        for &c in &sc.cavity {
+            self.release(c);
+        }
+        sc.new_cells.clear();
+        for s in &sc.new_verts {
+            let c = self.alloc(*s);
+            sc.new_cells.push(c);
+        }
+        sc.ridges.reset(sc.new_cells.len() * D::N);
+        for (k, b) in sc.boundary.iter().enumerate() {
+            let c = sc.new_cells[k];
+            let iv = b.slot as usize;
+            self.nbrs[c as usize][iv] = b.outer;
+            self.nbrs[cell_of(b.outer) as usize][slot_of(b.outer)] = enc(c, iv);
+            let s = &sc.new_verts[k];
+            for j in 0..D::V {
+                if j == iv {
+                    continue;
+                }
+                let key = ridge_key::<D>(s, iv, j);
+                if let Some(other) = sc.ridges.take_or_put(key, enc(c, j)) {
+                    self.nbrs[c as usize][j] = other;
+                    self.nbrs[cell_of(other) as usize][slot_of(other)] = enc(c, j);
+                }
+            }
+        }
+        // The new vertex's cell is the next walk's start (a finite one when there is one).
+        self.hint = sc.new_cells.iter().copied().find(|&c| !self.is_ghost(c)).unwrap_or(sc.new_cells[0]);
+        self.scratch = sc;
+    }
+
+    /// Recomputes the vertex -> cell map in one pass over the cells.
+    fn refresh_vertex_cells(&mut self) {
+        self.vertex_cell.clear();
+        self.vertex_cell.resize(self.pos.len(), NONE);
+        for (c, s) in self.verts.iter().enumerate() {
+            if s[0] == DEAD {
+                continue;
+            }
+            for &w in s.as_ref() {
+                if w != INF {
+                    self.vertex_cell[w as usize] = c as u32;
+                }
+            }
+        }
+        self.vertex_cells_valid = true;
+    }
+
+    fn ensure_vertex_cells(&mut self) {
+        if !self.vertex_cells_valid {
+            self.refresh_vertex_cells();
+        }
+    }
+
+    /// Live cells (finite and ghost) around local vertex `l`; the vertex map must be valid.
+    fn star_local(&self, l: u32, out: &mut Vec<u32>) {
+        out.clear();
+        let c0 = self.vertex_cell[l as usize];
+        if c0 == NONE {
+            return;
+        }
+        out.push(c0);
+        let mut k = 0;
+        while k < out.len() {
+            let c = out[k];
+            k += 1;
+            let s = self.verts[c as usize];
+            for i in 0..D::V {
+                if s[i] == l {
+                    continue;
+                }
+                let n = cell_of(self.nbrs[c as usize][i]);
+                if !out.contains(&n) {
+                    out.push(n);
+                }
+            }
+        }
+    }
+
+    #[inline]
+    fn user_simplex(&self, s: &D::Simplex) -> D::Simplex {
+        let mut u = *s;
+        for k in 0..D::V {
+            if u[k] != INF {
+                u[k] = self.to_user[u[k] as usize];
+            }
+        }
+        u
+    }
+
+    // ----- queries (caller's point indices) -----
+
+    /// Number of caller point indices known (vertices, duplicates and removed points).
+    pub fn point_count(&self) -> usize {
+        self.to_local.len()
+    }
+
+    /// Whether the caller's point `v` is a vertex of the tessellation.
+    pub fn is_vertex(&self, v: u32) -> bool {
+        match self.to_local.get(v as usize) {
+            Some(&l) if l != NONE => self.is_vtx[l as usize],
+            _ => false,
+        }
+    }
+
+    /// Exact duplicates left out: (skipped point, the vertex it coincides with).
+    pub fn duplicates(&self) -> &[(u32, u32)] {
+        &self.duplicates
+    }
+
+    /// Work counters.
+    pub fn counters(&self) -> Counters {
+        self.counters
+    }
+
+    /// Finite simplices as (cell id, vertex ids), in cell order.
+    pub fn simplices(&self) -> impl Iterator<Item = (u32, D::Simplex)> + '_ {
+        self.verts
+            .iter()
+            .enumerate()
+            .filter(|(_, s)| s[0] != DEAD && !s.contains(INF))
+            .map(|(c, s)| (c as u32, self.user_simplex(s)))
+    }
+
+    /// Number of finite simplices.
+    pub fn simplex_count(&self) -> usize {
+        self.verts.iter().filter(|s| s[0] != DEAD && !s.contains(INF)).count()
+    }
+
+    /// Number of cell slots (live and free, finite and ghost): the range of cell ids.
+    pub fn cell_capacity(&self) -> usize {
+        self.verts.len()
+    }
+
+    /// Vertex ids of a live cell (may contain [`INF`]).
+    pub fn cell(&self, c: u32) -> D::Simplex {
+        self.user_simplex(&self.verts[c as usize])
+    }
+
+    /// Whether `c` is a live finite simplex.
+    pub fn is_finite_cell(&self, c: u32) -> bool {
+        self.is_alive(c) && !self.is_ghost(c)
+    }
+
+    /// The cell across facet `i` of cell `c` (the facet opposite vertex `i`).
+    pub fn neighbor(&self, c: u32, i: usize) -> u32 {
+        cell_of(self.nbrs[c as usize][i])
+    }
+
+    /// Live cells (finite and ghost) around the caller's point `v`.
+    pub fn star(&mut self, v: u32, out: &mut Vec<u32>) {
+        out.clear();
+        if !self.is_vertex(v) {
+            return;
+        }
+        self.ensure_vertex_cells();
+        self.star_local(self.to_local[v as usize], out);
+    }
+}
+
+/// Exact orientation of a finite cell's vertex array.
+#[inline(always)]
+fn orient_cell<D: Dim>(pos: &[D::Point], s: &D::Simplex) -> f64 {
+    let mut r: [&D::Point; 4] = [&pos[s[0] as usize]; 4];
+    for k in 1..D::V {
+        r[k] = &pos[s[k] as usize];
+    }
+    D::orient(&r[..D::V])
+}
+
+/// Exact orientation of `s` with its vertex `i` replaced by `q` (all other vertices finite).
+#[inline(always)]
+fn orient_replace<D: Dim>(pos: &[D::Point], s: &D::Simplex, i: usize, q: &D::Point) -> f64 {
+    let mut r: [&D::Point; 4] = [q; 4];
+    for k in 0..D::V {
+        if k != i {
+            r[k] = &pos[s[k] as usize];
+        }
+    }
+    D::orient(&r[..D::V])
+}
+
+/// Conflict of point `p` with the cell `s` (see [`Delaunay::conflicts`]).
+#[inline]
+fn conflicts<D: Dim>(pos: &[D::Point], s: &D::Simplex, p: &D::Point) -> bool {
+    match s.position(INF) {
+        None => {
+            let mut r: [&D::Point; 4] = [p; 4];
+            for k in 0..D::V {
+                r[k] = &pos[s[k] as usize];
+            }
+            D::insphere(&r[..D::V], p) > 0.0
+        }
+        Some(k) => {
+            let o = orient_replace::<D>(pos, s, k, p);
+            if o != 0.0 {
+                return o > 0.0;
+            }
+            let mut f: [&D::Point; 3] = [p; 3];
+            let mut m = 0;
+            for j in 0..D::V {
+                if j != k {
+                    f[m] = &pos[s[j] as usize];
+                    m += 1;
+                }
+            }
+            D::inside_facet_circle(&f[..D::N], p)
+        }
+    }
+}
+
+/// Checks that every coordinate is finite.
+fn check_points<D: Dim>(pts: &[D::Point]) -> Result<(), DelaunayError> {
+    if let Some(i) = pts.iter().position(|p| !p.is_finite()) {
+        return Err(DelaunayError::NonFinite { index: i, coords: pts[i].coords().to_vec() });
+    }
+    Ok(())
+}
+
+/// Key of the ridge (the `N - 1` vertices of `s` other than slots `a` and `b`), for linking the
+/// cone cells of a cavity: each ridge is shared by exactly two new facets through the new vertex.
+#[inline(always)]
+fn ridge_key<D: Dim>(s: &D::Simplex, a: usize, b: usize) -> u64 {
+    let mut r = [0u32; 2];
+    let mut m = 0;
+    for j in 0..D::V {
+        if j != a && j != b {
+            r[m] = s[j];
+            m += 1;
+        }
+    }
+    if m == 1 {
+        r[0] as u64
+    } else {
+        let (lo, hi) = if r[0] < r[1] { (r[0], r[1]) } else { (r[1], r[0]) };
+        ((lo as u64) << 32) | hi as u64
+    }
+}
+
+/// A small open-addressing table from ridge keys to encoded (cell, slot), cleared in O(1) by
+/// generation stamps; reused by every insertion.
+#[derive(Debug, Clone)]
+struct RidgeTable {
+    keys: Vec<u64>,
+    vals: Vec<u32>,
+    stamp: Vec<u32>,
+    generation: u32,
+    mask: usize,
+}
+
+impl RidgeTable {
+    /// An empty table; it allocates on the first `reset` (so that `Default` of the scratch
+    /// space, used by `mem::take`, never allocates).
+    fn new() -> Self {
+        Self { keys: Vec::new(), vals: Vec::new(), stamp: Vec::new(), generation: 1, mask: 0 }
+    }
+
+    fn reset(&mut self, expected: usize) {
+        if expected * 2 > self.keys.len() {
+            let cap = (expected * 4).next_power_of_two().max(64);
+            *self = Self { keys: vec![0; cap], vals: vec![0; cap], stamp: vec![0; cap], generation: 1, mask: cap - 1 };
+        } else if self.generation == u32::MAX {
+            self.stamp.iter_mut().for_each(|s| *s = 0);
+            self.generation = 1;
+        } else {
+            self.generation += 1;
+        }
+    }
+
+    /// Returns and clears the value stored under `key`, or stores `val` under it.
+    #[inline]
+    fn take_or_put(&mut self, key: u64, val: u32) -> Option<u32> {
+        let mut h = (key.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 40) as usize & self.mask;
+        loop {
+            if self.stamp[h] != self.generation {
+                self.stamp[h] = self.generation;
+                self.keys[h] = key;
+                self.vals[h] = val;
+                return None;
+            }
+            if self.keys[h] == key {
+                // Tombstone: a ridge is shared by exactly two facets, so it is never looked up again.
+                self.keys[h] = u64::MAX;
+                return Some(self.vals[h]);
+            }
+            h = (h + 1) & self.mask;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests;

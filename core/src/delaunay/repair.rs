@@ -1,0 +1,423 @@
+//! Repairing a tessellation after its points moved, instead of rebuilding it.
+//!
+//! PFEM moves every particle a fraction of the spacing per step, so last step's tessellation is
+//! almost right. Repair keeps its topology:
+//! 1. Simplices that inverted under the new positions are made positive again by *pulling
+//!    back* some of their vertices to their previous positions (where the tessellation was
+//!    valid): one vertex per inverted simplex, the one that moved most, repeated until no
+//!    simplex is inverted.
+//! 2. Bistellar flips (2-2 in 2D; 2-3 and 3-2 in 3D) make every facet locally Delaunay; a facet
+//!    no flip can fix (a degenerate or non-convex configuration in 3D) gets a local rebuild.
+//! 3. The pulled-back vertices are relocated: removed together (their stars re-tessellated
+//!    from a small fresh tessellation, which matches the region's boundary because the
+//!    tessellation is Delaunay there) and inserted again at their new positions.
+//!
+//! Every facet is tested after its last change and every finite simplex is positive, so by the
+//! Delaunay lemma the result meets the same exact criterion as a fresh build. A full rebuild is
+//! the fallback if local work fails.
+
+use super::{Delaunay, DelaunayError, INF, NONE, cell_of, enc, slot_of};
+use super::{conflicts, orient_cell, orient_replace};
+use crate::math::{Dim, Vector, VertexArray};
+
+/// What a repair did.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct RepairReport {
+    /// Finite simplices found inverted or flat after the motion.
+    pub inverted: usize,
+    /// Vertices pulled back and relocated by removal and re-insertion.
+    pub relocated: usize,
+    /// Bistellar flips performed.
+    pub flips: usize,
+    /// Regions re-tessellated locally (relocation clusters and stuck facets).
+    pub local_rebuilds: usize,
+    /// Whether the tessellation had to be rebuilt from scratch.
+    pub full_rebuild: bool,
+}
+
+/// Cost of relocating one vertex (removal by a small fresh tessellation of its star, then
+/// insertion) in units of one insertion of a full rebuild.
+const RELOCATION_COST: usize = 16;
+
+enum Flip {
+    NotNeeded,
+    Done,
+    Stuck,
+}
+
+impl<D: Dim> Delaunay<D> {
+    /// Restores the Delaunay property for the moved positions `pts` (the caller's points, same
+    /// indices as before). Points that are not vertices (duplicates, removed) are ignored.
+    pub fn repair(&mut self, pts: &[D::Point]) -> Result<RepairReport, DelaunayError> {
+        if pts.len() != self.to_local.len() {
+            return Err(DelaunayError::PointCountMismatch { expected: self.to_local.len(), got: pts.len() });
+        }
+        super::check_points::<D>(pts)?;
+        let mut np = self.pos.clone();
+        for (l, &u) in self.to_user.iter().enumerate() {
+            if u != NONE {
+                np[l] = pts[u as usize];
+            }
+        }
+        let mut report = RepairReport::default();
+        let inverted: Vec<u32> = (0..self.verts.len() as u32)
+            .filter(|&c| self.is_alive(c) && !self.is_ghost(c) && orient_cell::<D>(&np, &self.verts[c as usize]) <= 0.0)
+            .collect();
+        report.inverted = inverted.len();
+        let moved_back = if inverted.is_empty() { Vec::new() } else { self.pull_back(&mut np, &inverted) };
+        report.relocated = moved_back.len();
+        // `np` now holds the pulled-back positions: the tessellation is valid there.
+        // Relocating a vertex costs tens of insertions: past a share of the vertices, building
+        // from scratch is cheaper (measured with `cargo xtask bench remesh`).
+        let vertices = self.is_vtx.iter().filter(|&&v| v).count();
+        let affordable = moved_back.len() * RELOCATION_COST <= vertices;
+        let ok = affordable && self.flip_all(&np, &mut report) && self.relocate(&mut np, pts, &moved_back, &mut report);
+        if !ok {
+            for (l, &u) in self.to_user.iter().enumerate() {
+                if u != NONE {
+                    np[l] = pts[u as usize];
+                }
+            }
+            self.rebuild_all(&np)?;
+            report.full_rebuild = true;
+        }
+        self.pos = np;
+        self.refresh_vertex_cells();
+        Ok(report)
+    }
+
+    /// Moves vertices of inverted cells back to their previous positions in `np` until no cell
+    /// is inverted; returns the moved vertices (local ids).
+    fn pull_back(&mut self, np: &mut [D::Point], inverted: &[u32]) -> Vec<u32> {
+        self.ensure_vertex_cells();
+        let old = &self.pos;
+        let mut back: Vec<u32> = Vec::new();
+        let mut is_back = vec![false; np.len()];
+        let mut bad: Vec<u32> = inverted.to_vec();
+        let mut star = Vec::new();
+        while !bad.is_empty() {
+            let mut changed = Vec::new();
+            for &c in &bad {
+                let s = self.verts[c as usize];
+                if orient_cell::<D>(np, &s) > 0.0 {
+                    continue;
+                }
+                let pick = s
+                    .as_ref()
+                    .iter()
+                    .copied()
+                    .filter(|&w| !is_back[w as usize])
+                    .max_by(|&a, &b| {
+                        let da = (np[a as usize] - old[a as usize]).norm_sq();
+                        let db = (np[b as usize] - old[b as usize]).norm_sq();
+                        da.total_cmp(&db).then(b.cmp(&a))
+                    })
+                    .expect("a cell whose vertices are all at valid positions is positive");
+                is_back[pick as usize] = true;
+                np[pick as usize] = old[pick as usize];
+                back.push(pick);
+                changed.push(pick);
+            }
+            bad.clear();
+            for &w in &changed {
+                self.star_local(w, &mut star);
+                for &c in &star {
+                    if !self.is_ghost(c) && orient_cell::<D>(np, &self.verts[c as usize]) <= 0.0 {
+                        bad.push(c);
+                    }
+                }
+            }
+            bad.sort_unstable();
+            bad.dedup();
+        }
+        back
+    }
+
+    /// Removes the pulled-back vertices cluster by cluster, then inserts them at their new
+    /// positions. Returns false when a removal could not be done locally.
+    fn relocate(&mut self, np: &mut [D::Point], pts: &[D::Point], back: &[u32], report: &mut RepairReport) -> bool {
+        if back.is_empty() {
+            return true;
+        }
+        self.ensure_vertex_cells();
+        // Small clusters go in one local rebuild; vertices of large clusters (whose union of
+        // stars would be a big region) one by one, each removal keeping the tessellation
+        // Delaunay for the next.
+        const MAX_CLUSTER: usize = 8;
+        let mut groups = Vec::new();
+        for cluster in self.vertex_clusters(back) {
+            if cluster.len() <= MAX_CLUSTER {
+                groups.push(cluster);
+            } else {
+                groups.extend(cluster.into_iter().map(|v| vec![v]));
+            }
+        }
+        for group in groups {
+            let mut done = false;
+            for rings in 0..3 {
+                let region = self.region_around(&group, rings);
+                if let Some(ids) = self.rebuild_region(np, &region, &group) {
+                    report.local_rebuilds += 1;
+                    self.hint = ids[0];
+                    done = true;
+                    break;
+                }
+            }
+            if !done {
+                return false;
+            }
+        }
+        for &l in back {
+            np[l as usize] = pts[self.to_user[l as usize] as usize];
+        }
+        for &l in back {
+            if self.insert_local(np, l).is_err() {
+                return false;
+            }
+        }
+        self.vertex_cells_valid = false;
+        true
+    }
+
+    /// Splits local vertices into groups whose stars overlap (share a cell).
+    fn vertex_clusters(&mut self, seeds: &[u32]) -> Vec<Vec<u32>> {
+        let mut parent: Vec<usize> = (0..seeds.len()).collect();
+        fn find(p: &mut [usize], mut i: usize) -> usize {
+            while p[i] != i {
+                p[i] = p[p[i]];
+                i = p[i];
+            }
+            i
+        }
+        let mut owner: std::collections::HashMap<u32, usize> = std::collections::HashMap::new();
+        let mut star = Vec::new();
+        for (k, &v) in seeds.iter().enumerate() {
+            self.star_local(v, &mut star);
+            for &c in &star {
+                match owner.get(&c) {
+                    Some(&o) => {
+                        let (a, b) = (find(&mut parent, o), find(&mut parent, k));
+                        parent[a] = b;
+                    }
+                    None => {
+                        owner.insert(c, k);
+                    }
+                }
+            }
+        }
+        let mut groups: std::collections::BTreeMap<usize, Vec<u32>> = std::collections::BTreeMap::new();
+        for (k, &v) in seeds.iter().enumerate() {
+            let r = find(&mut parent, k);
+            groups.entry(r).or_default().push(v);
+        }
+        groups.into_values().collect()
+    }
+
+    /// Tests every facet once and flips until all are locally Delaunay. Returns false when a
+    /// stuck facet could not be fixed locally.
+    fn flip_all(&mut self, pos: &[D::Point], report: &mut RepairReport) -> bool {
+        let mut stack: Vec<u32> = Vec::new();
+        let mut stuck: Vec<u32> = Vec::new();
+        let mut c = 0u32;
+        while (c as usize) < self.verts.len() {
+            for i in 0..D::V {
+                if !self.is_alive(c) {
+                    break;
+                }
+                let n = cell_of(self.nbrs[c as usize][i]);
+                if n < c {
+                    continue;
+                }
+                match self.try_flip(pos, c, i, &mut stack) {
+                    Flip::Done => {
+                        report.flips += 1;
+                        self.drain(pos, &mut stack, &mut stuck, report);
+                    }
+                    Flip::Stuck => stuck.push(enc(c, i)),
+                    Flip::NotNeeded => {}
+                }
+            }
+            c += 1;
+        }
+        self.settle_stuck(pos, &mut stack, &mut stuck, report)
+    }
+
+    /// Processes queued facets (encoded cell/slot) until none needs a flip.
+    fn drain(&mut self, pos: &[D::Point], stack: &mut Vec<u32>, stuck: &mut Vec<u32>, report: &mut RepairReport) {
+        while let Some(e) = stack.pop() {
+            let (c, i) = (cell_of(e), slot_of(e));
+            if !self.is_alive(c) {
+                continue;
+            }
+            match self.try_flip(pos, c, i, stack) {
+                Flip::Done => report.flips += 1,
+                Flip::Stuck => stuck.push(e),
+                Flip::NotNeeded => {}
+            }
+        }
+    }
+
+    /// Re-tessellates the neighbourhoods of facets no flip could fix, until none is left.
+    fn settle_stuck(
+        &mut self,
+        pos: &[D::Point],
+        stack: &mut Vec<u32>,
+        stuck: &mut Vec<u32>,
+        report: &mut RepairReport,
+    ) -> bool {
+        let mut rounds = 0;
+        while let Some(e) = stuck.pop() {
+            let (c, i) = (cell_of(e), slot_of(e));
+            if !self.is_alive(c) || !self.facet_violates(pos, c, i) {
+                continue;
+            }
+            rounds += 1;
+            if rounds > 64 + self.verts.len() / 16 {
+                return false;
+            }
+            self.ensure_vertex_cells();
+            let n = cell_of(self.nbrs[c as usize][i]);
+            let mut seeds: Vec<u32> = self.verts[c as usize].as_ref().to_vec();
+            seeds.extend_from_slice(self.verts[n as usize].as_ref());
+            seeds.retain(|&v| v != INF);
+            seeds.sort_unstable();
+            seeds.dedup();
+            let mut ok = false;
+            for rings in 0..3 {
+                let region = self.region_around(&seeds, rings);
+                if let Some(ids) = self.rebuild_region(pos, &region, &[]) {
+                    report.local_rebuilds += 1;
+                    for &m in &ids {
+                        for k in 0..D::V {
+                            stack.push(enc(m, k));
+                        }
+                    }
+                    ok = true;
+                    break;
+                }
+            }
+            if !ok {
+                return false;
+            }
+            self.drain(pos, stack, stuck, report);
+        }
+        true
+    }
+
+    /// Flips around freshly created cells until their neighbourhood is Delaunay again; returns
+    /// false (after rebuilding everything) when local work could not finish.
+    pub(super) fn restore_delaunay_around(&mut self, pos: &[D::Point], cells: &[u32]) -> Result<bool, DelaunayError> {
+        let mut stack: Vec<u32> = cells.iter().flat_map(|&c| (0..D::V).map(move |k| enc(c, k))).collect();
+        let mut stuck = Vec::new();
+        let mut report = RepairReport::default();
+        self.drain(pos, &mut stack, &mut stuck, &mut report);
+        if !self.settle_stuck(pos, &mut stack, &mut stuck, &mut report) {
+            self.rebuild_all(pos)?;
+            return Ok(false);
+        }
+        Ok(true)
+    }
+
+    /// Whether the facet (c, i) violates the empty-sphere criterion.
+    pub(super) fn facet_violates(&self, pos: &[D::Point], c: u32, i: usize) -> bool {
+        let e = self.nbrs[c as usize][i];
+        let b = self.verts[cell_of(e) as usize][slot_of(e)];
+        b != INF && conflicts::<D>(pos, &self.verts[c as usize], &pos[b as usize])
+    }
+
+    /// Sign of the orientation of a candidate cell: exact for finite cells; for a ghost, whether
+    /// `witness` lies strictly on the inner side of its hull facet.
+    fn candidate_sign(pos: &[D::Point], s: &D::Simplex, witness: u32) -> f64 {
+        match s.position(INF) {
+            None => orient_cell::<D>(pos, s),
+            Some(k) => {
+                if witness == INF {
+                    return 0.0;
+                }
+                -orient_replace::<D>(pos, s, k, &pos[witness as usize])
+            }
+        }
+    }
+
+    /// Tests facet (c, i) and flips it when it is not locally Delaunay.
+    fn try_flip(&mut self, pos: &[D::Point], c: u32, i: usize, stack: &mut Vec<u32>) -> Flip {
+        let e = self.nbrs[c as usize][i];
+        let (n, j) = (cell_of(e), slot_of(e));
+        let b = self.verts[n as usize][j];
+        if b == INF || !conflicts::<D>(pos, &self.verts[c as usize], &pos[b as usize]) {
+            return Flip::NotNeeded;
+        }
+        let vc = self.verts[c as usize];
+        // Candidates: c with each shared-facet vertex x replaced by the far apex b.
+        let mut cand = [D::Simplex::default(); 4];
+        let mut negative = [0usize; 4];
+        let mut n_neg = 0;
+        for x in 0..D::V {
+            if x == i {
+                continue;
+            }
+            let mut s = vc;
+            s[x] = b;
+            cand[x] = s;
+            let sign = Self::candidate_sign(pos, &s, vc[x]);
+            if sign == 0.0 {
+                return Flip::Stuck;
+            }
+            if sign < 0.0 {
+                negative[n_neg] = x;
+                n_neg += 1;
+            }
+        }
+        let mut olds = [c, n, NONE];
+        let mut news = [D::Simplex::default(); 3];
+        let mut n_new = 0;
+        let n_old;
+        match n_neg {
+            // 2-2 (2D) or 2-3 (3D): the segment between the apexes crosses the shared facet.
+            0 => {
+                n_old = 2;
+                for x in (0..D::V).filter(|&x| x != i) {
+                    news[n_new] = cand[x];
+                    n_new += 1;
+                }
+            }
+            // 3-2 (3D): the edge opposite x is shared by exactly three cells c, n and t.
+            1 if D::N == 3 => {
+                let x = negative[0];
+                let t = self.neighbor(c, x);
+                if t == n || !self.verts[t as usize].contains(b) {
+                    return Flip::Stuck;
+                }
+                olds[2] = t;
+                n_old = 3;
+                for y in (0..D::V).filter(|&y| y != i && y != x) {
+                    news[n_new] = cand[y];
+                    n_new += 1;
+                }
+            }
+            _ => return Flip::Stuck,
+        }
+        match self.replace(&olds[..n_old], &news[..n_new]) {
+            Some(ids) => {
+                for &m in &ids {
+                    for k in 0..D::V {
+                        stack.push(enc(m, k));
+                    }
+                }
+                self.hint = ids[0];
+                Flip::Done
+            }
+            None => Flip::Stuck,
+        }
+    }
+
+    /// Whether every finite cell is positive and every facet locally Delaunay at the internal
+    /// positions.
+    pub fn is_locally_delaunay(&self) -> bool {
+        let pos = &self.pos;
+        (0..self.verts.len() as u32).filter(|&c| self.is_alive(c)).all(|c| {
+            (self.is_ghost(c) || orient_cell::<D>(pos, &self.verts[c as usize]) > 0.0)
+                && (0..D::V).all(|i| !self.facet_violates(pos, c, i))
+        })
+    }
+}

@@ -1,0 +1,156 @@
+use super::*;
+use crate::math::{D2, D3};
+use crate::point_sets::{SplitMix, lattice, pfem_step, spacing, uniform};
+
+fn certify<D: Dim>(pts: &[D::Point], t: &Delaunay<D>) {
+    t.validate(pts).unwrap();
+    if pts.len() <= 1500 {
+        t.check_empty_spheres().unwrap();
+    }
+}
+
+fn build_and_certify<D: Dim>(pts: &[D::Point]) -> Delaunay<D> {
+    let t = Delaunay::<D>::new(pts).unwrap();
+    certify(pts, &t);
+    t
+}
+
+#[test]
+fn random_clouds_2d_and_3d() {
+    for seed in 0..5 {
+        let p2 = uniform::<D2>(800, seed);
+        let t = build_and_certify::<D2>(&p2);
+        assert!((t.hull_measure() - 1.0).abs() < 0.05);
+        let p3 = uniform::<D3>(600, seed);
+        build_and_certify::<D3>(&p3);
+    }
+}
+
+#[test]
+fn exact_lattices_are_tessellated_exactly() {
+    // Co-circular / co-spherical everywhere: the hull area is exactly covered.
+    let p2 = lattice::<D2>(900, 0.0, 1);
+    let t = build_and_certify::<D2>(&p2);
+    let side = 30.0f64;
+    let expect = ((side - 1.0) / side).powi(2);
+    assert!((t.hull_measure() - expect).abs() < 1e-12);
+    assert_eq!(t.simplex_count(), 2 * 29 * 29);
+    let p3 = lattice::<D3>(512, 0.0, 1);
+    let t3 = build_and_certify::<D3>(&p3);
+    let expect3 = (7.0f64 / 8.0).powi(3);
+    assert!((t3.hull_measure() - expect3).abs() < 1e-12);
+}
+
+#[test]
+fn collinear_and_coplanar_wall_rows() {
+    // A wall of collinear rows plus a few interior points, in 2D.
+    let mut p: Vec<_> = (0..50).map(|i| D2::point(&[i as f64 * 0.02, 0.0])).collect();
+    p.extend((0..50).map(|i| D2::point(&[0.0, i as f64 * 0.02 + 0.02])));
+    p.extend((0..50).map(|i| D2::point(&[1.0, i as f64 * 0.02])));
+    p.push(D2::point(&[0.5, 0.5]));
+    build_and_certify::<D2>(&p);
+    // Coplanar floors in 3D with points on the same plane as hull facets.
+    let mut q = Vec::new();
+    for i in 0..12 {
+        for j in 0..12 {
+            q.push(D3::point(&[i as f64 * 0.1, j as f64 * 0.1, 0.0]));
+            q.push(D3::point(&[i as f64 * 0.1, 0.0, j as f64 * 0.1]));
+        }
+    }
+    q.push(D3::point(&[0.4, 0.4, 0.4]));
+    build_and_certify::<D3>(&q);
+}
+
+#[test]
+fn duplicates_are_skipped_or_rejected_and_near_duplicates_are_exact() {
+    let mut p = uniform::<D2>(300, 7);
+    let dup = p[10];
+    p.push(dup);
+    p.push(p[20]);
+    let t = build_and_certify::<D2>(&p);
+    assert_eq!(t.duplicates().len(), 2);
+    let e = Delaunay::<D2>::with_policy(&p, Duplicates::Reject).unwrap_err();
+    assert!(matches!(e, DelaunayError::Duplicate { .. }), "{e}");
+    // Near duplicates: one ulp apart.
+    let mut q = uniform::<D3>(300, 9);
+    for k in 0..20 {
+        let mut r = q[k];
+        r[0] = f64::from_bits(r[0].to_bits() + 1);
+        q.push(r);
+    }
+    let t3 = build_and_certify::<D3>(&q);
+    assert!(t3.duplicates().is_empty());
+}
+
+#[test]
+fn bad_input_gives_typed_errors() {
+    let nan = vec![D2::point(&[0.0, 0.0]), D2::point(&[f64::NAN, 1.0]), D2::point(&[1.0, 0.0])];
+    assert!(matches!(Delaunay::<D2>::new(&nan), Err(DelaunayError::NonFinite { index: 1, .. })));
+    let inf = vec![D3::point(&[0.0, 0.0, f64::INFINITY]); 5];
+    assert!(matches!(Delaunay::<D3>::new(&inf), Err(DelaunayError::NonFinite { index: 0, .. })));
+    let few = vec![D3::point(&[0.0, 0.0, 0.0]), D3::point(&[1.0, 0.0, 0.0]), D3::point(&[0.0, 1.0, 0.0])];
+    assert!(matches!(Delaunay::<D3>::new(&few), Err(DelaunayError::TooFewPoints { needed: 4, got: 3, .. })));
+    let line: Vec<_> = (0..100).map(|i| D2::point(&[i as f64, 2.0 * i as f64])).collect();
+    let e = Delaunay::<D2>::new(&line).unwrap_err();
+    assert!(matches!(e, DelaunayError::Degenerate { what: "collinear", .. }), "{e}");
+    let plane: Vec<_> = (0..100).map(|i| D3::point(&[(i % 10) as f64, (i / 10) as f64, 1.0])).collect();
+    assert!(matches!(Delaunay::<D3>::new(&plane), Err(DelaunayError::Degenerate { what: "coplanar", .. })));
+    let same = vec![D2::point(&[1.0, 1.0]); 10];
+    assert!(matches!(Delaunay::<D2>::new(&same), Err(DelaunayError::Degenerate { what: "coincident", .. })));
+}
+
+fn repair_case<D: Dim>(n: usize, jitter: f64, shear: f64, seed: u64) -> RepairReport {
+    let p0 = lattice::<D>(n, 0.3, seed);
+    let mut t = Delaunay::<D>::new(&p0).unwrap();
+    let h = spacing::<D>(p0.len());
+    let p1 = pfem_step::<D>(&p0, h, jitter, shear, seed + 1);
+    let r = t.repair(&p1).unwrap();
+    certify(&p1, &t);
+    // Same vertex set as a fresh build and the same covered measure.
+    let fresh = Delaunay::<D>::new(&p1).unwrap();
+    assert!((t.hull_measure() - fresh.hull_measure()).abs() < 1e-9);
+    r
+}
+
+#[test]
+fn repair_after_typical_step_2d_and_3d() {
+    let r2 = repair_case::<D2>(2000, 0.1, 0.3, 3);
+    assert!(!r2.full_rebuild, "{r2:?}");
+    let r3 = repair_case::<D3>(1500, 0.1, 0.3, 3);
+    assert!(!r3.full_rebuild, "{r3:?}");
+}
+
+#[test]
+fn repair_survives_large_motion() {
+    // Motion of a whole spacing: many inversions; still exactly Delaunay.
+    for seed in 0..3 {
+        repair_case::<D2>(600, 0.8, 1.0, seed);
+        repair_case::<D3>(400, 0.6, 1.0, seed);
+    }
+}
+
+#[test]
+fn insert_and_remove_vertices_keep_delaunay() {
+    let mut p = uniform::<D3>(400, 5);
+    let mut t = Delaunay::<D3>::new(&p).unwrap();
+    let mut r = SplitMix::new(11);
+    for _ in 0..50 {
+        p.push(D3::point(&[r.uniform(), r.uniform(), r.uniform()]));
+        t.insert(&p, (p.len() - 1) as u32).unwrap();
+    }
+    certify(&p, &t);
+    for v in (0..400).step_by(9) {
+        t.remove_vertex(v).unwrap();
+        assert!(!t.is_vertex(v));
+    }
+    certify(&p, &t);
+    let mut q = lattice::<D2>(400, 0.0, 1);
+    let mut t2 = Delaunay::<D2>::new(&q).unwrap();
+    for v in (0..400).step_by(7) {
+        t2.remove_vertex(v).unwrap();
+    }
+    certify(&q, &t2);
+    q.push(D2::point(&[0.5, 0.5]));
+    t2.insert(&q, (q.len() - 1) as u32).unwrap();
+    certify(&q, &t2);
+}

@@ -1,0 +1,13 @@
+//! pfem-core: particles, simplicial meshes and PFEM remeshing in 2D and 3D.
+//!
+//! The geometric heart of pfem. Particles carry typed attribute columns; the [`delaunay`] module
+//! tessellates them (and repairs last step's tessellation after they moved); [`alpha_shape`]
+//! recovers the domain, its free surface and isolated particles; [`remesher`] runs the whole
+//! PFEM remeshing step with node insertion and removal and reports what it changed.
+
+pub mod delaunay;
+pub mod math;
+pub mod point_sets;
+pub mod spatial_sort;
+
+pub use math::{D2, D3, Dim};

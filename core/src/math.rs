@@ -1,0 +1,481 @@
+//! Dimension abstraction: one source for 2D and 3D.
+//!
+//! Everything geometric in pfem is generic over a sealed [`Dim`] (`D2` or `D3`). The trait carries
+//! the point type (a nalgebra vector), the vertex arrays of simplices and facets, and the handful
+//! of geometric kernels that differ between dimensions: exact orientation and in-sphere tests
+//! (Shewchuk's adaptive predicates via the `robust` crate), measures, circumradii and the Hilbert
+//! key used for spatial sorting. Generic code loops over `0..D::V`; after monomorphisation these
+//! are constant-trip loops over fixed-size arrays.
+//!
+//! Orientation convention: a simplex is *positive* when `det[x1-x0, x2-x0(, x3-x0)] > 0`
+//! (counter-clockwise triangles, right-handed tetrahedra). [`Dim::insphere`] is positive when the
+//! query point lies strictly inside the circumsphere of a positive simplex.
+
+use nalgebra::{Vector2, Vector3};
+use std::fmt::Debug;
+use std::hash::Hash;
+use std::ops::{Add, AddAssign, Index, IndexMut, Mul, Sub, SubAssign};
+
+mod sealed {
+    pub trait Sealed {}
+    impl Sealed for super::D2 {}
+    impl Sealed for super::D3 {}
+}
+
+/// A fixed-size array of vertex ids (a simplex or a facet).
+pub trait VertexArray:
+    Copy
+    + Clone
+    + Debug
+    + Default
+    + PartialEq
+    + Eq
+    + Hash
+    + Ord
+    + Send
+    + Sync
+    + AsRef<[u32]>
+    + AsMut<[u32]>
+    + Index<usize, Output = u32>
+    + IndexMut<usize>
+    + 'static
+{
+    /// Number of entries.
+    const LEN: usize;
+    /// Whether `v` is one of the entries.
+    #[inline]
+    fn contains(&self, v: u32) -> bool {
+        self.as_ref().contains(&v)
+    }
+    /// Position of `v`, if present.
+    #[inline]
+    fn position(&self, v: u32) -> Option<usize> {
+        self.as_ref().iter().position(|&x| x == v)
+    }
+}
+
+macro_rules! vertex_array {
+    ($($n:literal),*) => {$(
+        impl VertexArray for [u32; $n] {
+            const LEN: usize = $n;
+        }
+    )*};
+}
+vertex_array!(2, 3, 4);
+
+/// Point (and vector) operations that generic code needs beyond the operators.
+pub trait Vector:
+    Copy
+    + Clone
+    + Debug
+    + Default
+    + PartialEq
+    + Send
+    + Sync
+    + Add<Output = Self>
+    + Sub<Output = Self>
+    + Mul<f64, Output = Self>
+    + AddAssign
+    + SubAssign
+    + Index<usize, Output = f64>
+    + IndexMut<usize>
+    + 'static
+{
+    /// The zero vector.
+    fn zero() -> Self;
+    /// Euclidean dot product.
+    fn dot_with(&self, other: &Self) -> f64;
+    /// Squared Euclidean norm.
+    #[inline]
+    fn norm_sq(&self) -> f64 {
+        self.dot_with(self)
+    }
+    /// Euclidean norm.
+    #[inline]
+    fn length(&self) -> f64 {
+        self.norm_sq().sqrt()
+    }
+    /// Whether every coordinate is finite.
+    fn is_finite(&self) -> bool;
+    /// Coordinates as a slice.
+    fn coords(&self) -> &[f64];
+}
+
+impl Vector for Vector2<f64> {
+    #[inline]
+    fn zero() -> Self {
+        Vector2::zeros()
+    }
+    #[inline]
+    fn dot_with(&self, o: &Self) -> f64 {
+        self.x * o.x + self.y * o.y
+    }
+    #[inline]
+    fn is_finite(&self) -> bool {
+        self.x.is_finite() && self.y.is_finite()
+    }
+    #[inline]
+    fn coords(&self) -> &[f64] {
+        self.as_slice()
+    }
+}
+
+impl Vector for Vector3<f64> {
+    #[inline]
+    fn zero() -> Self {
+        Vector3::zeros()
+    }
+    #[inline]
+    fn dot_with(&self, o: &Self) -> f64 {
+        self.x * o.x + self.y * o.y + self.z * o.z
+    }
+    #[inline]
+    fn is_finite(&self) -> bool {
+        self.x.is_finite() && self.y.is_finite() && self.z.is_finite()
+    }
+    #[inline]
+    fn coords(&self) -> &[f64] {
+        self.as_slice()
+    }
+}
+
+/// The spatial dimension of a scene: [`D2`] or [`D3`].
+pub trait Dim: sealed::Sealed + Copy + Clone + Debug + Default + Send + Sync + 'static {
+    /// Spatial dimension.
+    const N: usize;
+    /// Vertices per simplex (`N + 1`).
+    const V: usize = Self::N + 1;
+    /// `"2D"` or `"3D"`, for messages.
+    const NAME: &'static str;
+    /// A point or vector.
+    type Point: Vector;
+    /// Vertex ids of a simplex (`[u32; N + 1]`).
+    type Simplex: VertexArray;
+    /// Vertex ids of a facet (`[u32; N]`).
+    type Facet: VertexArray;
+
+    /// Builds a point from its coordinates (`c.len() == N`).
+    fn point(c: &[f64]) -> Self::Point;
+
+    /// Exact sign of the orientation of the `V` points `p` (positive, negative or zero); the
+    /// magnitude is a multiple of the simplex measure and not meaningful when tiny.
+    fn orient(p: &[&Self::Point]) -> f64;
+
+    /// Exact in-sphere test: positive when `q` lies strictly inside the circumsphere of the
+    /// positive simplex `p`, zero when on it.
+    fn insphere(p: &[&Self::Point], q: &Self::Point) -> f64;
+
+    /// Exact test for a point `q` lying in the affine hull of the facet `f` (`N` points): is it
+    /// strictly inside the facet's circumsphere within that hull? (2D: strictly between the two
+    /// endpoints; 3D: strictly inside the circumcircle of the triangle.)
+    fn inside_facet_circle(f: &[&Self::Point], q: &Self::Point) -> bool;
+
+    /// Whether the `k <= N` points are affinely independent (exact).
+    fn affinely_independent(p: &[&Self::Point]) -> bool;
+
+    /// Signed measure (area or volume) of the simplex, positive for positive simplices.
+    fn signed_measure(p: &[&Self::Point]) -> f64;
+
+    /// Measure (length or area) of a facet given by `N` points.
+    fn facet_measure(f: &[&Self::Point]) -> f64;
+
+    /// Circumcentre of a simplex (non-degenerate input).
+    fn circumcenter(p: &[&Self::Point]) -> Self::Point;
+
+    /// 64-bit Hilbert curve key of a point normalised to `[0, 1]^N`.
+    fn hilbert_key(unit: &Self::Point) -> u64;
+
+    /// Gradients of the linear shape functions of a simplex, one per vertex, and its signed measure.
+    fn shape_gradients(p: &[&Self::Point], grads: &mut [Self::Point]) -> f64;
+}
+
+/// The plane.
+#[derive(Copy, Clone, Debug, Default, PartialEq, Eq, Hash)]
+pub struct D2;
+/// Space.
+#[derive(Copy, Clone, Debug, Default, PartialEq, Eq, Hash)]
+pub struct D3;
+
+#[inline(always)]
+fn c2(p: &Vector2<f64>) -> robust::Coord<f64> {
+    robust::Coord { x: p.x, y: p.y }
+}
+#[inline(always)]
+fn c3(p: &Vector3<f64>) -> robust::Coord3D<f64> {
+    robust::Coord3D { x: p.x, y: p.y, z: p.z }
+}
+
+impl Dim for D2 {
+    const N: usize = 2;
+    const NAME: &'static str = "2D";
+    type Point = Vector2<f64>;
+    type Simplex = [u32; 3];
+    type Facet = [u32; 2];
+
+    #[inline]
+    fn point(c: &[f64]) -> Self::Point {
+        Vector2::new(c[0], c[1])
+    }
+
+    #[inline(always)]
+    fn orient(p: &[&Self::Point]) -> f64 {
+        robust::orient2d(c2(p[0]), c2(p[1]), c2(p[2]))
+    }
+
+    #[inline(always)]
+    fn insphere(p: &[&Self::Point], q: &Self::Point) -> f64 {
+        robust::incircle(c2(p[0]), c2(p[1]), c2(p[2]), c2(q))
+    }
+
+    fn inside_facet_circle(f: &[&Self::Point], q: &Self::Point) -> bool {
+        // q is collinear with the segment: strictly between along the dominant axis (exact).
+        let (a, b) = (f[0], f[1]);
+        let axis = if (b.x - a.x).abs() >= (b.y - a.y).abs() { 0 } else { 1 };
+        let (lo, hi) = if a[axis] < b[axis] { (a[axis], b[axis]) } else { (b[axis], a[axis]) };
+        q[axis] > lo && q[axis] < hi
+    }
+
+    fn affinely_independent(p: &[&Self::Point]) -> bool {
+        match p.len() {
+            0 | 1 => true,
+            2 => p[0] != p[1],
+            _ => Self::orient(p) != 0.0,
+        }
+    }
+
+    #[inline]
+    fn signed_measure(p: &[&Self::Point]) -> f64 {
+        let (a, b) = (p[1] - p[0], p[2] - p[0]);
+        0.5 * (a.x * b.y - a.y * b.x)
+    }
+
+    #[inline]
+    fn facet_measure(f: &[&Self::Point]) -> f64 {
+        (f[1] - f[0]).norm()
+    }
+
+    fn circumcenter(p: &[&Self::Point]) -> Self::Point {
+        let (a, b) = (p[1] - p[0], p[2] - p[0]);
+        let d = 2.0 * (a.x * b.y - a.y * b.x);
+        let (a2, b2) = (a.norm_squared(), b.norm_squared());
+        p[0] + Vector2::new(b.y * a2 - a.y * b2, a.x * b2 - b.x * a2) / d
+    }
+
+    fn hilbert_key(unit: &Self::Point) -> u64 {
+        // 2^16 cells per axis: far finer than any particle spacing that fits in memory.
+        const BITS: u32 = 16;
+        let scale = ((1u64 << BITS) - 1) as f64;
+        let q = |v: f64| (v.clamp(0.0, 1.0) * scale) as u32;
+        crate::spatial_sort::hilbert_index([q(unit.x), q(unit.y)], BITS)
+    }
+
+    fn shape_gradients(p: &[&Self::Point], g: &mut [Self::Point]) -> f64 {
+        let (a, b) = (p[1] - p[0], p[2] - p[0]);
+        let det = a.x * b.y - a.y * b.x;
+        let inv = 1.0 / det;
+        g[1] = Vector2::new(b.y, -b.x) * inv;
+        g[2] = Vector2::new(-a.y, a.x) * inv;
+        g[0] = -(g[1] + g[2]);
+        0.5 * det
+    }
+}
+
+impl Dim for D3 {
+    const N: usize = 3;
+    const NAME: &'static str = "3D";
+    type Point = Vector3<f64>;
+    type Simplex = [u32; 4];
+    type Facet = [u32; 3];
+
+    #[inline]
+    fn point(c: &[f64]) -> Self::Point {
+        Vector3::new(c[0], c[1], c[2])
+    }
+
+    #[inline(always)]
+    fn orient(p: &[&Self::Point]) -> f64 {
+        // Shewchuk's orient3d is positive for left-handed tetrahedra; negate for our convention.
+        -robust::orient3d(c3(p[0]), c3(p[1]), c3(p[2]), c3(p[3]))
+    }
+
+    #[inline(always)]
+    fn insphere(p: &[&Self::Point], q: &Self::Point) -> f64 {
+        // Shewchuk's insphere expects orient3d > 0, i.e. our negative orientation.
+        -robust::insphere(c3(p[0]), c3(p[1]), c3(p[2]), c3(p[3]), c3(q))
+    }
+
+    fn inside_facet_circle(f: &[&Self::Point], q: &Self::Point) -> bool {
+        // q is coplanar with the triangle. Any sphere through the triangle meets its plane in the
+        // circumcircle, so lift with an off-plane apex and use the exact in-sphere test.
+        let n = (f[1] - f[0]).cross(&(f[2] - f[0]));
+        let k = n.iamax();
+        let extent = (f[1] - f[0]).abs().max().max((f[2] - f[0]).abs().max()).max(1e-300);
+        let mut apex = *f[0];
+        apex[k] += extent;
+        let o = Self::orient(&[f[0], f[1], f[2], &apex]);
+        if o == 0.0 {
+            apex[k] += extent * 2.0;
+        }
+        let o = Self::orient(&[f[0], f[1], f[2], &apex]);
+        if o == 0.0 {
+            return false;
+        }
+        let s = Self::insphere(&[f[0], f[1], f[2], &apex], q);
+        if o > 0.0 { s > 0.0 } else { s < 0.0 }
+    }
+
+    fn affinely_independent(p: &[&Self::Point]) -> bool {
+        match p.len() {
+            0 | 1 => true,
+            2 => p[0] != p[1],
+            3 => {
+                // Not collinear: some coordinate-plane projection has non-zero orientation.
+                let proj = |i: usize, j: usize| {
+                    let q = |v: &Vector3<f64>| robust::Coord { x: v[i], y: v[j] };
+                    robust::orient2d(q(p[0]), q(p[1]), q(p[2])) != 0.0
+                };
+                proj(0, 1) || proj(1, 2) || proj(0, 2)
+            }
+            _ => Self::orient(p) != 0.0,
+        }
+    }
+
+    #[inline]
+    fn signed_measure(p: &[&Self::Point]) -> f64 {
+        let (a, b, c) = (p[1] - p[0], p[2] - p[0], p[3] - p[0]);
+        a.dot(&b.cross(&c)) / 6.0
+    }
+
+    #[inline]
+    fn facet_measure(f: &[&Self::Point]) -> f64 {
+        0.5 * (f[1] - f[0]).cross(&(f[2] - f[0])).norm()
+    }
+
+    fn circumcenter(p: &[&Self::Point]) -> Self::Point {
+        let (a, b, c) = (p[1] - p[0], p[2] - p[0], p[3] - p[0]);
+        let d = 2.0 * a.dot(&b.cross(&c));
+        let num = b.cross(&c) * a.norm_squared() + c.cross(&a) * b.norm_squared() + a.cross(&b) * c.norm_squared();
+        p[0] + num / d
+    }
+
+    fn hilbert_key(unit: &Self::Point) -> u64 {
+        // 2^11 cells per axis (8.6e9 cells).
+        const BITS: u32 = 11;
+        let scale = ((1u64 << BITS) - 1) as f64;
+        let q = |v: f64| (v.clamp(0.0, 1.0) * scale) as u32;
+        crate::spatial_sort::hilbert_index([q(unit.x), q(unit.y), q(unit.z)], BITS)
+    }
+
+    fn shape_gradients(p: &[&Self::Point], g: &mut [Self::Point]) -> f64 {
+        let (a, b, c) = (p[1] - p[0], p[2] - p[0], p[3] - p[0]);
+        let det = a.dot(&b.cross(&c));
+        let inv = 1.0 / det;
+        g[1] = b.cross(&c) * inv;
+        g[2] = c.cross(&a) * inv;
+        g[3] = a.cross(&b) * inv;
+        g[0] = -(g[1] + g[2] + g[3]);
+        det / 6.0
+    }
+}
+
+/// Gathers the points of a vertex array into a fixed buffer of references.
+#[inline(always)]
+pub fn gather<'a, D: Dim>(pts: &'a [D::Point], ids: &[u32], out: &mut [&'a D::Point]) {
+    for (o, &i) in out.iter_mut().zip(ids) {
+        *o = &pts[i as usize];
+    }
+}
+
+/// Circumradius of a simplex given by its points.
+pub fn circumradius<D: Dim>(p: &[&D::Point]) -> f64 {
+    let c = D::circumcenter(p);
+    (c - *p[0]).length()
+}
+
+/// Radius-ratio quality `N r_in / R` of a simplex: 1 for the regular simplex, 0 when degenerate.
+pub fn quality<D: Dim>(p: &[&D::Point]) -> f64 {
+    let vol = D::signed_measure(p);
+    if vol <= 0.0 {
+        return 0.0;
+    }
+    let mut area = 0.0;
+    let mut f: [&D::Point; 3] = [p[0]; 3];
+    for skip in 0..D::V {
+        let mut k = 0;
+        for (j, q) in p.iter().enumerate().take(D::V) {
+            if j != skip {
+                f[k] = q;
+                k += 1;
+            }
+        }
+        area += D::facet_measure(&f[..D::N]);
+    }
+    let r_in = D::N as f64 * vol / area;
+    let r = circumradius::<D>(p);
+    if !r.is_finite() || r <= 0.0 {
+        return 0.0;
+    }
+    (D::N as f64 * r_in / r).clamp(0.0, 1.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn orientation_conventions_agree_with_measures() {
+        let (a, b, c) = (Vector2::new(0.0, 0.0), Vector2::new(1.0, 0.0), Vector2::new(0.0, 1.0));
+        assert!(D2::orient(&[&a, &b, &c]) > 0.0);
+        assert!(D2::signed_measure(&[&a, &b, &c]) > 0.0);
+        assert!(D2::insphere(&[&a, &b, &c], &Vector2::new(0.4, 0.4)) > 0.0);
+        assert!(D2::insphere(&[&a, &b, &c], &Vector2::new(2.0, 2.0)) < 0.0);
+        assert_eq!(D2::insphere(&[&a, &b, &c], &Vector2::new(1.0, 1.0)), 0.0);
+
+        let o = Vector3::zeros();
+        let (x, y, z) = (Vector3::x(), Vector3::y(), Vector3::z());
+        assert!(D3::orient(&[&o, &x, &y, &z]) > 0.0);
+        assert!((D3::signed_measure(&[&o, &x, &y, &z]) - 1.0 / 6.0).abs() < 1e-15);
+        assert!(D3::insphere(&[&o, &x, &y, &z], &Vector3::new(0.2, 0.2, 0.2)) > 0.0);
+        assert!(D3::insphere(&[&o, &x, &y, &z], &Vector3::new(2.0, 2.0, 2.0)) < 0.0);
+        assert_eq!(D3::insphere(&[&o, &x, &y, &z], &Vector3::new(1.0, 1.0, 1.0)), 0.0);
+    }
+
+    #[test]
+    fn facet_circle_tests_are_exact_on_the_boundary() {
+        let (a, b) = (Vector2::new(0.0, 0.0), Vector2::new(2.0, 2.0));
+        assert!(D2::inside_facet_circle(&[&a, &b], &Vector2::new(1.0, 1.0)));
+        assert!(!D2::inside_facet_circle(&[&a, &b], &Vector2::new(2.0, 2.0)));
+        assert!(!D2::inside_facet_circle(&[&a, &b], &Vector2::new(3.0, 3.0)));
+        let (p, q, r) = (Vector3::new(0.0, 0.0, 1.0), Vector3::new(1.0, 0.0, 1.0), Vector3::new(0.0, 1.0, 1.0));
+        assert!(D3::inside_facet_circle(&[&p, &q, &r], &Vector3::new(0.5, 0.4, 1.0)));
+        assert!(!D3::inside_facet_circle(&[&p, &q, &r], &Vector3::new(1.0, 1.0, 1.0)));
+        assert!(!D3::inside_facet_circle(&[&p, &q, &r], &Vector3::new(2.0, 1.0, 1.0)));
+    }
+
+    #[test]
+    fn quality_is_one_for_regular_simplices_and_gradients_sum_to_zero() {
+        let (a, b, c) = (Vector2::new(0.0, 0.0), Vector2::new(1.0, 0.0), Vector2::new(0.5, 3f64.sqrt() / 2.0));
+        assert!((quality::<D2>(&[&a, &b, &c]) - 1.0).abs() < 1e-12);
+        let s = [
+            Vector3::new(1.0, 1.0, 1.0),
+            Vector3::new(1.0, -1.0, -1.0),
+            Vector3::new(-1.0, 1.0, -1.0),
+            Vector3::new(-1.0, -1.0, 1.0),
+        ];
+        let r = [&s[0], &s[1], &s[2], &s[3]];
+        let q = if D3::orient(&r) > 0.0 { quality::<D3>(&r) } else { quality::<D3>(&[r[1], r[0], r[2], r[3]]) };
+        assert!((q - 1.0).abs() < 1e-12);
+        let mut g = [Vector3::zeros(); 4];
+        let vol = D3::shape_gradients(&r, &mut g);
+        assert!((vol.abs() - 8.0 / 3.0).abs() < 1e-12);
+        let sum = g.iter().fold(Vector3::zeros(), |a, b| a + b);
+        assert!(sum.norm() < 1e-14);
+        // grad N_i . (x_j - x_0) = delta_ij - delta_i0
+        for (i, gi) in g.iter().enumerate().skip(1) {
+            for j in 1..4 {
+                let e = gi.dot(&(s[j] - s[0]));
+                assert!((e - if i == j { 1.0 } else { 0.0 }).abs() < 1e-12);
+            }
+        }
+    }
+}
