@@ -5,8 +5,11 @@
 //! recovers the domain, its free surface and isolated particles; [`remesher`] runs the whole
 //! PFEM remeshing step with node insertion and removal and reports what it changed.
 
+pub mod alpha_shape;
 pub mod delaunay;
 pub mod math;
+pub mod mesh;
+pub mod particles;
 pub mod point_sets;
 pub mod spatial_sort;
 

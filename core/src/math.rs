@@ -306,22 +306,20 @@ impl Dim for D3 {
 
     fn inside_facet_circle(f: &[&Self::Point], q: &Self::Point) -> bool {
         // q is coplanar with the triangle. Any sphere through the triangle meets its plane in the
-        // circumcircle, so lift with an off-plane apex and use the exact in-sphere test.
-        let n = (f[1] - f[0]).cross(&(f[2] - f[0]));
-        let k = n.iamax();
+        // circumcircle, so lift with an off-plane apex and use the exact in-sphere test. The apex
+        // is moved along the first axis for which it leaves the plane, tested exactly (a normal
+        // computed in floating point can vanish for a nearly collinear triangle).
         let extent = (f[1] - f[0]).abs().max().max((f[2] - f[0]).abs().max()).max(1e-300);
-        let mut apex = *f[0];
-        apex[k] += extent;
-        let o = Self::orient(&[f[0], f[1], f[2], &apex]);
-        if o == 0.0 {
-            apex[k] += extent * 2.0;
+        for k in 0..3 {
+            let mut apex = *f[0];
+            apex[k] += extent;
+            let o = Self::orient(&[f[0], f[1], f[2], &apex]);
+            if o != 0.0 {
+                let s = Self::insphere(&[f[0], f[1], f[2], &apex], q);
+                return if o > 0.0 { s > 0.0 } else { s < 0.0 };
+            }
         }
-        let o = Self::orient(&[f[0], f[1], f[2], &apex]);
-        if o == 0.0 {
-            return false;
-        }
-        let s = Self::insphere(&[f[0], f[1], f[2], &apex], q);
-        if o > 0.0 { s > 0.0 } else { s < 0.0 }
+        false
     }
 
     fn affinely_independent(p: &[&Self::Point]) -> bool {
@@ -450,6 +448,11 @@ mod tests {
         assert!(D3::inside_facet_circle(&[&p, &q, &r], &Vector3::new(0.5, 0.4, 1.0)));
         assert!(!D3::inside_facet_circle(&[&p, &q, &r], &Vector3::new(1.0, 1.0, 1.0)));
         assert!(!D3::inside_facet_circle(&[&p, &q, &r], &Vector3::new(2.0, 1.0, 1.0)));
+        // Regression: a nearly collinear triangle whose floating-point normal is zero.
+        let (a, b, c) =
+            (Vector3::new(0.1, 0.0, 0.0), Vector3::new(0.5, 0.4, 0.0), Vector3::new(0.4, 0.30000000000000004, 0.0));
+        assert_eq!((b - a).cross(&(c - a)), Vector3::zeros());
+        assert!(D3::inside_facet_circle(&[&a, &b, &c], &Vector3::new(0.30000000000000004, 0.1, 0.0)));
     }
 
     #[test]

@@ -105,3 +105,23 @@ impl<D: Dim> Delaunay<D> {
             .sum()
     }
 }
+
+impl<D: Dim> Delaunay<D> {
+    /// Global check that every hull facet has every vertex on its inner side (quadratic).
+    #[doc(hidden)]
+    pub fn debug_hull_convex(&self, pos: &[D::Point]) -> Option<String> {
+        for c in 0..self.verts.len() as u32 {
+            if !self.is_alive(c) || !self.is_ghost(c) {
+                continue;
+            }
+            let s = self.verts[c as usize];
+            let k = s.position(INF).unwrap();
+            for l in 0..pos.len() {
+                if self.is_vtx[l] && !s.contains(l as u32) && super::orient_replace::<D>(pos, &s, k, &pos[l]) > 0.0 {
+                    return Some(format!("ghost {c} {s:?} has vertex {l} outside"));
+                }
+            }
+        }
+        None
+    }
+}

@@ -17,7 +17,7 @@ mod check;
 mod repair;
 mod topology;
 
-pub use repair::RepairReport;
+pub use repair::{RepairPolicy, RepairReport};
 
 use crate::math::{Dim, Vector, VertexArray};
 use crate::spatial_sort::brio_order;
@@ -844,3 +844,6 @@ impl RidgeTable {
 
 #[cfg(test)]
 mod tests;
+
+#[cfg(test)]
+mod proptests;

@@ -35,9 +35,28 @@ pub struct RepairReport {
     pub full_rebuild: bool,
 }
 
-/// Cost of relocating one vertex (removal by a small fresh tessellation of its star, then
-/// insertion) in units of one insertion of a full rebuild.
-const RELOCATION_COST: usize = 16;
+/// When repair gives up and rebuilds.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RepairPolicy {
+    /// Largest share of the vertices that may be relocated (removed and inserted again) before
+    /// a full rebuild is cheaper. Relocating one vertex costs about 16 insertions of a rebuild
+    /// (removal by a small fresh tessellation of its star), measured with
+    /// `cargo xtask bench remesh`, hence the default 1/16.
+    pub max_relocated_share: f64,
+}
+
+impl Default for RepairPolicy {
+    fn default() -> Self {
+        Self { max_relocated_share: 1.0 / 16.0 }
+    }
+}
+
+impl RepairPolicy {
+    /// Never rebuild for cost reasons (only when local work fails).
+    pub fn local_only() -> Self {
+        Self { max_relocated_share: f64::INFINITY }
+    }
+}
 
 enum Flip {
     NotNeeded,
@@ -47,8 +66,14 @@ enum Flip {
 
 impl<D: Dim> Delaunay<D> {
     /// Restores the Delaunay property for the moved positions `pts` (the caller's points, same
-    /// indices as before). Points that are not vertices (duplicates, removed) are ignored.
+    /// indices as before). Points that are not vertices (duplicates, removed) are ignored. Falls
+    /// back to a full rebuild when relocating the inverted vertices would cost more.
     pub fn repair(&mut self, pts: &[D::Point]) -> Result<RepairReport, DelaunayError> {
+        self.repair_with(pts, RepairPolicy::default())
+    }
+
+    /// [`repair`](Self::repair) with an explicit policy.
+    pub fn repair_with(&mut self, pts: &[D::Point], policy: RepairPolicy) -> Result<RepairReport, DelaunayError> {
         if pts.len() != self.to_local.len() {
             return Err(DelaunayError::PointCountMismatch { expected: self.to_local.len(), got: pts.len() });
         }
@@ -60,17 +85,27 @@ impl<D: Dim> Delaunay<D> {
             }
         }
         let mut report = RepairReport::default();
-        let inverted: Vec<u32> = (0..self.verts.len() as u32)
-            .filter(|&c| self.is_alive(c) && !self.is_ghost(c) && orient_cell::<D>(&np, &self.verts[c as usize]) <= 0.0)
-            .collect();
-        report.inverted = inverted.len();
-        let moved_back = if inverted.is_empty() { Vec::new() } else { self.pull_back(&mut np, &inverted) };
+        let mut invalid: Vec<u32> = Vec::new();
+        for c in 0..self.verts.len() as u32 {
+            if !self.is_alive(c) {
+                continue;
+            }
+            if self.is_ghost(c) {
+                if self.hull_reflex(&np, c) {
+                    invalid.push(c);
+                }
+            } else if orient_cell::<D>(&np, &self.verts[c as usize]) <= 0.0 {
+                invalid.push(c);
+                report.inverted += 1;
+            }
+        }
+        let moved_back = if invalid.is_empty() { Vec::new() } else { self.pull_back(&mut np, &invalid) };
         report.relocated = moved_back.len();
         // `np` now holds the pulled-back positions: the tessellation is valid there.
         // Relocating a vertex costs tens of insertions: past a share of the vertices, building
         // from scratch is cheaper (measured with `cargo xtask bench remesh`).
         let vertices = self.is_vtx.iter().filter(|&&v| v).count();
-        let affordable = moved_back.len() * RELOCATION_COST <= vertices;
+        let affordable = moved_back.len() as f64 <= policy.max_relocated_share * vertices as f64;
         let ok = affordable && self.flip_all(&np, &mut report) && self.relocate(&mut np, pts, &moved_back, &mut report);
         if !ok {
             for (l, &u) in self.to_user.iter().enumerate() {
@@ -86,44 +121,78 @@ impl<D: Dim> Delaunay<D> {
         Ok(report)
     }
 
-    /// Moves vertices of inverted cells back to their previous positions in `np` until no cell
-    /// is inverted; returns the moved vertices (local ids).
-    fn pull_back(&mut self, np: &mut [D::Point], inverted: &[u32]) -> Vec<u32> {
+    /// Whether ghost `c` meets a neighbouring ghost at a reflex hull edge (the hull is no
+    /// longer convex there).
+    fn hull_reflex(&self, pos: &[D::Point], c: u32) -> bool {
+        let s = &self.verts[c as usize];
+        (0..D::V).any(|i| {
+            let e = self.nbrs[c as usize][i];
+            s[i] != INF && self.is_ghost(cell_of(e)) && self.facet_violates(pos, c, i)
+        })
+    }
+
+    /// Whether cell `c` is invalid at positions `pos`: a finite cell that is not positive, or a
+    /// ghost at a reflex hull edge.
+    fn invalid_at(&self, pos: &[D::Point], c: u32) -> bool {
+        if self.is_ghost(c) { self.hull_reflex(pos, c) } else { orient_cell::<D>(pos, &self.verts[c as usize]) <= 0.0 }
+    }
+
+    /// Moves vertices of invalid cells (inverted simplices, ghosts at reflex hull edges) back to
+    /// their previous positions in `np`, the one that moved most first, until every cell is
+    /// valid: then the complex is a triangulation with a convex hull and flips are safe. Returns
+    /// the moved vertices (local ids).
+    fn pull_back(&mut self, np: &mut [D::Point], invalid: &[u32]) -> Vec<u32> {
         self.ensure_vertex_cells();
         let old = &self.pos;
         let mut back: Vec<u32> = Vec::new();
         let mut is_back = vec![false; np.len()];
-        let mut bad: Vec<u32> = inverted.to_vec();
+        let mut bad: Vec<u32> = invalid.to_vec();
         let mut star = Vec::new();
         while !bad.is_empty() {
             let mut changed = Vec::new();
             for &c in &bad {
-                let s = self.verts[c as usize];
-                if orient_cell::<D>(np, &s) > 0.0 {
+                if !self.invalid_at(np, c) {
                     continue;
                 }
-                let pick = s
-                    .as_ref()
-                    .iter()
-                    .copied()
-                    .filter(|&w| !is_back[w as usize])
-                    .max_by(|&a, &b| {
-                        let da = (np[a as usize] - old[a as usize]).norm_sq();
-                        let db = (np[b as usize] - old[b as usize]).norm_sq();
-                        da.total_cmp(&db).then(b.cmp(&a))
-                    })
-                    .expect("a cell whose vertices are all at valid positions is positive");
+                // Candidates: the cell's vertices, and for a ghost its ghost neighbours' too.
+                let mut cand: Vec<u32> = self.verts[c as usize].as_ref().to_vec();
+                if self.is_ghost(c) {
+                    for i in 0..D::V {
+                        let n = cell_of(self.nbrs[c as usize][i]);
+                        if self.is_ghost(n) {
+                            cand.extend_from_slice(self.verts[n as usize].as_ref());
+                        }
+                    }
+                }
+                let pick = cand.into_iter().filter(|&w| w != INF && !is_back[w as usize]).max_by(|&a, &b| {
+                    let da = (np[a as usize] - old[a as usize]).norm_sq();
+                    let db = (np[b as usize] - old[b as usize]).norm_sq();
+                    da.total_cmp(&db).then(b.cmp(&a))
+                });
+                let Some(pick) = pick else { continue };
                 is_back[pick as usize] = true;
                 np[pick as usize] = old[pick as usize];
                 back.push(pick);
                 changed.push(pick);
             }
+            if changed.is_empty() {
+                break;
+            }
             bad.clear();
             for &w in &changed {
                 self.star_local(w, &mut star);
                 for &c in &star {
-                    if !self.is_ghost(c) && orient_cell::<D>(np, &self.verts[c as usize]) <= 0.0 {
+                    // A ghost's reflexity also depends on its ghost neighbours' vertices.
+                    if self.invalid_at(np, c) {
                         bad.push(c);
+                    }
+                    if self.is_ghost(c) {
+                        for i in 0..D::V {
+                            let n = cell_of(self.nbrs[c as usize][i]);
+                            if self.is_ghost(n) && self.invalid_at(np, n) {
+                                bad.push(n);
+                            }
+                        }
                     }
                 }
             }

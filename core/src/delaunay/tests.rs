@@ -104,7 +104,7 @@ fn repair_case<D: Dim>(n: usize, jitter: f64, shear: f64, seed: u64) -> RepairRe
     let mut t = Delaunay::<D>::new(&p0).unwrap();
     let h = spacing::<D>(p0.len());
     let p1 = pfem_step::<D>(&p0, h, jitter, shear, seed + 1);
-    let r = t.repair(&p1).unwrap();
+    let r = t.repair_with(&p1, RepairPolicy::local_only()).unwrap();
     certify(&p1, &t);
     // Same vertex set as a fresh build and the same covered measure.
     let fresh = Delaunay::<D>::new(&p1).unwrap();
@@ -118,6 +118,21 @@ fn repair_after_typical_step_2d_and_3d() {
     assert!(!r2.full_rebuild, "{r2:?}");
     let r3 = repair_case::<D3>(1500, 0.1, 0.3, 3);
     assert!(!r3.full_rebuild, "{r3:?}");
+}
+
+#[test]
+fn default_policy_rebuilds_when_relocation_would_cost_more() {
+    let p0 = lattice::<D3>(1000, 0.3, 2);
+    let mut t = Delaunay::<D3>::new(&p0).unwrap();
+    let p1 = pfem_step::<D3>(&p0, spacing::<D3>(p0.len()), 0.3, 0.0, 3);
+    let r = t.repair(&p1).unwrap();
+    assert!(r.full_rebuild && r.relocated as f64 > p0.len() as f64 / 16.0, "{r:?}");
+    certify(&p1, &t);
+    // A gentle smooth motion is repaired by flips alone.
+    let p2 = pfem_step::<D3>(&p1, spacing::<D3>(p0.len()), 0.0, 0.3, 4);
+    let r2 = t.repair(&p2).unwrap();
+    assert!(!r2.full_rebuild, "{r2:?}");
+    certify(&p2, &t);
 }
 
 #[test]
@@ -153,4 +168,70 @@ fn insert_and_remove_vertices_keep_delaunay() {
     q.push(D2::point(&[0.5, 0.5]));
     t2.insert(&q, (q.len() - 1) as u32).unwrap();
     certify(&q, &t2);
+}
+
+#[test]
+fn regression_3d_repair_with_hull_motion() {
+    // Found by proptest: a small degenerate 3D cloud jittered by 0.069.
+    let raw: Vec<[f64; 3]> = vec![
+        [0.0, 0.30000000000000004, 0.2],
+        [0.30000000000000004, 0.1, 0.1],
+        [0.1, 0.5, 0.2],
+        [0.2, 0.2, 0.0],
+        [0.2, 0.0, 0.1],
+        [0.2, 0.2, 0.1],
+        [0.0, 0.1, 0.0],
+        [0.1, 0.4, 0.0],
+        [0.1, 0.5, 0.30000000000000004],
+        [0.1, 0.1, 0.2],
+        [0.2, 0.0, 0.30000000000000004],
+        [0.0, 0.0, 0.5],
+        [0.4, 0.1, 0.30000000000000004],
+        [0.0, 0.0, 0.0],
+        [0.30000000000000004, 0.2, 0.4],
+        [0.1, 0.2, 0.2],
+        [0.2, 0.0, 0.1],
+        [0.4, 0.4, 0.5],
+        [0.0, 0.2, 0.2],
+        [0.4, 0.2, 0.30000000000000004],
+        [0.1, 0.2, 0.4],
+        [0.0, 0.4, 0.4],
+        [0.1, 0.0, 0.0],
+        [0.0, 0.2, 0.1],
+        [0.1, 0.0, 0.30000000000000004],
+        [0.1, 0.1, 0.2],
+        [0.1, 0.4, 0.0],
+        [0.0, 0.2, 0.4],
+        [0.2, 0.1, 0.30000000000000004],
+        [0.2, 0.4, 0.1],
+        [0.2, 0.4, 0.5],
+        [0.1, 0.30000000000000004, 0.1],
+        [0.30000000000000004, 0.2, 0.2],
+        [0.0, 0.4, 0.0],
+        [0.0, 0.5, 0.2],
+        [0.5, 0.1, 0.5],
+        [0.0, 0.4, 0.5],
+        [0.2, 0.0, 0.2],
+    ];
+    let mut pts: Vec<_> = raw.iter().map(|c| D3::point(c)).collect();
+    pts.sort_by(|a, b| a.x.total_cmp(&b.x).then(a.y.total_cmp(&b.y)).then(a.z.total_cmp(&b.z)));
+    pts.dedup();
+    let mut t = Delaunay::<D3>::new(&pts).unwrap();
+    let mut r = SplitMix::new(971);
+    let moved: Vec<_> = pts
+        .iter()
+        .map(|p| {
+            let mut q = *p;
+            for k in 0..3 {
+                q[k] += 0.06937901937024431 * r.symmetric();
+            }
+            q
+        })
+        .collect();
+    let rep = t.repair_with(&moved, RepairPolicy::local_only()).unwrap();
+    let fresh = Delaunay::<D3>::new(&moved).unwrap();
+    assert!(rep.inverted > 0, "{rep:?}");
+    certify(&moved, &t);
+    assert!((t.hull_measure() - fresh.hull_measure()).abs() < 1e-12);
+    assert!(t.debug_hull_convex(&t.pos).is_none());
 }

@@ -256,7 +256,8 @@ impl<D: Dim> Delaunay<D> {
 
     /// Removes the caller's point `v` from the tessellation (it stays indexed but is no longer a
     /// vertex) by re-tessellating its star, growing the region if needed and rebuilding from
-    /// scratch as the last resort. Returns whether that full rebuild happened.
+    /// scratch as the last resort. Returns whether that full rebuild happened. Fails, leaving
+    /// the tessellation unchanged, when the remaining points could not be tessellated.
     pub fn remove_vertex(&mut self, v: u32) -> Result<bool, DelaunayError> {
         if !self.is_vertex(v) {
             return Ok(false);
@@ -277,8 +278,13 @@ impl<D: Dim> Delaunay<D> {
                 return Ok(!self.restore_delaunay_around(pos, &ids)?);
             }
         }
+        // Last resort: rebuild without the vertex. When the rest cannot be tessellated (too
+        // few or degenerate points) the removal is refused and nothing changes.
         self.is_vtx[l as usize] = false;
-        self.rebuild_all(pos)?;
+        if let Err(e) = self.rebuild_all(pos) {
+            self.is_vtx[l as usize] = true;
+            return Err(e);
+        }
         Ok(true)
     }
 

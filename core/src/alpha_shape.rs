@@ -1,0 +1,291 @@
+//! The alpha shape (seed section 2.2.2, eqs. 2-3): which Delaunay simplices form the domain.
+//!
+//! A simplex `e` is kept when `R_e <= alpha_e * h_e`, where `R_e` is its circumradius and
+//! `h_e` the characteristic spacing (one global `h`, or the mean of its nodes' `h(x)`). Simplices
+//! touching last step's boundary may use their own, usually smaller, alpha (seed: "a lower value
+//! for the elements whose nodes belonged to the boundaries in the previous time step"), and
+//! simplices made only of wall particles are dropped: walls are not part of the domain.
+//! Boundary facets are the facets between a kept simplex and a dropped one (or the hull).
+
+use crate::delaunay::Delaunay;
+use crate::math::{Dim, Vector, circumradius, gather};
+use crate::mesh::{BoundaryFacet, FacetKind, Mesh, NO_ELEMENT, facet_of};
+use crate::particles::Flags;
+use rayon::prelude::*;
+
+/// The characteristic spacing `h` the alpha criterion divides by.
+#[derive(Debug, Clone, Copy)]
+pub enum Spacing<'a> {
+    /// One `h` everywhere.
+    Global(f64),
+    /// `h` per particle; an element uses the mean over its nodes.
+    PerNode(&'a [f64]),
+}
+
+/// Parameters of the alpha shape.
+#[derive(Debug, Clone, Copy)]
+pub struct AlphaParams<'a> {
+    /// Threshold `alpha` (seed eq. 3), at least 1.
+    pub alpha: f64,
+    /// Threshold for simplices with a node on last step's boundary (`None`: same as `alpha`).
+    pub alpha_boundary: Option<f64>,
+    /// Per-particle alpha overriding `alpha` (refinement zones), if any.
+    pub alpha_per_node: Option<&'a [f64]>,
+    /// Spacing.
+    pub spacing: Spacing<'a>,
+}
+
+/// Keeps the simplices that pass the alpha criterion and builds the mesh with its adjacency and
+/// boundary facets. `flags` are last step's flags (for `alpha_boundary` and walls).
+pub fn alpha_shape<D: Dim>(tess: &Delaunay<D>, pts: &[D::Point], flags: &[Flags], p: &AlphaParams) -> Mesh<D> {
+    let n_cells = tess.cell_capacity();
+    // Decide per cell in parallel; collect in cell order, so the result does not depend on the
+    // number of threads.
+    let keep: Vec<bool> = (0..n_cells as u32)
+        .into_par_iter()
+        .with_min_len(4096)
+        .map(|c| tess.is_finite_cell(c) && keeps::<D>(&tess.cell(c), pts, flags, p))
+        .collect();
+    let mut element_of = vec![NO_ELEMENT; n_cells];
+    let mut mesh = Mesh::<D>::default();
+    for c in 0..n_cells {
+        if keep[c] {
+            element_of[c] = mesh.elements.len() as u32;
+            mesh.elements.push(tess.cell(c as u32));
+        }
+    }
+    mesh.neighbors = Vec::with_capacity(mesh.elements.len());
+    for c in 0..n_cells {
+        if !keep[c] {
+            continue;
+        }
+        let e = element_of[c];
+        let mut nb = D::Simplex::default();
+        for i in 0..D::V {
+            let n = tess.neighbor(c as u32, i) as usize;
+            nb[i] = element_of[n];
+            if nb[i] == NO_ELEMENT {
+                let nodes = facet_of::<D>(&mesh.elements[e as usize], i);
+                let wall = nodes.as_ref().iter().all(|&v| flags[v as usize].contains(Flags::WALL));
+                let kind = if wall { FacetKind::Wall } else { FacetKind::Free };
+                mesh.boundary.push(BoundaryFacet { nodes, element: e, local: i as u8, kind });
+            }
+        }
+        mesh.neighbors.push(nb);
+    }
+    mesh
+}
+
+fn keeps<D: Dim>(s: &D::Simplex, pts: &[D::Point], flags: &[Flags], p: &AlphaParams) -> bool {
+    let ids = s.as_ref();
+    if ids.iter().all(|&v| flags[v as usize].contains(Flags::WALL)) {
+        return false;
+    }
+    let mut r: [&D::Point; 4] = [&pts[0]; 4];
+    gather::<D>(pts, ids, &mut r);
+    let radius = circumradius::<D>(&r[..D::V]);
+    if !radius.is_finite() {
+        return false;
+    }
+    let h = match p.spacing {
+        Spacing::Global(h) => h,
+        Spacing::PerNode(h) => ids.iter().map(|&v| h[v as usize]).sum::<f64>() / D::V as f64,
+    };
+    let on_boundary = ids.iter().any(|&v| flags[v as usize].contains(Flags::BOUNDARY));
+    let alpha = match (p.alpha_boundary, on_boundary, p.alpha_per_node) {
+        (Some(ab), true, _) => ab,
+        (_, _, Some(a)) => ids.iter().map(|&v| a[v as usize]).sum::<f64>() / D::V as f64,
+        _ => p.alpha,
+    };
+    radius <= alpha * h
+}
+
+/// The seed's global `h`: mean over the elements of the initial mesh of their shortest edge.
+/// Elements whose circumradius exceeds three times the median (those spanning concave gaps of
+/// the convex hull, which are not part of any body) are left out of the mean.
+pub fn mean_shortest_edge<D: Dim>(tess: &Delaunay<D>, pts: &[D::Point]) -> f64 {
+    let mut data: Vec<(f64, f64)> = tess
+        .simplices()
+        .map(|(_, s)| {
+            let ids = s.as_ref();
+            let mut r: [&D::Point; 4] = [&pts[0]; 4];
+            gather::<D>(pts, ids, &mut r);
+            let mut shortest = f64::INFINITY;
+            for a in 0..D::V {
+                for b in a + 1..D::V {
+                    shortest = shortest.min((*r[a] - *r[b]).length());
+                }
+            }
+            (circumradius::<D>(&r[..D::V]), shortest)
+        })
+        .collect();
+    if data.is_empty() {
+        return 0.0;
+    }
+    let mut radii: Vec<f64> = data.iter().map(|d| d.0).collect();
+    radii.sort_by(f64::total_cmp);
+    let median = radii[radii.len() / 2];
+    data.retain(|d| d.0 <= 3.0 * median);
+    data.iter().map(|d| d.1).sum::<f64>() / data.len() as f64
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::math::{D2, D3};
+
+    fn shape<D: Dim>(pts: &[D::Point], alpha: f64, h: f64) -> Mesh<D> {
+        let t = Delaunay::<D>::new(pts).unwrap();
+        let flags = vec![Flags::FLUID; pts.len()];
+        alpha_shape::<D>(
+            &t,
+            pts,
+            &flags,
+            &AlphaParams { alpha, alpha_boundary: None, alpha_per_node: None, spacing: Spacing::Global(h) },
+        )
+    }
+
+    fn grid2(pred: impl Fn(f64, f64) -> bool, h: f64, n: i32) -> Vec<nalgebra::Vector2<f64>> {
+        let mut v = Vec::new();
+        for i in -n..=n {
+            for j in -n..=n {
+                let (x, y) = (i as f64 * h, j as f64 * h);
+                if pred(x, y) {
+                    v.push(D2::point(&[x, y]));
+                }
+            }
+        }
+        v
+    }
+
+    #[test]
+    fn recovers_the_boundary_of_an_l_shape() {
+        let h = 0.1;
+        // L: [0,2]x[0,1] union [0,1]x[1,2] on a lattice of spacing h.
+        let pts = grid2(
+            |x, y| {
+                x >= -1e-9 && y >= -1e-9 && x <= 2.0 + 1e-9 && y <= 2.0 + 1e-9 && (x <= 1.0 + 1e-9 || y <= 1.0 + 1e-9)
+            },
+            h,
+            20,
+        );
+        let m = shape::<D2>(&pts, 1.2, h);
+        // The alpha shape of the lattice is the L with its re-entrant corner cut by one lattice
+        // triangle (circumradius h / sqrt 2 < alpha h): area 3 + h^2 / 2, perimeter
+        // 8 - 2h + sqrt(2) h. Nothing else is added or lost.
+        let area = m.total_measure(&pts);
+        assert!((area - (3.0 + h * h / 2.0)).abs() < 1e-9, "area {area}");
+        let perimeter: f64 = m.boundary.iter().map(|b| m.facet_normal(&pts, b).1).sum();
+        assert!((perimeter - (8.0 - 2.0 * h + 2f64.sqrt() * h)).abs() < 1e-9, "perimeter {perimeter}");
+        // One closed loop: every boundary node is on exactly two boundary facets.
+        let mut count = std::collections::HashMap::new();
+        for b in &m.boundary {
+            for &v in b.nodes.iter() {
+                *count.entry(v).or_insert(0) += 1;
+            }
+        }
+        assert!(count.values().all(|&c| c == 2));
+        assert_eq!(count.len(), m.boundary.len());
+        // The far corner (2, 0) is a boundary node, the cut corner (1, 1) is not.
+        let at =
+            |x: f64, y: f64| pts.iter().position(|p| (p.x - x).abs() < 1e-9 && (p.y - y).abs() < 1e-9).unwrap() as u32;
+        assert!(count.contains_key(&at(2.0, 0.0)));
+        assert!(!count.contains_key(&at(1.0, 1.0)));
+        // Outward normals: on the bottom edge they point down.
+        for b in &m.boundary {
+            let (n, _) = m.facet_normal(&pts, b);
+            let c = (pts[b.nodes[0] as usize] + pts[b.nodes[1] as usize]) * 0.5;
+            if c.y.abs() < 1e-9 {
+                assert!((n.y + 1.0).abs() < 1e-12);
+            }
+        }
+    }
+
+    #[test]
+    fn recovers_an_annulus_with_its_hole_and_two_separate_drops() {
+        let h = 0.05;
+        let ring = |r0: f64, r1: f64, cx: f64| {
+            let mut v = Vec::new();
+            let mut r = r0;
+            while r <= r1 + 1e-9 {
+                let k = ((2.0 * std::f64::consts::PI * r / h).round() as usize).max(6);
+                for j in 0..k {
+                    let a = 2.0 * std::f64::consts::PI * j as f64 / k as f64;
+                    v.push(D2::point(&[cx + r * a.cos(), r * a.sin()]));
+                }
+                r += h;
+            }
+            v
+        };
+        let pts = ring(0.5, 0.8, 0.0);
+        let m = shape::<D2>(&pts, 1.3, h);
+        // Two boundary loops: total length near 2 pi (0.5 + 0.8).
+        let len: f64 = m.boundary.iter().map(|b| m.facet_normal(&pts, b).1).sum();
+        assert!((len - 2.0 * std::f64::consts::PI * 1.3).abs() < 0.05, "{len}");
+        // The hole is not meshed: the centre is in no element.
+        let area = m.total_measure(&pts);
+        let exact = std::f64::consts::PI * (0.8f64.powi(2) - 0.5f64.powi(2));
+        assert!((area - exact).abs() / exact < 0.02, "{area} vs {exact}");
+        // Two drops far apart: two components with no element between them.
+        let mut drops = ring(0.0001, 0.2, 0.0);
+        drops.extend(ring(0.0001, 0.2, 1.0));
+        let m2 = shape::<D2>(&drops, 1.3, h);
+        assert!(m2.elements.iter().all(|s| {
+            let xs: Vec<f64> = s.iter().map(|&v| drops[v as usize].x).collect();
+            xs.iter().all(|&x| x < 0.5) || xs.iter().all(|&x| x > 0.5)
+        }));
+        assert!(!m2.is_empty());
+    }
+
+    #[test]
+    fn a_particle_separates_and_is_reconnected_when_it_returns() {
+        let h = 0.1;
+        let mut pts = grid2(|x, y| x >= 0.0 && y >= 0.0 && x <= 1.0 + 1e-9 && y <= 1.0 + 1e-9, h, 10);
+        let k = pts.len();
+        let flags = vec![Flags::FLUID; k + 1];
+        let params =
+            AlphaParams { alpha: 1.3, alpha_boundary: None, alpha_per_node: None, spacing: Spacing::Global(h) };
+        pts.push(D2::point(&[0.5, 1.5]));
+        let t = Delaunay::<D2>::new(&pts).unwrap();
+        let m = alpha_shape::<D2>(&t, &pts, &flags, &params);
+        let mut f = flags.clone();
+        m.update_flags(&mut f, &vec![0; k + 1]);
+        assert!(f[k].contains(Flags::ISOLATED), "far away: isolated");
+        pts[k] = D2::point(&[0.55, 1.0 + 0.8 * h]);
+        let t = Delaunay::<D2>::new(&pts).unwrap();
+        let m = alpha_shape::<D2>(&t, &pts, &flags, &params);
+        m.update_flags(&mut f, &vec![0; k + 1]);
+        assert!(!f[k].contains(Flags::ISOLATED), "close again: reconnected");
+        assert!(f[k].contains(Flags::FREE_SURFACE));
+    }
+
+    #[test]
+    fn wall_only_elements_are_dropped_and_h_is_the_mean_shortest_edge() {
+        let h = 0.1;
+        let pts = grid2(|x, y| x >= 0.0 && y >= 0.0 && x <= 1.0 + 1e-9 && y <= 0.5 + 1e-9, h, 10);
+        let t = Delaunay::<D2>::new(&pts).unwrap();
+        assert!((mean_shortest_edge::<D2>(&t, &pts) - h).abs() < 1e-12);
+        let flags: Vec<Flags> = pts.iter().map(|p| if p.y < 0.15 { Flags::WALL } else { Flags::FLUID }).collect();
+        let m = alpha_shape::<D2>(
+            &t,
+            &pts,
+            &flags,
+            &AlphaParams { alpha: 1.2, alpha_boundary: None, alpha_per_node: None, spacing: Spacing::Global(h) },
+        );
+        assert!(m.elements.iter().all(|s| s.iter().any(|&v| !flags[v as usize].contains(Flags::WALL))));
+        assert!(m.boundary.iter().any(|b| b.kind == FacetKind::Wall));
+        // 3D: a lattice block keeps its volume exactly.
+        let mut q = Vec::new();
+        for i in 0..6 {
+            for j in 0..6 {
+                for k in 0..6 {
+                    q.push(D3::point(&[i as f64 * h, j as f64 * h, k as f64 * h]));
+                }
+            }
+        }
+        let m3 = shape::<D3>(&q, 1.2, h);
+        assert!((m3.total_measure(&q) - 0.125).abs() < 1e-12);
+        let (qmin, qmax) = m3.quality_range(&q);
+        assert!(qmin > 0.3 && qmax <= 1.0);
+    }
+}
