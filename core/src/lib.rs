@@ -11,6 +11,7 @@ pub mod math;
 pub mod mesh;
 pub mod particles;
 pub mod point_sets;
+pub mod remesher;
 pub mod spatial_sort;
 
 pub use math::{D2, D3, Dim};

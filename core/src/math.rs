@@ -165,6 +165,13 @@ pub trait Dim: sealed::Sealed + Copy + Clone + Debug + Default + Send + Sync + '
     /// positive simplex `p`, zero when on it.
     fn insphere(p: &[&Self::Point], q: &Self::Point) -> f64;
 
+    /// Cofactors of the lifted in-sphere determinant of a positive simplex relative to its first
+    /// vertex, and a bound `pmax` on their permanents: with `z = q - p[0]`,
+    /// `Q(q) = k . (z, |z|^2)` is negative exactly when `q` is inside the circumsphere.
+    /// Computed once per simplex, each in-sphere test becomes a short dot product
+    /// ([`sphere_test`]); `pmax` scales its rounding-error bound.
+    fn sphere_cofactors(p: &[&Self::Point]) -> ([f64; 4], f64);
+
     /// Exact test for a point `q` lying in the affine hull of the facet `f` (`N` points): is it
     /// strictly inside the facet's circumsphere within that hull? (2D: strictly between the two
     /// endpoints; 3D: strictly inside the circumcircle of the triangle.)
@@ -217,6 +224,19 @@ impl Dim for D2 {
         Vector2::new(c[0], c[1])
     }
 
+    #[inline]
+    fn sphere_cofactors(p: &[&Self::Point]) -> ([f64; 4], f64) {
+        let (u, v) = (p[1] - p[0], p[2] - p[0]);
+        let (lu, lv) = (u.norm_squared(), v.norm_squared());
+        let k = [u.y * lv - lu * v.y, lu * v.x - u.x * lv, u.x * v.y - u.y * v.x, 0.0];
+        let perm = [
+            (u.y * lv).abs() + (lu * v.y).abs(),
+            (u.x * lv).abs() + (lu * v.x).abs(),
+            (u.x * v.y).abs() + (u.y * v.x).abs(),
+        ];
+        (k, perm[0].max(perm[1]).max(perm[2]))
+    }
+
     #[inline(always)]
     fn orient(p: &[&Self::Point]) -> f64 {
         robust::orient2d(c2(p[0]), c2(p[1]), c2(p[2]))
@@ -224,7 +244,8 @@ impl Dim for D2 {
 
     #[inline(always)]
     fn insphere(p: &[&Self::Point], q: &Self::Point) -> f64 {
-        robust::incircle(c2(p[0]), c2(p[1]), c2(p[2]), c2(q))
+        let r = filters::incircle(p[0], p[1], p[2], q);
+        if r != 0.0 { r } else { robust::incircle(c2(p[0]), c2(p[1]), c2(p[2]), c2(q)) }
     }
 
     fn inside_facet_circle(f: &[&Self::Point], q: &Self::Point) -> bool {
@@ -262,11 +283,12 @@ impl Dim for D2 {
     }
 
     fn hilbert_key(unit: &Self::Point) -> u64 {
-        // 2^16 cells per axis: far finer than any particle spacing that fits in memory.
-        const BITS: u32 = 16;
+        // 2^13 cells per axis (6.7e7 cells): finer than the spacing of 1e7 points; fewer bits
+        // make the key cheaper.
+        const BITS: u32 = 13;
         let scale = ((1u64 << BITS) - 1) as f64;
         let q = |v: f64| (v.clamp(0.0, 1.0) * scale) as u32;
-        crate::spatial_sort::hilbert_index([q(unit.x), q(unit.y)], BITS)
+        crate::spatial_sort::hilbert_index_2d(q(unit.x), q(unit.y), BITS)
     }
 
     fn shape_gradients(p: &[&Self::Point], g: &mut [Self::Point]) -> f64 {
@@ -292,16 +314,41 @@ impl Dim for D3 {
         Vector3::new(c[0], c[1], c[2])
     }
 
+    #[inline]
+    fn sphere_cofactors(p: &[&Self::Point]) -> ([f64; 4], f64) {
+        let (u, v, w) = (p[1] - p[0], p[2] - p[0], p[3] - p[0]);
+        let (lu, lv, lw) = (u.norm_squared(), v.norm_squared(), w.norm_squared());
+        // 3x3 determinant of rows (a_i, b_i, c_i) and its permanent.
+        let det = |a: [f64; 3], b: [f64; 3], c: [f64; 3]| {
+            let t = [
+                a[0] * (b[1] * c[2]),
+                a[0] * (b[2] * c[1]),
+                a[1] * (b[0] * c[2]),
+                a[1] * (b[2] * c[0]),
+                a[2] * (b[0] * c[1]),
+                a[2] * (b[1] * c[0]),
+            ];
+            ((t[0] - t[1]) - (t[2] - t[3]) + (t[4] - t[5]), t.iter().map(|x| x.abs()).sum::<f64>())
+        };
+        let (d0, p0) = det([u.y, v.y, w.y], [u.z, v.z, w.z], [lu, lv, lw]);
+        let (d1, p1) = det([u.x, v.x, w.x], [u.z, v.z, w.z], [lu, lv, lw]);
+        let (d2, p2) = det([u.x, v.x, w.x], [u.y, v.y, w.y], [lu, lv, lw]);
+        let (d3, p3) = det([u.x, v.x, w.x], [u.y, v.y, w.y], [u.z, v.z, w.z]);
+        ([-d0, d1, -d2, d3], p0.max(p1).max(p2).max(p3))
+    }
+
     #[inline(always)]
     fn orient(p: &[&Self::Point]) -> f64 {
+        let r = filters::orient3(p[0], p[1], p[2], p[3]);
         // Shewchuk's orient3d is positive for left-handed tetrahedra; negate for our convention.
-        -robust::orient3d(c3(p[0]), c3(p[1]), c3(p[2]), c3(p[3]))
+        if r != 0.0 { r } else { -robust::orient3d(c3(p[0]), c3(p[1]), c3(p[2]), c3(p[3])) }
     }
 
     #[inline(always)]
     fn insphere(p: &[&Self::Point], q: &Self::Point) -> f64 {
+        let r = filters::insphere(p[0], p[1], p[2], p[3], q);
         // Shewchuk's insphere expects orient3d > 0, i.e. our negative orientation.
-        -robust::insphere(c3(p[0]), c3(p[1]), c3(p[2]), c3(p[3]), c3(q))
+        if r != 0.0 { r } else { -robust::insphere(c3(p[0]), c3(p[1]), c3(p[2]), c3(p[3]), c3(q)) }
     }
 
     fn inside_facet_circle(f: &[&Self::Point], q: &Self::Point) -> bool {
@@ -357,8 +404,8 @@ impl Dim for D3 {
     }
 
     fn hilbert_key(unit: &Self::Point) -> u64 {
-        // 2^11 cells per axis (8.6e9 cells).
-        const BITS: u32 = 11;
+        // 2^10 cells per axis (1.1e9 cells).
+        const BITS: u32 = 10;
         let scale = ((1u64 << BITS) - 1) as f64;
         let q = |v: f64| (v.clamp(0.0, 1.0) * scale) as u32;
         crate::spatial_sort::hilbert_index([q(unit.x), q(unit.y), q(unit.z)], BITS)
@@ -374,6 +421,110 @@ impl Dim for D3 {
         g[0] = -(g[1] + g[2] + g[3]);
         det / 6.0
     }
+}
+
+/// Semi-static floating-point filters for the predicates: the determinant is evaluated in
+/// plain floating point on coordinate differences and trusted when it exceeds a static bound on
+/// its rounding error computed from the largest difference per axis (the approach of CGAL's
+/// static filters, after Devillers & Pion 2003). They return 0 when uncertain, and the callers
+/// then run Shewchuk's adaptive exact predicate, so the combined result is exact.
+///
+/// Error bounds, by forward error analysis with u = 2^-53 and gamma_k = k u / (1 - k u), for
+/// per-axis bounds m_x, m_y, m_z on the |differences| and L = m_x^2 + m_y^2 (+ m_z^2):
+/// - orient3 (det of three difference rows): terms <= 6 m_x m_y m_z, relative error <= gamma_7:
+///   bound 4.7e-15 m_x m_y m_z; we use 1e-14.
+/// - incircle (3x3 with a lifted column): terms <= 6 L m_x m_y, error <= gamma_8: bound
+///   5.4e-15 L m_x m_y; we use 2e-14.
+/// - insphere (4x4 with a lifted column): terms <= 24 L m_x m_y m_z, error <= gamma_13: bound
+///   3.5e-14 L m_x m_y m_z; we use 2e-13.
+///
+/// Below `TINY` (where products could underflow) the filters always defer to the exact path.
+mod filters {
+    use nalgebra::{Vector2, Vector3};
+
+    const TINY: f64 = 1e-60;
+
+    /// Our orientation (positive right-handed) of a tetrahedron, or 0 when uncertain.
+    #[inline(always)]
+    pub fn orient3(a: &Vector3<f64>, b: &Vector3<f64>, c: &Vector3<f64>, d: &Vector3<f64>) -> f64 {
+        let (u, v, w) = (b - a, c - a, d - a);
+        let mx = u.x.abs().max(v.x.abs()).max(w.x.abs());
+        let my = u.y.abs().max(v.y.abs()).max(w.y.abs());
+        let mz = u.z.abs().max(v.z.abs()).max(w.z.abs());
+        let det = u.x * (v.y * w.z - v.z * w.y) - u.y * (v.x * w.z - v.z * w.x) + u.z * (v.x * w.y - v.y * w.x);
+        let eps = 1e-14 * mx * my * mz;
+        if mx.min(my).min(mz) > TINY && det.abs() > eps { det } else { 0.0 }
+    }
+
+    /// Positive when `d` is strictly inside the circle of the counter-clockwise triangle abc,
+    /// negative outside, 0 when uncertain.
+    #[inline(always)]
+    pub fn incircle(a: &Vector2<f64>, b: &Vector2<f64>, c: &Vector2<f64>, d: &Vector2<f64>) -> f64 {
+        let (adx, ady) = (a.x - d.x, a.y - d.y);
+        let (bdx, bdy) = (b.x - d.x, b.y - d.y);
+        let (cdx, cdy) = (c.x - d.x, c.y - d.y);
+        let mx = adx.abs().max(bdx.abs()).max(cdx.abs());
+        let my = ady.abs().max(bdy.abs()).max(cdy.abs());
+        let alift = adx * adx + ady * ady;
+        let blift = bdx * bdx + bdy * bdy;
+        let clift = cdx * cdx + cdy * cdy;
+        let det = alift * (bdx * cdy - cdx * bdy) + blift * (cdx * ady - adx * cdy) + clift * (adx * bdy - bdx * ady);
+        let eps = 2e-14 * (mx * mx + my * my) * mx * my;
+        if mx.min(my) > TINY && det.abs() > eps { det } else { 0.0 }
+    }
+
+    /// Positive when `e` is strictly inside the sphere of the positive (right-handed)
+    /// tetrahedron abcd, negative outside, 0 when uncertain.
+    #[inline(always)]
+    pub fn insphere(a: &Vector3<f64>, b: &Vector3<f64>, c: &Vector3<f64>, d: &Vector3<f64>, e: &Vector3<f64>) -> f64 {
+        let (p, q, r, s) = (a - e, b - e, c - e, d - e);
+        let mx = p.x.abs().max(q.x.abs()).max(r.x.abs()).max(s.x.abs());
+        let my = p.y.abs().max(q.y.abs()).max(r.y.abs()).max(s.y.abs());
+        let mz = p.z.abs().max(q.z.abs()).max(r.z.abs()).max(s.z.abs());
+        let ab = p.x * q.y - q.x * p.y;
+        let bc = q.x * r.y - r.x * q.y;
+        let cd = r.x * s.y - s.x * r.y;
+        let da = s.x * p.y - p.x * s.y;
+        let ac = p.x * r.y - r.x * p.y;
+        let bd = q.x * s.y - s.x * q.y;
+        let abc = p.z * bc - q.z * ac + r.z * ab;
+        let bcd = q.z * cd - r.z * bd + s.z * bc;
+        let cda = r.z * da + s.z * ac + p.z * cd;
+        let dab = s.z * ab + p.z * bd + q.z * da;
+        let alift = p.norm_squared();
+        let blift = q.norm_squared();
+        let clift = r.norm_squared();
+        let dlift = s.norm_squared();
+        // Shewchuk's sign convention (positive inside for his positive orientation, which is
+        // our negative one): negate.
+        let det = -((dlift * abc - clift * dab) + (blift * cda - alift * bcd));
+        let eps = 2e-13 * (mx * mx + my * my + mz * mz) * mx * my * mz;
+        if mx.min(my).min(mz) > TINY && det.abs() > eps { det } else { 0.0 }
+    }
+}
+
+/// In-sphere test from cached cofactors ([`Dim::sphere_cofactors`] of a positive simplex with
+/// first vertex `a`): positive when `q` is strictly inside, negative outside, 0 when rounding
+/// could decide the sign (the caller then runs the exact predicate).
+///
+/// Error bound: every entry of the lifted determinant carries a relative error of at most
+/// gamma_5 (rounded difference, squares and sums), a cofactor (a 3x3 or 2x2 determinant with
+/// one lifted column) at most gamma_20 of its permanent, and the final dot product adds
+/// gamma_9: |error| <= gamma_30 * sum_j perm_j |z_j| <= 3.4e-15 * pmax * sum_j |z_j|. We use
+/// 1e-14 (three times that). Tiny magnitudes, where products could underflow, defer to the
+/// exact predicate.
+#[inline(always)]
+pub fn sphere_test<D: Dim>(k: &[f64; 4], pmax: f64, a: &D::Point, q: &D::Point) -> f64 {
+    let z = *q - *a;
+    let lz = z.norm_sq();
+    let mut dot = k[D::N] * lz;
+    let mut mag = lz;
+    for j in 0..D::N {
+        dot += k[j] * z[j];
+        mag += z[j].abs();
+    }
+    let eps = 1e-14 * pmax * mag;
+    if eps > 1e-250 && dot.abs() > eps { -dot } else { 0.0 }
 }
 
 /// Gathers the points of a vertex array into a fixed buffer of references.
@@ -436,6 +587,81 @@ mod tests {
         assert!(D3::insphere(&[&o, &x, &y, &z], &Vector3::new(0.2, 0.2, 0.2)) > 0.0);
         assert!(D3::insphere(&[&o, &x, &y, &z], &Vector3::new(2.0, 2.0, 2.0)) < 0.0);
         assert_eq!(D3::insphere(&[&o, &x, &y, &z], &Vector3::new(1.0, 1.0, 1.0)), 0.0);
+    }
+
+    #[test]
+    fn filtered_predicates_agree_with_the_exact_ones() {
+        let mut r = crate::point_sets::SplitMix::new(3);
+        let mut pt3 = |scale: f64, off: f64| {
+            Vector3::new(off + scale * r.uniform(), off + scale * r.uniform(), off + scale * r.uniform())
+        };
+        for k in 0..20000 {
+            // Mix well-conditioned and nearly degenerate configurations far from the origin.
+            let (scale, off) = if k % 2 == 0 { (1.0, 0.0) } else { (1e-7, 1e3) };
+            let (a, b, c, d, e) = (pt3(scale, off), pt3(scale, off), pt3(scale, off), pt3(scale, off), pt3(scale, off));
+            let exact_o = -robust::orient3d(c3(&a), c3(&b), c3(&c), c3(&d));
+            let fo = filters::orient3(&a, &b, &c, &d);
+            assert!(fo == 0.0 || fo.signum() == exact_o.signum());
+            let exact_s = -robust::insphere(c3(&a), c3(&b), c3(&c), c3(&d), c3(&e));
+            let fs = filters::insphere(&a, &b, &c, &d, &e);
+            assert!(fs == 0.0 || fs.signum() == exact_s.signum(), "{k}");
+        }
+        // Exactly co-spherical lattice points: the filter must defer.
+        let (a, b, c, d) = (
+            Vector3::new(0.0, 0.0, 0.0),
+            Vector3::new(1.0, 0.0, 0.0),
+            Vector3::new(0.0, 1.0, 0.0),
+            Vector3::new(0.0, 0.0, 1.0),
+        );
+        assert_eq!(filters::insphere(&a, &b, &c, &d, &Vector3::new(1.0, 1.0, 1.0)), 0.0);
+        assert_eq!(D3::insphere(&[&a, &b, &c, &d], &Vector3::new(1.0, 1.0, 1.0)), 0.0);
+        let mut pt2 = |scale: f64, off: f64| Vector2::new(off + scale * r.uniform(), off + scale * r.uniform());
+        for k in 0..20000 {
+            let (scale, off) = if k % 2 == 0 { (1.0, 0.0) } else { (1e-8, 1e4) };
+            let (a, b, c, d) = (pt2(scale, off), pt2(scale, off), pt2(scale, off), pt2(scale, off));
+            let o = robust::orient2d(c2(&a), c2(&b), c2(&c));
+            let (a, b) = if o > 0.0 { (a, b) } else { (b, a) };
+            let exact = robust::incircle(c2(&a), c2(&b), c2(&c), c2(&d));
+            let f = filters::incircle(&a, &b, &c, &d);
+            assert!(f == 0.0 || f.signum() == exact.signum());
+        }
+    }
+
+    #[test]
+    fn cached_sphere_tests_agree_with_the_exact_predicate() {
+        let mut r = crate::point_sets::SplitMix::new(8);
+        let mut decided = 0;
+        for k in 0..20000 {
+            let (scale, off) = if k % 2 == 0 { (1.0, 0.0) } else { (1e-6, 1e3) };
+            let mut q =
+                || Vector3::new(off + scale * r.uniform(), off + scale * r.uniform(), off + scale * r.uniform());
+            let (mut a, mut b, c, d, e) = (q(), q(), q(), q(), q());
+            if D3::orient(&[&a, &b, &c, &d]) < 0.0 {
+                std::mem::swap(&mut a, &mut b);
+            }
+            let (kc, pm) = D3::sphere_cofactors(&[&a, &b, &c, &d]);
+            let f = sphere_test::<D3>(&kc, pm, &a, &e);
+            let exact = -robust::insphere(c3(&a), c3(&b), c3(&c), c3(&d), c3(&e));
+            assert!(f == 0.0 || f.signum() == exact.signum(), "case {k}");
+            decided += (f != 0.0) as usize;
+            let (a2, b2, c2_, d2) =
+                (Vector2::new(a.x, a.y), Vector2::new(b.x, b.y), Vector2::new(c.x, c.y), Vector2::new(e.x, e.y));
+            let (a2, b2) = if D2::orient(&[&a2, &b2, &c2_]) > 0.0 { (a2, b2) } else { (b2, a2) };
+            let (kc, pm) = D2::sphere_cofactors(&[&a2, &b2, &c2_]);
+            let f = sphere_test::<D2>(&kc, pm, &a2, &d2);
+            let exact = robust::incircle(c2(&a2), c2(&b2), c2(&c2_), c2(&d2));
+            assert!(f == 0.0 || f.signum() == exact.signum(), "2d case {k}");
+        }
+        assert!(decided > 15000, "the filter decides almost every random case ({decided})");
+        let (a, b, c, d) = (
+            Vector3::new(0.0, 0.0, 0.0),
+            Vector3::new(1.0, 0.0, 0.0),
+            Vector3::new(0.0, 1.0, 0.0),
+            Vector3::new(0.0, 0.0, 1.0),
+        );
+        let (kc, pm) = D3::sphere_cofactors(&[&a, &b, &c, &d]);
+        assert_eq!(sphere_test::<D3>(&kc, pm, &a, &Vector3::new(1.0, 1.0, 1.0)), 0.0, "co-spherical: defer");
+        assert!(sphere_test::<D3>(&kc, pm, &a, &Vector3::new(0.2, 0.2, 0.2)) > 0.0);
     }
 
     #[test]

@@ -1,1 +1,51 @@
-fn main() {}
+//! `cargo xtask <task>`: benchmarks, validations and generated documentation for pfem.
+
+mod bench_remesh;
+
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+
+#[derive(Parser)]
+#[command(name = "cargo xtask", about = "pfem developer tasks")]
+struct Cli {
+    #[command(subcommand)]
+    task: Task,
+}
+
+#[derive(Subcommand)]
+enum Task {
+    /// Benchmarks, run side by side in one process.
+    Bench {
+        #[command(subcommand)]
+        what: Bench,
+    },
+}
+
+#[derive(Subcommand)]
+enum Bench {
+    /// Tessellation from scratch (pfem vs delaunator and spade), repair vs rebuild, alpha shape.
+    Remesh {
+        /// Also write the results as JSON (one object per case).
+        #[arg(long)]
+        json: Option<PathBuf>,
+        /// Smaller sizes (1e4 and 1e5 points) for a quick look.
+        #[arg(long)]
+        quick: bool,
+        /// Repetitions per case (the fastest is reported).
+        #[arg(long, default_value_t = 3)]
+        repeat: usize,
+    },
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let result = match cli.task {
+        Task::Bench { what: Bench::Remesh { json, quick, repeat } } => {
+            bench_remesh::run(json.as_deref(), quick, repeat)
+        }
+    };
+    if let Err(e) = result {
+        eprintln!("error: {e}");
+        std::process::exit(1);
+    }
+}

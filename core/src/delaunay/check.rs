@@ -18,8 +18,8 @@ impl<D: Dim> Delaunay<D> {
         let pos = &self.pos;
         let mut live = 0usize;
         let mut seen = vec![false; pos.len()];
-        for c in 0..self.verts.len() as u32 {
-            let s = &self.verts[c as usize];
+        for c in 0..self.cells.len() as u32 {
+            let s = &self.cells[c as usize].v;
             if s[0] == DEAD {
                 continue;
             }
@@ -33,17 +33,17 @@ impl<D: Dim> Delaunay<D> {
                 }
             }
             for i in 0..D::V {
-                let e = self.nbrs[c as usize][i];
+                let e = self.cells[c as usize].n[i];
                 let (n, j) = (cell_of(e), slot_of(e));
                 if !self.is_alive(n) {
                     return Err(format!("cell {c} slot {i}: neighbour {n} is not alive"));
                 }
-                let back = self.nbrs[n as usize][j];
+                let back = self.cells[n as usize].n[j];
                 if cell_of(back) != c || slot_of(back) != i {
                     return Err(format!("cell {c} slot {i}: neighbour {n} does not link back"));
                 }
                 let (ka, sa) = facet_key::<D>(s, i);
-                let (kb, sb) = facet_key::<D>(&self.verts[n as usize], j);
+                let (kb, sb) = facet_key::<D>(&self.cells[n as usize].v, j);
                 if ka != kb || sa == sb {
                     return Err(format!("cells {c} and {n}: shared facet mismatch ({ka:?} {sa} / {kb:?} {sb})"));
                 }
@@ -74,11 +74,11 @@ impl<D: Dim> Delaunay<D> {
     pub fn check_empty_spheres(&self) -> Result<(), String> {
         let pos = &self.pos;
         let vs: Vec<u32> = (0..pos.len() as u32).filter(|&l| self.is_vtx[l as usize]).collect();
-        for c in 0..self.verts.len() as u32 {
-            if !self.is_finite_cell(c) {
+        for c in 0..self.cells.len() as u32 {
+            if !self.is_alive(c) || self.is_ghost(c) {
                 continue;
             }
-            let s = &self.verts[c as usize];
+            let s = &self.cells[c as usize].v;
             let r: Vec<&D::Point> = s.as_ref().iter().map(|&v| &pos[v as usize]).collect();
             for &v in &vs {
                 if !s.contains(v) && D::insphere(&r, &pos[v as usize]) > 0.0 {
@@ -93,13 +93,14 @@ impl<D: Dim> Delaunay<D> {
         Ok(())
     }
 
-    /// Sum of the measures of the finite simplices (the convex hull's area or volume).
+    /// Sum of the measures of the finite simplices of the caller's points (the convex hull's
+    /// area or volume when there is no frame).
     pub fn hull_measure(&self) -> f64 {
         let pos = &self.pos;
-        (0..self.verts.len() as u32)
+        (0..self.cells.len() as u32)
             .filter(|&c| self.is_finite_cell(c))
             .map(|c| {
-                let r: Vec<&D::Point> = self.verts[c as usize].as_ref().iter().map(|&v| &pos[v as usize]).collect();
+                let r: Vec<&D::Point> = self.cells[c as usize].v.as_ref().iter().map(|&v| &pos[v as usize]).collect();
                 D::signed_measure(&r)
             })
             .sum()
@@ -110,11 +111,11 @@ impl<D: Dim> Delaunay<D> {
     /// Global check that every hull facet has every vertex on its inner side (quadratic).
     #[doc(hidden)]
     pub fn debug_hull_convex(&self, pos: &[D::Point]) -> Option<String> {
-        for c in 0..self.verts.len() as u32 {
+        for c in 0..self.cells.len() as u32 {
             if !self.is_alive(c) || !self.is_ghost(c) {
                 continue;
             }
-            let s = self.verts[c as usize];
+            let s = self.cells[c as usize].v;
             let k = s.position(INF).unwrap();
             for l in 0..pos.len() {
                 if self.is_vtx[l] && !s.contains(l as u32) && super::orient_replace::<D>(pos, &s, k, &pos[l]) > 0.0 {

@@ -120,8 +120,9 @@ pub struct Delaunay<D: Dim> {
     to_user: Vec<u32>,
     /// Caller's point index -> local id (NONE when unknown).
     to_local: Vec<u32>,
-    verts: Vec<D::Simplex>,
-    nbrs: Vec<D::Simplex>,
+    /// Cells: vertices, neighbours and a visit mark side by side, so that the walk, the cavity
+    /// search and the conflict tests touch one place per cell.
+    cells: Vec<Cell<D>>,
     free: Vec<u32>,
     /// Per local vertex: whether it is a vertex of the tessellation now.
     is_vtx: Vec<bool>,
@@ -132,12 +133,80 @@ pub struct Delaunay<D: Dim> {
     /// Exact duplicates as caller indices: (skipped point, vertex it coincides with).
     duplicates: Vec<(u32, u32)>,
     policy: Duplicates,
-    mark: Vec<u32>,
     epoch: u32,
     hint: u32,
     rng: u64,
     scratch: Scratch<D>,
     counters: Counters,
+    options: Options,
+    /// Frame corners are the local vertices `0..n_frame` (none without a frame).
+    n_frame: u32,
+    /// Box the caller's points must stay in for the frame to remain valid.
+    frame_safe: Option<Aabb<D>>,
+}
+
+/// Build options.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Options {
+    /// What to do with exact duplicates.
+    pub duplicates: Duplicates,
+    /// Surround the points with a fixed frame: the corners of their bounding box grown by
+    /// `margin` times its largest extent are inserted first, so the convex hull is the frame's
+    /// box and never changes while points move (repair then has no hull to maintain). Cells
+    /// touching the frame are not reported by [`Delaunay::simplices`]; their circumradius is
+    /// at least about `margin` times the extent, so no alpha shape keeps them and the PFEM mesh
+    /// is the same as without the frame. Points leaving the box grown by `margin / 2` make
+    /// [`Delaunay::repair`] rebuild with a new frame.
+    pub frame: Option<f64>,
+}
+
+/// An axis-aligned box: (lower corner, upper corner).
+type Aabb<D> = (<D as Dim>::Point, <D as Dim>::Point);
+
+/// The frame corners for `pts` and the box inside which points keep it valid.
+fn frame_corners<D: Dim>(pts: &[D::Point], margin: f64) -> (Vec<D::Point>, Aabb<D>) {
+    let (lo, hi) = crate::spatial_sort::bounding_box::<D>(pts);
+    let mut ext = 0.0f64;
+    for k in 0..D::N {
+        ext = ext.max(hi[k] - lo[k]);
+    }
+    let ext = if ext > 0.0 { ext } else { 1.0 };
+    let (mut flo, mut fhi, mut slo, mut shi) = (lo, hi, lo, hi);
+    for k in 0..D::N {
+        flo[k] = lo[k] - margin * ext;
+        fhi[k] = hi[k] + margin * ext;
+        slo[k] = lo[k] - 0.5 * margin * ext;
+        shi[k] = hi[k] + 0.5 * margin * ext;
+    }
+    let corners = (0..1usize << D::N)
+        .map(|m| {
+            let mut c = flo;
+            for k in 0..D::N {
+                if m >> k & 1 == 1 {
+                    c[k] = fhi[k];
+                }
+            }
+            c
+        })
+        .collect();
+    (corners, (slo, shi))
+}
+
+/// One cell of the tessellation.
+#[derive(Debug, Clone, Copy)]
+struct Cell<D: Dim> {
+    /// Vertex ids (local), `INF` for the vertex at infinity, `DEAD` in `v[0]` for a free slot.
+    v: D::Simplex,
+    /// Neighbour across the facet opposite each vertex, encoded `cell << 2 | mirror slot`.
+    n: D::Simplex,
+    /// Visit mark (compared with the epoch of the current search).
+    m: u32,
+}
+
+impl<D: Dim> Cell<D> {
+    fn new(v: D::Simplex) -> Self {
+        Self { v, n: D::Simplex::default(), m: 0 }
+    }
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -201,6 +270,11 @@ impl<D: Dim> Delaunay<D> {
 
     /// Tessellates all points with the given duplicate policy.
     pub fn with_policy(pts: &[D::Point], policy: Duplicates) -> Result<Self, DelaunayError> {
+        Self::with_options(pts, Options { duplicates: policy, frame: None })
+    }
+
+    /// Tessellates all points with the given options.
+    pub fn with_options(pts: &[D::Point], options: Options) -> Result<Self, DelaunayError> {
         check_points::<D>(pts)?;
         if pts.len() < D::V {
             return Err(DelaunayError::TooFewPoints { dim: D::NAME, needed: D::V, got: pts.len() });
@@ -209,13 +283,23 @@ impl<D: Dim> Delaunay<D> {
             return Err(DelaunayError::TooLarge);
         }
         let order = brio_order::<D>(pts);
-        let mut t = Self::empty(pts.len(), policy);
-        t.pos = order.iter().map(|&i| pts[i as usize]).collect();
-        for (l, &u) in order.iter().enumerate() {
-            t.to_local[u as usize] = l as u32;
+        let mut t = Self::empty(pts.len(), options.duplicates);
+        t.options = options;
+        // Frame corners first (local ids 0..): their box is the hull for good.
+        if let Some(margin) = options.frame {
+            let (corners, safe) = frame_corners::<D>(pts, margin);
+            t.n_frame = corners.len() as u32;
+            t.frame_safe = Some(safe);
+            t.pos = corners;
+            t.to_user = vec![NONE; t.n_frame as usize];
         }
-        t.to_user = order;
-        t.is_vtx = vec![false; pts.len()];
+        let k = t.n_frame;
+        t.pos.extend(order.iter().map(|&i| pts[i as usize]));
+        for (l, &u) in order.iter().enumerate() {
+            t.to_local[u as usize] = l as u32 + k;
+        }
+        t.to_user.extend(order);
+        t.is_vtx = vec![false; t.pos.len()];
         let pos = std::mem::take(&mut t.pos);
         let chosen = t.start(&pos)?;
         for l in 0..pos.len() as u32 {
@@ -236,19 +320,20 @@ impl<D: Dim> Delaunay<D> {
             to_user: Vec::new(),
             to_local: vec![NONE; n],
             is_vtx: Vec::new(),
-            verts: Vec::with_capacity(cap),
-            nbrs: Vec::with_capacity(cap),
+            cells: Vec::with_capacity(cap),
             free: Vec::new(),
             vertex_cell: Vec::new(),
             vertex_cells_valid: false,
             duplicates: Vec::new(),
             policy,
-            mark: Vec::with_capacity(cap),
             epoch: 2,
             hint: 0,
             rng: 0x2545_F491_4F6C_DD1D,
             scratch: Scratch::default(),
             counters: Counters::default(),
+            options: Options::default(),
+            n_frame: 0,
+            frame_safe: None,
         }
     }
 
@@ -307,32 +392,30 @@ impl<D: Dim> Delaunay<D> {
         let mut facets: Vec<(D::Facet, u32, usize)> = Vec::new();
         for &c in cells {
             for i in 0..D::V {
-                facets.push((topology::facet_key::<D>(&self.verts[c as usize], i).0, c, i));
+                facets.push((topology::facet_key::<D>(&self.cells[c as usize].v, i).0, c, i));
             }
         }
         facets.sort_unstable();
         for pair in facets.chunks(2) {
             let ((_, a, i), (_, b, j)) = (pair[0], pair[1]);
-            self.nbrs[a as usize][i] = enc(b, j);
-            self.nbrs[b as usize][j] = enc(a, i);
+            self.cells[a as usize].n[i] = enc(b, j);
+            self.cells[b as usize].n[j] = enc(a, i);
         }
     }
 
     fn alloc(&mut self, s: D::Simplex) -> u32 {
         if let Some(c) = self.free.pop() {
-            self.verts[c as usize] = s;
+            self.cells[c as usize].v = s;
             c
         } else {
-            let c = self.verts.len() as u32;
-            self.verts.push(s);
-            self.nbrs.push(D::Simplex::default());
-            self.mark.push(0);
+            let c = self.cells.len() as u32;
+            self.cells.push(Cell::new(s));
             c
         }
     }
 
     fn release(&mut self, c: u32) {
-        self.verts[c as usize][0] = DEAD;
+        self.cells[c as usize].v[0] = DEAD;
         self.free.push(c);
     }
 
@@ -343,7 +426,7 @@ impl<D: Dim> Delaunay<D> {
         if !p.is_finite() {
             return Err(DelaunayError::NonFinite { index: v as usize, coords: p.coords().to_vec() });
         }
-        if self.verts.len() + 4 * D::N * D::N >= MAX_CELLS {
+        if self.cells.len() + 4 * D::N * D::N >= MAX_CELLS {
             return Err(DelaunayError::TooLarge);
         }
         self.grow(v as usize + 1);
@@ -410,19 +493,19 @@ impl<D: Dim> Delaunay<D> {
 
     #[inline(always)]
     fn is_ghost(&self, c: u32) -> bool {
-        self.verts[c as usize].contains(INF)
+        self.cells[c as usize].v.contains(INF)
     }
 
     #[inline(always)]
     fn is_alive(&self, c: u32) -> bool {
-        (c as usize) < self.verts.len() && self.verts[c as usize][0] != DEAD
+        (c as usize) < self.cells.len() && self.cells[c as usize].v[0] != DEAD
     }
 
     /// Does point `p` conflict with cell `c` (lie strictly inside its circumsphere, or for a
     /// ghost, strictly beyond its hull facet or inside the facet's circle when on its hyperplane)?
     #[inline]
     fn conflicts(&self, pos: &[D::Point], c: u32, p: &D::Point) -> bool {
-        conflicts::<D>(pos, &self.verts[c as usize], p)
+        conflicts::<D>(pos, &self.cells[c as usize].v, p)
     }
 
     /// Visibility walk from the hint towards `p`.
@@ -432,11 +515,11 @@ impl<D: Dim> Delaunay<D> {
             s = self.any_finite_cell();
         }
         if self.is_ghost(s) {
-            let k = self.verts[s as usize].position(INF).unwrap();
-            s = cell_of(self.nbrs[s as usize][k]);
+            let k = self.cells[s as usize].v.position(INF).unwrap();
+            s = cell_of(self.cells[s as usize].n[k]);
         }
         let mut prev = NONE;
-        let limit = 4 * self.verts.len() as u64 + 64;
+        let limit = 4 * self.cells.len() as u64 + 64;
         let mut steps = 0u64;
         'walk: loop {
             steps += 1;
@@ -444,11 +527,11 @@ impl<D: Dim> Delaunay<D> {
                 // Never reached on a valid tessellation; a guard against an endless walk.
                 return self.locate_brute(pos, p);
             }
-            let vs = self.verts[s as usize];
+            let vs = self.cells[s as usize].v;
             let start = (self.next_rand() % D::V as u64) as usize;
             for k in 0..D::V {
                 let i = (start + k) % D::V;
-                let n = cell_of(self.nbrs[s as usize][i]);
+                let n = cell_of(self.cells[s as usize].n[i]);
                 if n == prev {
                     continue;
                 }
@@ -473,11 +556,11 @@ impl<D: Dim> Delaunay<D> {
     }
 
     fn locate_brute(&self, pos: &[D::Point], p: &D::Point) -> Location {
-        for c in 0..self.verts.len() as u32 {
+        for c in 0..self.cells.len() as u32 {
             if !self.is_alive(c) || self.is_ghost(c) {
                 continue;
             }
-            let vs = self.verts[c as usize];
+            let vs = self.cells[c as usize].v;
             if (0..D::V).all(|i| orient_replace::<D>(pos, &vs, i, p) >= 0.0) {
                 if let Some(&w) = vs.as_ref().iter().find(|&&w| pos[w as usize] == *p) {
                     return Location::Vertex(w);
@@ -485,7 +568,7 @@ impl<D: Dim> Delaunay<D> {
                 return Location::Cell(c);
             }
         }
-        for c in 0..self.verts.len() as u32 {
+        for c in 0..self.cells.len() as u32 {
             if self.is_alive(c) && self.is_ghost(c) && self.conflicts(pos, c, p) {
                 return Location::Hull(c);
             }
@@ -494,14 +577,14 @@ impl<D: Dim> Delaunay<D> {
     }
 
     fn any_finite_cell(&self) -> u32 {
-        (0..self.verts.len() as u32)
+        (0..self.cells.len() as u32)
             .find(|&c| self.is_alive(c) && !self.is_ghost(c))
             .expect("tessellation has a finite cell")
     }
 
     fn bump_epoch(&mut self) {
         if self.epoch >= u32::MAX - 4 {
-            self.mark.iter_mut().for_each(|m| *m = 0);
+            self.cells.iter_mut().for_each(|c| c.m = 0);
             self.epoch = 2;
         }
         self.epoch += 2;
@@ -512,82 +595,96 @@ impl<D: Dim> Delaunay<D> {
     fn dig_cavity(&mut self, pos: &[D::Point], p: &D::Point, start: u32) {
         self.bump_epoch();
         let (inside, outside) = (self.epoch, self.epoch + 1);
-        let mut sc = std::mem::take(&mut self.scratch);
+        // Disjoint borrows: the scratch space and the cells.
+        let sc = &mut self.scratch;
+        let cells = &mut self.cells;
         sc.cavity.clear();
         sc.boundary.clear();
         sc.stack.clear();
-        self.mark[start as usize] = inside;
+        cells[start as usize].m = inside;
         sc.cavity.push(start);
         sc.stack.push(start);
         while let Some(c) = sc.stack.pop() {
             for i in 0..D::V {
-                let e = self.nbrs[c as usize][i];
+                let e = cells[c as usize].n[i];
                 let n = cell_of(e);
-                let m = self.mark[n as usize];
+                let m = cells[n as usize].m;
                 if m == inside {
                     continue;
                 }
                 if m != outside {
-                    if self.conflicts(pos, n, p) {
-                        self.mark[n as usize] = inside;
+                    if conflicts::<D>(pos, &cells[n as usize].v, p) {
+                        cells[n as usize].m = inside;
                         sc.cavity.push(n);
                         sc.stack.push(n);
                         continue;
                     }
-                    self.mark[n as usize] = outside;
+                    cells[n as usize].m = outside;
                 }
                 sc.boundary.push(BoundaryFacet { cell: c, slot: i as u8, outer: e });
             }
         }
         self.counters.cavity_cells += sc.cavity.len() as u64;
-        self.scratch = sc;
     }
 
-    /// Replaces the cavity by the cone from local vertex `v` over its boundary.
+    /// Replaces the cavity by the cone from local vertex `v` over its boundary. The cavity's
+    /// cell ids are reused first.
     fn fill_cavity(&mut self, v: u32) {
-        let mut sc = std::mem::take(&mut self.scratch);
+        let sc = &mut self.scratch;
         sc.new_verts.clear();
         for b in &sc.boundary {
-            let mut s = self.verts[b.cell as usize];
+            let mut s = self.cells[b.cell as usize].v;
             s[b.slot as usize] = v;
             sc.new_verts.push(s);
         }
-        for &c in &sc.cavity {
-            self.release(c);
-        }
+        let nb = sc.boundary.len();
         sc.new_cells.clear();
-        for s in &sc.new_verts {
-            let c = self.alloc(*s);
+        sc.new_cells.extend(sc.cavity.iter().take(nb));
+        for &c in sc.cavity.iter().skip(nb) {
+            self.cells[c as usize].v[0] = DEAD;
+            self.free.push(c);
+        }
+        while sc.new_cells.len() < nb {
+            let c = match self.free.pop() {
+                Some(c) => c,
+                None => {
+                    self.cells.push(Cell::new(D::Simplex::default()));
+                    (self.cells.len() - 1) as u32
+                }
+            };
             sc.new_cells.push(c);
         }
-        sc.ridges.reset(sc.new_cells.len() * D::N);
-        for (k, b) in sc.boundary.iter().enumerate() {
+        sc.ridges.reset(nb * D::N);
+        let cells = &mut self.cells;
+        for k in 0..nb {
+            let b = sc.boundary[k];
             let c = sc.new_cells[k];
             let iv = b.slot as usize;
-            self.nbrs[c as usize][iv] = b.outer;
-            self.nbrs[cell_of(b.outer) as usize][slot_of(b.outer)] = enc(c, iv);
-            let s = &sc.new_verts[k];
+            let s = sc.new_verts[k];
+            cells[c as usize].v = s;
+            cells[c as usize].n[iv] = b.outer;
+            cells[cell_of(b.outer) as usize].n[slot_of(b.outer)] = enc(c, iv);
             for j in 0..D::V {
                 if j == iv {
                     continue;
                 }
-                let key = ridge_key::<D>(s, iv, j);
+                let key = ridge_key::<D>(&s, iv, j);
                 if let Some(other) = sc.ridges.take_or_put(key, enc(c, j)) {
-                    self.nbrs[c as usize][j] = other;
-                    self.nbrs[cell_of(other) as usize][slot_of(other)] = enc(c, j);
+                    cells[c as usize].n[j] = other;
+                    cells[cell_of(other) as usize].n[slot_of(other)] = enc(c, j);
                 }
             }
         }
-        // The new vertex's cell is the next walk's start (a finite one when there is one).
-        self.hint = sc.new_cells.iter().copied().find(|&c| !self.is_ghost(c)).unwrap_or(sc.new_cells[0]);
-        self.scratch = sc;
+        // A new cell as the next walk's start (a finite one when there is one).
+        let first = sc.new_cells[0];
+        self.hint = sc.new_cells.iter().copied().find(|&c| !cells[c as usize].v.contains(INF)).unwrap_or(first);
     }
 
     /// Recomputes the vertex -> cell map in one pass over the cells.
     fn refresh_vertex_cells(&mut self) {
         self.vertex_cell.clear();
         self.vertex_cell.resize(self.pos.len(), NONE);
-        for (c, s) in self.verts.iter().enumerate() {
+        for (c, s) in self.cells.iter().map(|c| &c.v).enumerate() {
             if s[0] == DEAD {
                 continue;
             }
@@ -618,12 +715,12 @@ impl<D: Dim> Delaunay<D> {
         while k < out.len() {
             let c = out[k];
             k += 1;
-            let s = self.verts[c as usize];
+            let s = self.cells[c as usize].v;
             for i in 0..D::V {
                 if s[i] == l {
                     continue;
                 }
-                let n = cell_of(self.nbrs[c as usize][i]);
+                let n = cell_of(self.cells[c as usize].n[i]);
                 if !out.contains(&n) {
                     out.push(n);
                 }
@@ -667,38 +764,53 @@ impl<D: Dim> Delaunay<D> {
         self.counters
     }
 
-    /// Finite simplices as (cell id, vertex ids), in cell order.
+    /// Whether a vertex array is a finite simplex of the caller's points (not a ghost, not
+    /// touching the frame, not free).
+    #[inline]
+    fn is_user_simplex(&self, s: &D::Simplex) -> bool {
+        s[0] != DEAD && s.as_ref().iter().all(|&v| v != INF && v >= self.n_frame)
+    }
+
+    /// Finite simplices of the caller's points as (cell id, vertex ids), in cell order (cells
+    /// touching the frame are left out).
     pub fn simplices(&self) -> impl Iterator<Item = (u32, D::Simplex)> + '_ {
-        self.verts
+        self.cells
             .iter()
+            .map(|c| &c.v)
             .enumerate()
-            .filter(|(_, s)| s[0] != DEAD && !s.contains(INF))
+            .filter(|(_, s)| self.is_user_simplex(s))
             .map(|(c, s)| (c as u32, self.user_simplex(s)))
     }
 
-    /// Number of finite simplices.
+    /// Number of finite simplices (see [`simplices`](Self::simplices)).
     pub fn simplex_count(&self) -> usize {
-        self.verts.iter().filter(|s| s[0] != DEAD && !s.contains(INF)).count()
+        self.cells.iter().filter(|c| self.is_user_simplex(&c.v)).count()
+    }
+
+    /// Whether the tessellation has a frame.
+    pub fn has_frame(&self) -> bool {
+        self.n_frame > 0
     }
 
     /// Number of cell slots (live and free, finite and ghost): the range of cell ids.
     pub fn cell_capacity(&self) -> usize {
-        self.verts.len()
+        self.cells.len()
     }
 
     /// Vertex ids of a live cell (may contain [`INF`]).
     pub fn cell(&self, c: u32) -> D::Simplex {
-        self.user_simplex(&self.verts[c as usize])
+        self.user_simplex(&self.cells[c as usize].v)
     }
 
-    /// Whether `c` is a live finite simplex.
+    /// Whether `c` is a live finite simplex of the caller's points (see
+    /// [`simplices`](Self::simplices)).
     pub fn is_finite_cell(&self, c: u32) -> bool {
-        self.is_alive(c) && !self.is_ghost(c)
+        (c as usize) < self.cells.len() && self.is_user_simplex(&self.cells[c as usize].v)
     }
 
     /// The cell across facet `i` of cell `c` (the facet opposite vertex `i`).
     pub fn neighbor(&self, c: u32, i: usize) -> u32 {
-        cell_of(self.nbrs[c as usize][i])
+        cell_of(self.cells[c as usize].n[i])
     }
 
     /// Live cells (finite and ghost) around the caller's point `v`.
@@ -775,20 +887,21 @@ fn check_points<D: Dim>(pts: &[D::Point]) -> Result<(), DelaunayError> {
 /// cone cells of a cavity: each ridge is shared by exactly two new facets through the new vertex.
 #[inline(always)]
 fn ridge_key<D: Dim>(s: &D::Simplex, a: usize, b: usize) -> u64 {
-    let mut r = [0u32; 2];
-    let mut m = 0;
-    for j in 0..D::V {
-        if j != a && j != b {
-            r[m] = s[j];
-            m += 1;
-        }
+    if D::N == 2 {
+        // The third slot of a triangle: 0 + 1 + 2 = 3.
+        return s[3 - a - b] as u64;
     }
-    if m == 1 {
-        r[0] as u64
-    } else {
-        let (lo, hi) = if r[0] < r[1] { (r[0], r[1]) } else { (r[1], r[0]) };
-        ((lo as u64) << 32) | hi as u64
-    }
+    // The two other slots of a tetrahedron.
+    const OTHER: [[(u8, u8); 4]; 4] = [
+        [(0, 0), (2, 3), (1, 3), (1, 2)],
+        [(2, 3), (0, 0), (0, 3), (0, 2)],
+        [(1, 3), (0, 3), (0, 0), (0, 1)],
+        [(1, 2), (0, 2), (0, 1), (0, 0)],
+    ];
+    let (i, j) = OTHER[a][b];
+    let (x, y) = (s[i as usize], s[j as usize]);
+    let (lo, hi) = if x < y { (x, y) } else { (y, x) };
+    ((lo as u64) << 32) | hi as u64
 }
 
 /// A small open-addressing table from ridge keys to encoded (cell, slot), cleared in O(1) by

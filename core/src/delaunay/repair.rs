@@ -18,7 +18,7 @@
 
 use super::{Delaunay, DelaunayError, INF, NONE, cell_of, enc, slot_of};
 use super::{conflicts, orient_cell, orient_replace};
-use crate::math::{Dim, Vector, VertexArray};
+use crate::math::{Dim, Vector, VertexArray, sphere_test};
 
 /// What a repair did.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
@@ -85,8 +85,16 @@ impl<D: Dim> Delaunay<D> {
             }
         }
         let mut report = RepairReport::default();
+        if let Some((lo, hi)) = self.frame_safe {
+            let outside = np[self.n_frame as usize..].iter().any(|p| (0..D::N).any(|k| p[k] < lo[k] || p[k] > hi[k]));
+            if outside {
+                self.rebuild_with_new_frame(pts)?;
+                report.full_rebuild = true;
+                return Ok(report);
+            }
+        }
         let mut invalid: Vec<u32> = Vec::new();
-        for c in 0..self.verts.len() as u32 {
+        for c in 0..self.cells.len() as u32 {
             if !self.is_alive(c) {
                 continue;
             }
@@ -94,7 +102,7 @@ impl<D: Dim> Delaunay<D> {
                 if self.hull_reflex(&np, c) {
                     invalid.push(c);
                 }
-            } else if orient_cell::<D>(&np, &self.verts[c as usize]) <= 0.0 {
+            } else if orient_cell::<D>(&np, &self.cells[c as usize].v) <= 0.0 {
                 invalid.push(c);
                 report.inverted += 1;
             }
@@ -124,9 +132,9 @@ impl<D: Dim> Delaunay<D> {
     /// Whether ghost `c` meets a neighbouring ghost at a reflex hull edge (the hull is no
     /// longer convex there).
     fn hull_reflex(&self, pos: &[D::Point], c: u32) -> bool {
-        let s = &self.verts[c as usize];
+        let s = &self.cells[c as usize].v;
         (0..D::V).any(|i| {
-            let e = self.nbrs[c as usize][i];
+            let e = self.cells[c as usize].n[i];
             s[i] != INF && self.is_ghost(cell_of(e)) && self.facet_violates(pos, c, i)
         })
     }
@@ -134,7 +142,11 @@ impl<D: Dim> Delaunay<D> {
     /// Whether cell `c` is invalid at positions `pos`: a finite cell that is not positive, or a
     /// ghost at a reflex hull edge.
     fn invalid_at(&self, pos: &[D::Point], c: u32) -> bool {
-        if self.is_ghost(c) { self.hull_reflex(pos, c) } else { orient_cell::<D>(pos, &self.verts[c as usize]) <= 0.0 }
+        if self.is_ghost(c) {
+            self.hull_reflex(pos, c)
+        } else {
+            orient_cell::<D>(pos, &self.cells[c as usize].v) <= 0.0
+        }
     }
 
     /// Moves vertices of invalid cells (inverted simplices, ghosts at reflex hull edges) back to
@@ -155,12 +167,12 @@ impl<D: Dim> Delaunay<D> {
                     continue;
                 }
                 // Candidates: the cell's vertices, and for a ghost its ghost neighbours' too.
-                let mut cand: Vec<u32> = self.verts[c as usize].as_ref().to_vec();
+                let mut cand: Vec<u32> = self.cells[c as usize].v.as_ref().to_vec();
                 if self.is_ghost(c) {
                     for i in 0..D::V {
-                        let n = cell_of(self.nbrs[c as usize][i]);
+                        let n = cell_of(self.cells[c as usize].n[i]);
                         if self.is_ghost(n) {
-                            cand.extend_from_slice(self.verts[n as usize].as_ref());
+                            cand.extend_from_slice(self.cells[n as usize].v.as_ref());
                         }
                     }
                 }
@@ -188,7 +200,7 @@ impl<D: Dim> Delaunay<D> {
                     }
                     if self.is_ghost(c) {
                         for i in 0..D::V {
-                            let n = cell_of(self.nbrs[c as usize][i]);
+                            let n = cell_of(self.cells[c as usize].n[i]);
                             if self.is_ghost(n) && self.invalid_at(np, n) {
                                 bad.push(n);
                             }
@@ -288,18 +300,40 @@ impl<D: Dim> Delaunay<D> {
         let mut stack: Vec<u32> = Vec::new();
         let mut stuck: Vec<u32> = Vec::new();
         let mut c = 0u32;
-        while (c as usize) < self.verts.len() {
+        while (c as usize) < self.cells.len() {
+            // The cell's in-sphere cofactors serve all its facets (computed on first need).
+            let mut cof: Option<([f64; 4], f64)> = None;
             for i in 0..D::V {
                 if !self.is_alive(c) {
                     break;
                 }
-                let n = cell_of(self.nbrs[c as usize][i]);
+                let e = self.cells[c as usize].n[i];
+                let n = cell_of(e);
                 if n < c {
                     continue;
+                }
+                if !self.is_ghost(c) {
+                    let b = self.cells[n as usize].v[slot_of(e)];
+                    if b == INF {
+                        continue;
+                    }
+                    let s = self.cells[c as usize].v;
+                    let (k, pm) = *cof.get_or_insert_with(|| {
+                        let mut r: [&D::Point; 4] = [&pos[s[0] as usize]; 4];
+                        for j in 1..D::V {
+                            r[j] = &pos[s[j] as usize];
+                        }
+                        D::sphere_cofactors(&r[..D::V])
+                    });
+                    // A clearly empty sphere needs no further work; otherwise decide exactly.
+                    if sphere_test::<D>(&k, pm, &pos[s[0] as usize], &pos[b as usize]) < 0.0 {
+                        continue;
+                    }
                 }
                 match self.try_flip(pos, c, i, &mut stack) {
                     Flip::Done => {
                         report.flips += 1;
+                        cof = None;
                         self.drain(pos, &mut stack, &mut stuck, report);
                     }
                     Flip::Stuck => stuck.push(enc(c, i)),
@@ -341,13 +375,13 @@ impl<D: Dim> Delaunay<D> {
                 continue;
             }
             rounds += 1;
-            if rounds > 64 + self.verts.len() / 16 {
+            if rounds > 64 + self.cells.len() / 16 {
                 return false;
             }
             self.ensure_vertex_cells();
-            let n = cell_of(self.nbrs[c as usize][i]);
-            let mut seeds: Vec<u32> = self.verts[c as usize].as_ref().to_vec();
-            seeds.extend_from_slice(self.verts[n as usize].as_ref());
+            let n = cell_of(self.cells[c as usize].n[i]);
+            let mut seeds: Vec<u32> = self.cells[c as usize].v.as_ref().to_vec();
+            seeds.extend_from_slice(self.cells[n as usize].v.as_ref());
             seeds.retain(|&v| v != INF);
             seeds.sort_unstable();
             seeds.dedup();
@@ -389,9 +423,9 @@ impl<D: Dim> Delaunay<D> {
 
     /// Whether the facet (c, i) violates the empty-sphere criterion.
     pub(super) fn facet_violates(&self, pos: &[D::Point], c: u32, i: usize) -> bool {
-        let e = self.nbrs[c as usize][i];
-        let b = self.verts[cell_of(e) as usize][slot_of(e)];
-        b != INF && conflicts::<D>(pos, &self.verts[c as usize], &pos[b as usize])
+        let e = self.cells[c as usize].n[i];
+        let b = self.cells[cell_of(e) as usize].v[slot_of(e)];
+        b != INF && conflicts::<D>(pos, &self.cells[c as usize].v, &pos[b as usize])
     }
 
     /// Sign of the orientation of a candidate cell: exact for finite cells; for a ghost, whether
@@ -410,13 +444,13 @@ impl<D: Dim> Delaunay<D> {
 
     /// Tests facet (c, i) and flips it when it is not locally Delaunay.
     fn try_flip(&mut self, pos: &[D::Point], c: u32, i: usize, stack: &mut Vec<u32>) -> Flip {
-        let e = self.nbrs[c as usize][i];
+        let e = self.cells[c as usize].n[i];
         let (n, j) = (cell_of(e), slot_of(e));
-        let b = self.verts[n as usize][j];
-        if b == INF || !conflicts::<D>(pos, &self.verts[c as usize], &pos[b as usize]) {
+        let b = self.cells[n as usize].v[j];
+        if b == INF || !conflicts::<D>(pos, &self.cells[c as usize].v, &pos[b as usize]) {
             return Flip::NotNeeded;
         }
-        let vc = self.verts[c as usize];
+        let vc = self.cells[c as usize].v;
         // Candidates: c with each shared-facet vertex x replaced by the far apex b.
         let mut cand = [D::Simplex::default(); 4];
         let mut negative = [0usize; 4];
@@ -454,7 +488,7 @@ impl<D: Dim> Delaunay<D> {
             1 if D::N == 3 => {
                 let x = negative[0];
                 let t = self.neighbor(c, x);
-                if t == n || !self.verts[t as usize].contains(b) {
+                if t == n || !self.cells[t as usize].v.contains(b) {
                     return Flip::Stuck;
                 }
                 olds[2] = t;
@@ -484,8 +518,8 @@ impl<D: Dim> Delaunay<D> {
     /// positions.
     pub fn is_locally_delaunay(&self) -> bool {
         let pos = &self.pos;
-        (0..self.verts.len() as u32).filter(|&c| self.is_alive(c)).all(|c| {
-            (self.is_ghost(c) || orient_cell::<D>(pos, &self.verts[c as usize]) > 0.0)
+        (0..self.cells.len() as u32).filter(|&c| self.is_alive(c)).all(|c| {
+            (self.is_ghost(c) || orient_cell::<D>(pos, &self.cells[c as usize].v) > 0.0)
                 && (0..D::V).all(|i| !self.facet_violates(pos, c, i))
         })
     }

@@ -235,3 +235,40 @@ fn regression_3d_repair_with_hull_motion() {
     assert!((t.hull_measure() - fresh.hull_measure()).abs() < 1e-12);
     assert!(t.debug_hull_convex(&t.pos).is_none());
 }
+
+#[test]
+fn a_frame_fixes_the_hull_and_leaves_small_cells_unchanged() {
+    let p0 = lattice::<D2>(900, 0.3, 5);
+    let framed = Delaunay::<D2>::with_options(&p0, Options { frame: Some(2.0), ..Options::default() }).unwrap();
+    certify(&p0, &framed);
+    let plain = Delaunay::<D2>::new(&p0).unwrap();
+    // Every cell with a small circumradius is in both.
+    let small = |t: &Delaunay<D2>| {
+        let mut v: Vec<[u32; 3]> = t
+            .simplices()
+            .filter(|(_, s)| {
+                let r: Vec<_> = s.iter().map(|&v| &p0[v as usize]).collect();
+                crate::math::circumradius::<D2>(&r) < 0.2
+            })
+            .map(|(_, mut s)| {
+                s.sort_unstable();
+                s
+            })
+            .collect();
+        v.sort_unstable();
+        v
+    };
+    assert_eq!(small(&framed), small(&plain));
+    // A smooth motion of every point, hull included, is repaired without relocations.
+    let mut t = framed.clone();
+    let p1 = pfem_step::<D2>(&p0, spacing::<D2>(p0.len()), 0.0, 0.3, 1);
+    let r = t.repair(&p1).unwrap();
+    assert!(!r.full_rebuild && r.relocated <= r.inverted, "{r:?}");
+    certify(&p1, &t);
+    // Points leaving the frame's safe box: rebuilt with a new frame.
+    let far: Vec<_> = p1.iter().map(|p| p * 5.0).collect();
+    let r = t.repair(&far).unwrap();
+    assert!(r.full_rebuild);
+    certify(&far, &t);
+    assert!(t.has_frame());
+}

@@ -54,15 +54,15 @@ impl<D: Dim> Delaunay<D> {
         self.bump_epoch();
         let tag = self.epoch;
         for &c in old {
-            self.mark[c as usize] = tag;
+            self.cells[c as usize].m = tag;
         }
         for &c in old {
             for i in 0..D::V {
-                let e = self.nbrs[c as usize][i];
-                if self.mark[cell_of(e) as usize] == tag {
+                let e = self.cells[c as usize].n[i];
+                if self.cells[cell_of(e) as usize].m == tag {
                     continue;
                 }
-                let (key, sign) = facet_key::<D>(&self.verts[c as usize], i);
+                let (key, sign) = facet_key::<D>(&self.cells[c as usize].v, i);
                 uses.push(FacetUse { key, kind: 0, sign, data: e });
             }
         }
@@ -108,10 +108,10 @@ impl<D: Dim> Delaunay<D> {
                 let l = link[k * 4 + i];
                 if l & NEW_FLAG != 0 {
                     let d = l & !NEW_FLAG;
-                    self.nbrs[c as usize][i] = enc(ids[(d / 4) as usize], (d % 4) as usize);
+                    self.cells[c as usize].n[i] = enc(ids[(d / 4) as usize], (d % 4) as usize);
                 } else {
-                    self.nbrs[c as usize][i] = l;
-                    self.nbrs[cell_of(l) as usize][(l & 3) as usize] = enc(c, i);
+                    self.cells[c as usize].n[i] = l;
+                    self.cells[cell_of(l) as usize].n[(l & 3) as usize] = enc(c, i);
                 }
             }
             if self.vertex_cells_valid {
@@ -135,8 +135,8 @@ impl<D: Dim> Delaunay<D> {
         for &v in seeds {
             self.star_local(v, &mut star);
             for &c in &star {
-                if self.mark[c as usize] != tag {
-                    self.mark[c as usize] = tag;
+                if self.cells[c as usize].m != tag {
+                    self.cells[c as usize].m = tag;
                     region.push(c);
                 }
             }
@@ -146,9 +146,9 @@ impl<D: Dim> Delaunay<D> {
             for k in 0..n {
                 let c = region[k];
                 for i in 0..D::V {
-                    let m = cell_of(self.nbrs[c as usize][i]);
-                    if self.mark[m as usize] != tag {
-                        self.mark[m as usize] = tag;
+                    let m = cell_of(self.cells[c as usize].n[i]);
+                    if self.cells[m as usize].m != tag {
+                        self.cells[m as usize].m = tag;
                         region.push(m);
                     }
                 }
@@ -162,7 +162,7 @@ impl<D: Dim> Delaunay<D> {
     /// region's boundary facets are facets of that small tessellation; then the cells it has
     /// inside the boundary replace the region. Returns the new cell ids.
     pub(super) fn rebuild_region(&mut self, pos: &[D::Point], cells: &[u32], exclude: &[u32]) -> Option<Vec<u32>> {
-        let mut vs: Vec<u32> = cells.iter().flat_map(|&c| self.verts[c as usize].as_ref().to_vec()).collect();
+        let mut vs: Vec<u32> = cells.iter().flat_map(|&c| self.cells[c as usize].v.as_ref().to_vec()).collect();
         vs.sort_unstable();
         vs.dedup();
         vs.retain(|&v| v != INF && !exclude.contains(&v));
@@ -185,13 +185,13 @@ impl<D: Dim> Delaunay<D> {
         self.bump_epoch();
         let tag = self.epoch;
         for &c in cells {
-            self.mark[c as usize] = tag;
+            self.cells[c as usize].m = tag;
         }
         let mut boundary: Vec<(D::Facet, i8)> = Vec::new();
         for &c in cells {
             for i in 0..D::V {
-                if self.mark[cell_of(self.nbrs[c as usize][i]) as usize] != tag {
-                    boundary.push(facet_key::<D>(&self.verts[c as usize], i));
+                if self.cells[cell_of(self.cells[c as usize].n[i]) as usize].m != tag {
+                    boundary.push(facet_key::<D>(&self.cells[c as usize].v, i));
                 }
             }
         }
@@ -199,8 +199,9 @@ impl<D: Dim> Delaunay<D> {
         let find = |k: &D::Facet| boundary.binary_search_by(|(b, _)| b.cmp(k)).ok();
         // Seeds: cells of the small tessellation inducing the region's orientation on a
         // boundary facet; then flood fill without crossing the boundary.
-        let n_sub = sub.verts.len();
-        let mine: Vec<D::Simplex> = sub.verts.iter().map(|s| if s[0] == DEAD { *s } else { to_ours(s) }).collect();
+        let n_sub = sub.cells.len();
+        let mine: Vec<D::Simplex> =
+            sub.cells.iter().map(|c| if c.v[0] == DEAD { c.v } else { to_ours(&c.v) }).collect();
         let mut inside = vec![false; n_sub];
         let mut stack = Vec::new();
         let mut matched = 0usize;
@@ -294,8 +295,8 @@ impl<D: Dim> Delaunay<D> {
         let pts: Vec<D::Point> = ids.iter().map(|&l| pos[l as usize]).collect();
         let sub = Delaunay::<D>::with_policy(&pts, self.policy)?;
         // Adopt the fresh cells; keep our local ids (the sub's user ids index `ids`).
-        let mut verts = sub.verts;
-        for s in verts.iter_mut() {
+        let mut cells = sub.cells;
+        for s in cells.iter_mut().map(|c| &mut c.v) {
             if s[0] == DEAD {
                 continue;
             }
@@ -310,13 +311,38 @@ impl<D: Dim> Delaunay<D> {
             self.is_vtx[la as usize] = false;
             self.duplicates.push((self.to_user[la as usize], self.to_user[lb as usize]));
         }
-        self.mark = vec![0; verts.len()];
-        self.verts = verts;
-        self.nbrs = sub.nbrs;
+        cells.iter_mut().for_each(|c| c.m = 0);
+        self.cells = cells;
         self.free = sub.free;
         self.epoch = 2;
         self.vertex_cells_valid = false;
         self.hint = self.any_finite_cell();
+        Ok(())
+    }
+
+    /// Rebuilds from scratch over the caller's points that are vertices, with a new frame fitted
+    /// to their current positions.
+    pub(super) fn rebuild_with_new_frame(&mut self, pts: &[D::Point]) -> Result<(), DelaunayError> {
+        let ids: Vec<u32> = (0..self.to_local.len() as u32).filter(|&u| self.is_vertex(u)).collect();
+        let subset: Vec<D::Point> = ids.iter().map(|&u| pts[u as usize]).collect();
+        let mut sub = Delaunay::<D>::with_options(&subset, self.options)?;
+        for u in sub.to_user.iter_mut() {
+            if *u != NONE {
+                *u = ids[*u as usize];
+            }
+        }
+        let mut to_local = vec![NONE; self.to_local.len()];
+        for (l, &u) in sub.to_user.iter().enumerate() {
+            if u != NONE {
+                to_local[u as usize] = l as u32;
+            }
+        }
+        sub.to_local = to_local;
+        let mut dups = std::mem::take(&mut self.duplicates);
+        dups.extend(sub.duplicates.iter().map(|&(a, b)| (ids[a as usize], ids[b as usize])));
+        sub.duplicates = dups;
+        sub.counters = self.counters;
+        *self = sub;
         Ok(())
     }
 

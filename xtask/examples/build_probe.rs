@@ -1,21 +1,19 @@
 use pfem_core::delaunay::Delaunay;
 use pfem_core::math::{D2, D3};
-use pfem_core::point_sets::*;
+use pfem_core::point_sets::lattice;
 use std::time::Instant;
 fn main() {
     let d: usize = std::env::args().nth(1).map(|s| s.parse().unwrap()).unwrap_or(2);
-    let n: usize = std::env::args().nth(2).map(|s| s.parse().unwrap()).unwrap_or(200_000);
-    let t0 = Instant::now();
+    let n: usize = std::env::args().nth(2).map(|s| s.parse().unwrap()).unwrap_or(1_000_000);
     if d == 2 {
         let p = lattice::<D2>(n, 0.25, 1);
         let t0 = Instant::now();
         let t = Delaunay::<D2>::new(&p).unwrap();
-        println!("{} {:.3}", t.simplex_count(), t0.elapsed().as_secs_f64());
+        println!("{} {:.3} {:?}", t.simplex_count(), t0.elapsed().as_secs_f64(), t.counters());
     } else {
         let p = lattice::<D3>(n, 0.25, 1);
         let t0 = Instant::now();
         let t = Delaunay::<D3>::new(&p).unwrap();
-        println!("{} {:.3}", t.simplex_count(), t0.elapsed().as_secs_f64());
+        println!("{} {:.3} {:?}", t.simplex_count(), t0.elapsed().as_secs_f64(), t.counters());
     }
-    println!("total {:.3}", t0.elapsed().as_secs_f64());
 }

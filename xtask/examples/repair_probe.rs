@@ -1,0 +1,21 @@
+use pfem_core::delaunay::{Delaunay, Options};
+use pfem_core::math::{D2, D3};
+use pfem_core::point_sets::{lattice, pfem_step, spacing, uniform};
+use std::time::Instant;
+fn main() {
+    let d: usize = std::env::args().nth(1).map(|s| s.parse().unwrap()).unwrap_or(2);
+    let n: usize = std::env::args().nth(2).map(|s| s.parse().unwrap()).unwrap_or(100_000);
+    let kind = std::env::args().nth(3).unwrap_or("random".into());
+    let opts = Options { frame: Some(2.0), ..Options::default() };
+    macro_rules! run {
+        ($D:ty) => {{
+            let p0 = if kind == "random" { uniform::<$D>(n, 1) } else { lattice::<$D>(n, 0.25, 1) };
+            let p1 = pfem_step::<$D>(&p0, spacing::<$D>(p0.len()), 0.1, 0.3, 7);
+            let mut t = Delaunay::<$D>::with_options(&p0, opts).unwrap();
+            let t0 = Instant::now();
+            let r = t.repair(&p1).unwrap();
+            println!("repair {:.4} {:?}", t0.elapsed().as_secs_f64(), r);
+        }};
+    }
+    if d == 2 { run!(D2) } else { run!(D3) }
+}

@@ -1,0 +1,194 @@
+//! `cargo xtask bench remesh`: the tessellation and remeshing benchmark of docs/performance.md.
+//!
+//! Every case runs its implementations one after the other in this process on the same points,
+//! single-threaded, and reports the fastest of `repeat` runs: these machines are shared, so
+//! only ratios measured side by side mean much.
+
+use pfem_core::alpha_shape::{AlphaParams, Spacing, alpha_shape};
+use pfem_core::delaunay::{Delaunay, Options};
+use pfem_core::math::{D2, D3, Dim};
+use pfem_core::particles::Flags;
+use pfem_core::point_sets::{lattice, pfem_step, spacing, uniform};
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::time::Instant;
+
+#[derive(Serialize)]
+struct Case {
+    case: String,
+    points: usize,
+    /// Seconds per implementation.
+    seconds: BTreeMap<String, f64>,
+    /// Named ratios (`a/b` = seconds of a over seconds of b).
+    ratios: BTreeMap<String, f64>,
+    /// Extra figures (points per second, repair counters).
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    notes: BTreeMap<String, serde_json::Value>,
+}
+
+fn best<T>(repeat: usize, mut f: impl FnMut() -> T) -> (f64, T) {
+    let mut t_best = f64::INFINITY;
+    let mut out = None;
+    for _ in 0..repeat.max(1) {
+        let t0 = Instant::now();
+        let r = f();
+        let t = t0.elapsed().as_secs_f64();
+        if t < t_best {
+            t_best = t;
+        }
+        out = Some(r);
+    }
+    (t_best, out.unwrap())
+}
+
+fn cloud<D: Dim>(kind: &str, n: usize) -> Vec<D::Point> {
+    match kind {
+        "random" => uniform::<D>(n, 1),
+        _ => lattice::<D>(n, 0.25, 1),
+    }
+}
+
+fn scratch_2d(kind: &str, n: usize, repeat: usize) -> Case {
+    let pts = cloud::<D2>(kind, n);
+    let mut seconds = BTreeMap::new();
+    let (t, tri) = best(repeat, || Delaunay::<D2>::new(&pts).unwrap().simplex_count());
+    seconds.insert("pfem".to_string(), t);
+    let dp: Vec<delaunator::Point> = pts.iter().map(|p| delaunator::Point { x: p.x, y: p.y }).collect();
+    let (t, dtri) = best(repeat, || delaunator::triangulate(&dp).len());
+    seconds.insert("delaunator".to_string(), t);
+    let sp: Vec<spade::Point2<f64>> = pts.iter().map(|p| spade::Point2::new(p.x, p.y)).collect();
+    let (t, stri) = best(repeat, || {
+        use spade::Triangulation;
+        spade::DelaunayTriangulation::<spade::Point2<f64>>::bulk_load(sp.clone()).unwrap().num_inner_faces()
+    });
+    seconds.insert("spade".to_string(), t);
+    let mut ratios = BTreeMap::new();
+    ratios.insert("pfem/delaunator".into(), seconds["pfem"] / seconds["delaunator"]);
+    ratios.insert("pfem/spade".into(), seconds["pfem"] / seconds["spade"]);
+    let mut notes = BTreeMap::new();
+    notes.insert("triangles".into(), serde_json::json!({"pfem": tri, "delaunator": dtri, "spade": stri}));
+    notes.insert("pfem_mpoints_per_s".into(), serde_json::json!(pts.len() as f64 / seconds["pfem"] / 1e6));
+    Case { case: format!("2d-scratch-{kind}"), points: pts.len(), seconds, ratios, notes }
+}
+
+fn scratch_3d(kind: &str, n: usize, repeat: usize) -> Case {
+    let pts = cloud::<D3>(kind, n);
+    let (t, tets) = best(repeat, || Delaunay::<D3>::new(&pts).unwrap().simplex_count());
+    let mut seconds = BTreeMap::new();
+    seconds.insert("pfem".to_string(), t);
+    let mut notes = BTreeMap::new();
+    let rate = pts.len() as f64 / t / 1e6;
+    notes.insert("pfem_mpoints_per_s".into(), serde_json::json!(rate));
+    notes.insert("tetrahedra".into(), serde_json::json!(tets));
+    let mut ratios = BTreeMap::new();
+    // CGAL 5.5 Delaunay_triangulation_3 on this machine class: 0.23 million points per second
+    // (figure from the issue, not measured by this program).
+    ratios.insert("pfem_rate/cgal_0.23Mpts_per_s".into(), rate / 0.23);
+    Case { case: format!("3d-scratch-{kind}"), points: pts.len(), seconds, ratios, notes }
+}
+
+fn repair_case<D: Dim>(kind: &str, n: usize, jitter: f64, shear: f64, repeat: usize) -> Case {
+    let p0 = cloud::<D>(kind, n);
+    let h = spacing::<D>(p0.len());
+    let p1 = pfem_step::<D>(&p0, h, jitter, shear, 7);
+    // The remesher's configuration: a fixed frame around the cloud (the hull never changes).
+    let opts = Options { frame: Some(2.0), ..Options::default() };
+    let base = Delaunay::<D>::with_options(&p0, opts).unwrap();
+    let mut report = None;
+    let mut t_rep = f64::INFINITY;
+    for _ in 0..repeat.max(1) {
+        let mut t = base.clone();
+        let t0 = Instant::now();
+        let r = t.repair(&p1).unwrap();
+        t_rep = t_rep.min(t0.elapsed().as_secs_f64());
+        report = Some(r);
+    }
+    let (t_new, _) = best(repeat, || Delaunay::<D>::with_options(&p1, opts).unwrap().simplex_count());
+    let mut seconds = BTreeMap::new();
+    seconds.insert("pfem_repair".to_string(), t_rep);
+    seconds.insert("pfem_scratch".to_string(), t_new);
+    let mut ratios = BTreeMap::new();
+    ratios.insert("scratch/repair".into(), t_new / t_rep);
+    let mut notes = BTreeMap::new();
+    notes.insert("repair".into(), serde_json::to_value(report.unwrap()).unwrap());
+    let motion = if jitter > 0.0 { format!("jitter{jitter}h-shear{shear}h") } else { format!("shear{shear}h") };
+    Case { case: format!("{}d-repair-{kind}-{motion}", D::N), points: p0.len(), seconds, ratios, notes }
+}
+
+fn alpha_case(n: usize, repeat: usize) -> Case {
+    let pts = lattice::<D2>(n, 0.25, 1);
+    let t = Delaunay::<D2>::new(&pts).unwrap();
+    let flags = vec![Flags::FLUID; pts.len()];
+    let h = spacing::<D2>(pts.len());
+    let params = AlphaParams { alpha: 1.25, alpha_boundary: None, alpha_per_node: None, spacing: Spacing::Global(h) };
+    let (secs, m) = best(repeat, || alpha_shape::<D2>(&t, &pts, &flags, &params));
+    let mut seconds = BTreeMap::new();
+    seconds.insert("pfem".to_string(), secs);
+    let mut notes = BTreeMap::new();
+    notes.insert("elements".into(), serde_json::json!(m.len()));
+    notes.insert("boundary_facets".into(), serde_json::json!(m.boundary.len()));
+    let mut ratios = BTreeMap::new();
+    let (t_build, _) = best(1, || Delaunay::<D2>::new(&pts).unwrap().simplex_count());
+    ratios.insert("alpha/scratch_tessellation".into(), secs / t_build);
+    Case { case: "2d-alpha-shape-and-boundary".into(), points: pts.len(), seconds, ratios, notes }
+}
+
+fn print(c: &Case) {
+    let secs: Vec<String> = c.seconds.iter().map(|(k, v)| format!("{k} {v:.4} s")).collect();
+    let rats: Vec<String> = c.ratios.iter().map(|(k, v)| format!("{k} = {v:.2}")).collect();
+    println!("{:<44} {:>8}  {}  |  {}", c.case, c.points, secs.join(", "), rats.join(", "));
+    if let Some(r) = c.notes.get("repair") {
+        println!("{:<44} {:>8}  repair: {r}", "", "");
+    }
+}
+
+/// Runs the benchmark.
+pub fn run(json: Option<&Path>, quick: bool, repeat: usize) -> Result<(), String> {
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().map_err(|e| e.to_string())?;
+    let sizes: &[usize] = if quick { &[10_000, 100_000] } else { &[100_000, 1_000_000] };
+    println!("pfem remesh benchmark: one thread, fastest of {repeat} runs (1 run at 1e6 points)");
+    let cases = pool.install(|| {
+        let mut cases = Vec::new();
+        for &n in sizes {
+            let r = if n >= 1_000_000 { 1.max(repeat.min(2)) } else { repeat };
+            for kind in ["random", "jittered-lattice"] {
+                let c = scratch_2d(kind, n, r);
+                print(&c);
+                cases.push(c);
+            }
+            for kind in ["random", "jittered-lattice"] {
+                let c = scratch_3d(kind, n, r.min(2));
+                print(&c);
+                cases.push(c);
+            }
+            for kind in ["random", "jittered-lattice"] {
+                let c = repair_case::<D2>(kind, n, 0.1, 0.3, r);
+                print(&c);
+                cases.push(c);
+                let c = repair_case::<D3>(kind, n, 0.1, 0.3, r.min(2));
+                print(&c);
+                cases.push(c);
+            }
+            // The smooth part of the motion alone: how repair does when neighbours move together.
+            let c = repair_case::<D2>("jittered-lattice", n, 0.0, 0.3, r);
+            print(&c);
+            cases.push(c);
+            let c = repair_case::<D3>("jittered-lattice", n, 0.0, 0.3, r.min(2));
+            print(&c);
+            cases.push(c);
+        }
+        let c = alpha_case(*sizes.last().unwrap(), repeat.min(2));
+        print(&c);
+        cases.push(c);
+        cases
+    });
+    if let Some(path) = json {
+        let text = serde_json::to_string_pretty(&cases).map_err(|e| e.to_string())?;
+        let tmp = path.with_extension("json.tmp");
+        std::fs::write(&tmp, text).map_err(|e| format!("{}: {e}", tmp.display()))?;
+        std::fs::rename(&tmp, path).map_err(|e| format!("{}: {e}", path.display()))?;
+        println!("wrote {}", path.display());
+    }
+    Ok(())
+}
