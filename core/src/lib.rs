@@ -6,12 +6,15 @@
 //! PFEM remeshing step with node insertion and removal and reports what it changed.
 
 pub mod alpha_shape;
+pub mod coupling;
 pub mod delaunay;
+pub mod field;
 pub mod math;
 pub mod mesh;
 pub mod particles;
 pub mod point_sets;
 pub mod remesher;
 pub mod spatial_sort;
+pub mod world;
 
 pub use math::{D2, D3, Dim};

@@ -107,14 +107,24 @@ impl<D: Dim> Delaunay<D> {
                 report.inverted += 1;
             }
         }
-        let moved_back = if invalid.is_empty() { Vec::new() } else { self.pull_back(&mut np, &invalid) };
-        report.relocated = moved_back.len();
-        // `np` now holds the pulled-back positions: the tessellation is valid there.
         // Relocating a vertex costs tens of insertions: past a share of the vertices, building
-        // from scratch is cheaper (measured with `cargo xtask bench remesh`).
+        // from scratch is cheaper (measured with `cargo xtask bench remesh`), so the pull-back
+        // gives up as soon as it exceeds that budget.
         let vertices = self.is_vtx.iter().filter(|&&v| v).count();
-        let affordable = moved_back.len() as f64 <= policy.max_relocated_share * vertices as f64;
-        let ok = affordable && self.flip_all(&np, &mut report) && self.relocate(&mut np, pts, &moved_back, &mut report);
+        let budget = (policy.max_relocated_share * vertices as f64).min(usize::MAX as f64) as usize;
+        let moved_back = if invalid.is_empty() {
+            Some(Vec::new())
+        } else if invalid.len() > budget {
+            None
+        } else {
+            self.pull_back(&mut np, &invalid, budget)
+        };
+        report.relocated = moved_back.as_ref().map_or(0, |m| m.len());
+        // `np` now holds the pulled-back positions: the tessellation is valid there.
+        let ok = match moved_back {
+            Some(back) => self.flip_all(&np, &mut report) && self.relocate(&mut np, pts, &back, &mut report),
+            None => false,
+        };
         if !ok {
             for (l, &u) in self.to_user.iter().enumerate() {
                 if u != NONE {
@@ -152,8 +162,8 @@ impl<D: Dim> Delaunay<D> {
     /// Moves vertices of invalid cells (inverted simplices, ghosts at reflex hull edges) back to
     /// their previous positions in `np`, the one that moved most first, until every cell is
     /// valid: then the complex is a triangulation with a convex hull and flips are safe. Returns
-    /// the moved vertices (local ids).
-    fn pull_back(&mut self, np: &mut [D::Point], invalid: &[u32]) -> Vec<u32> {
+    /// the moved vertices (local ids), or `None` once more than `budget` would have to move.
+    fn pull_back(&mut self, np: &mut [D::Point], invalid: &[u32], budget: usize) -> Option<Vec<u32>> {
         self.ensure_vertex_cells();
         let old = &self.pos;
         let mut back: Vec<u32> = Vec::new();
@@ -186,6 +196,9 @@ impl<D: Dim> Delaunay<D> {
                 np[pick as usize] = old[pick as usize];
                 back.push(pick);
                 changed.push(pick);
+                if back.len() > budget {
+                    return None;
+                }
             }
             if changed.is_empty() {
                 break;
@@ -211,7 +224,7 @@ impl<D: Dim> Delaunay<D> {
             bad.sort_unstable();
             bad.dedup();
         }
-        back
+        Some(back)
     }
 
     /// Removes the pulled-back vertices cluster by cluster, then inserts them at their new

@@ -126,7 +126,7 @@ fn default_policy_rebuilds_when_relocation_would_cost_more() {
     let mut t = Delaunay::<D3>::new(&p0).unwrap();
     let p1 = pfem_step::<D3>(&p0, spacing::<D3>(p0.len()), 0.3, 0.0, 3);
     let r = t.repair(&p1).unwrap();
-    assert!(r.full_rebuild && r.relocated as f64 > p0.len() as f64 / 16.0, "{r:?}");
+    assert!(r.full_rebuild && r.relocated == 0 && r.inverted > 0, "gives up before relocating: {r:?}");
     certify(&p1, &t);
     // A gentle smooth motion is repaired by flips alone.
     let p2 = pfem_step::<D3>(&p1, spacing::<D3>(p0.len()), 0.0, 0.3, 4);

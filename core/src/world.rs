@@ -1,0 +1,87 @@
+//! The state every field works on: particles, the current mesh, time, gravity and materials.
+
+use crate::math::{Dim, Vector};
+use crate::mesh::Mesh;
+use crate::particles::Particles;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+
+/// A material's properties, as a scene gives them (SI units). Fields read what they need and
+/// report a missing property by name.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Material {
+    /// Density in kg/m^3.
+    pub density: Option<f64>,
+    /// Dynamic viscosity in Pa s.
+    pub viscosity: Option<f64>,
+    /// Bulk modulus in Pa (weakly compressible and quasi-incompressible fluids).
+    pub bulk_modulus: Option<f64>,
+    /// Yield stress in Pa (Bingham).
+    pub yield_stress: Option<f64>,
+    /// Internal friction angle in degrees (frictional viscoplastic).
+    pub friction_angle: Option<f64>,
+    /// Thermal conductivity in W/(m K).
+    pub conductivity: Option<f64>,
+    /// Specific heat capacity in J/(kg K).
+    pub heat_capacity: Option<f64>,
+    /// Volumetric thermal expansion coefficient in 1/K.
+    pub thermal_expansion: Option<f64>,
+    /// Surface tension in N/m.
+    pub surface_tension: Option<f64>,
+    /// Young's modulus in Pa (solids).
+    pub youngs_modulus: Option<f64>,
+    /// Poisson's ratio (solids).
+    pub poisson_ratio: Option<f64>,
+    /// Reference temperature in K.
+    pub temperature: Option<f64>,
+}
+
+/// Particles, mesh and global state of a simulation.
+#[derive(Debug, Clone)]
+pub struct World<D: Dim> {
+    /// The particles.
+    pub particles: Particles<D>,
+    /// The mesh of the current step (after the last remesh).
+    pub mesh: Mesh<D>,
+    /// Simulated time in s.
+    pub time: f64,
+    /// Steps taken.
+    pub step: u64,
+    /// Gravity in m/s^2.
+    pub gravity: D::Point,
+    /// Materials by id (the particles' material ids index this).
+    pub materials: Vec<Material>,
+    /// Material names by id.
+    pub material_names: Vec<String>,
+    /// Initial particle spacing h in m.
+    pub h: f64,
+    /// Incremented whenever the mesh changes.
+    pub mesh_version: u64,
+}
+
+impl<D: Dim> World<D> {
+    /// An empty world with spacing `h`.
+    pub fn new(h: f64) -> Self {
+        Self {
+            particles: Particles::new(),
+            mesh: Mesh::default(),
+            time: 0.0,
+            step: 0,
+            gravity: D::Point::zero(),
+            materials: Vec::new(),
+            material_names: Vec::new(),
+            h,
+            mesh_version: 0,
+        }
+    }
+
+    /// A material property, or a message naming the material and the property.
+    pub fn property(&self, material: u16, name: &str, get: impl Fn(&Material) -> Option<f64>) -> Result<f64, String> {
+        let m = self.materials.get(material as usize).ok_or_else(|| format!("no material with id {material}"))?;
+        get(m).ok_or_else(|| {
+            let mat = self.material_names.get(material as usize).map(String::as_str).unwrap_or("?");
+            format!("material `{mat}` has no `{name}`")
+        })
+    }
+}
