@@ -1,1 +1,202 @@
-fn main() {}
+//! `pfem`: run, check and inspect PFEM scenes.
+
+use clap::{Parser, Subcommand};
+use pfem::core::coupling::graph::Schedule;
+use pfem::core::run::{RunOptions, Status, run_scene};
+use pfem::core::scene::{Scene, registry};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+#[derive(Parser)]
+#[command(name = "pfem", version, about = "Particle Finite Element Method simulations")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Runs a scene (the built-in default scene when none is given).
+    Run {
+        /// Scene file (TOML).
+        scene: Option<PathBuf>,
+        /// Output directory (default: out/<scene name>).
+        #[arg(short, long)]
+        out: Option<PathBuf>,
+        /// Resume from a checkpoint written by an earlier run.
+        #[arg(long)]
+        resume: Option<PathBuf>,
+        /// Stop after this many steps (counted from the start of the simulation).
+        #[arg(long)]
+        max_steps: Option<u64>,
+        /// Break ties between independent fields with this seed (test mode).
+        #[arg(long, hide = true)]
+        shuffle: Option<u64>,
+        /// No progress bar.
+        #[arg(short, long)]
+        quiet: bool,
+    },
+    /// Checks a scene and prints it with every default filled in.
+    Check {
+        /// Scene file.
+        scene: PathBuf,
+    },
+    /// Prints the schedule of a scene's fields and couplers.
+    Graph {
+        /// Scene file.
+        scene: PathBuf,
+        /// Graphviz DOT instead of text.
+        #[arg(long)]
+        dot: bool,
+    },
+    /// Lists the registered field and coupler types and their parameters.
+    Fields,
+}
+
+fn load(path: Option<&Path>) -> miette::Result<Scene> {
+    match path {
+        Some(p) => Scene::load(p).map_err(miette::Report::new),
+        None => {
+            let (name, text) = pfem::DEFAULT_SCENE;
+            Scene::parse(Path::new(name), text).map_err(miette::Report::new)
+        }
+    }
+}
+
+fn main() -> ExitCode {
+    pfem::link_plugins();
+    let cli = Cli::parse();
+    match dispatch(cli.command) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("{e:?}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn dispatch(cmd: Command) -> miette::Result<ExitCode> {
+    match cmd {
+        Command::Run { scene, out, resume, max_steps, shuffle, quiet } => {
+            run(scene.as_deref(), out, resume, max_steps, shuffle, quiet)
+        }
+        Command::Check { scene } => {
+            let s = load(Some(&scene))?;
+            let schedule = schedule(&s)?;
+            print!("{}", s.resolved_toml());
+            println!("\n# schedule\n{}", comment(&schedule.to_text()));
+            println!("# {} is valid", scene.display());
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Graph { scene, dot } => {
+            let s = load(Some(&scene))?;
+            let schedule = schedule(&s)?;
+            print!("{}", if dot { schedule.to_dot() } else { schedule.to_text() });
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Fields => {
+            print!("{}", pfem::core::scene::docs::registry_text());
+            Ok(ExitCode::SUCCESS)
+        }
+    }
+}
+
+fn comment(s: &str) -> String {
+    s.lines().map(|l| format!("# {l}\n")).collect()
+}
+
+fn schedule(s: &Scene) -> miette::Result<Schedule> {
+    let r = match s.spec.dim {
+        2 => s.schedule::<pfem::core::D2>(None),
+        _ => s.schedule::<pfem::core::D3>(None),
+    };
+    r.map_err(miette::Report::new)
+}
+
+fn run(
+    scene: Option<&Path>,
+    out: Option<PathBuf>,
+    resume: Option<PathBuf>,
+    max_steps: Option<u64>,
+    shuffle: Option<u64>,
+    quiet: bool,
+) -> miette::Result<ExitCode> {
+    let s = load(scene)?;
+    let stem = s
+        .spec
+        .output
+        .name
+        .clone()
+        .unwrap_or_else(|| s.file.file_stem().and_then(|x| x.to_str()).unwrap_or("scene").to_string());
+    let out = out.unwrap_or_else(|| PathBuf::from("out").join(&stem));
+    let stop = Arc::new(AtomicBool::new(false));
+    {
+        let stop = stop.clone();
+        let _ = ctrlc::set_handler(move || stop.store(true, Ordering::Relaxed));
+    }
+    let _ = registry::registered();
+    let bar = if quiet { indicatif::ProgressBar::hidden() } else { indicatif::ProgressBar::new(1000) };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{bar:40.cyan/blue} {msg} [{elapsed_precise}, ETA {eta}]")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    println!("pfem: {} -> {}", s.file.display(), out.display());
+    let mut last_step = 0u64;
+    let mut last_wall = 0.0f64;
+    let mut rate = 0.0f64;
+    let mut progress = |p: &pfem::core::run::Progress| {
+        if p.wall - last_wall > 0.25 {
+            rate = (p.step - last_step) as f64 / (p.wall - last_wall);
+            last_step = p.step;
+            last_wall = p.wall;
+        }
+        bar.set_position((1000.0 * p.time / p.end).min(1000.0) as u64);
+        bar.set_message(format!(
+            "t = {:.4e} / {:.4e} s, step {}, dt {:.2e} s, {:.0} steps/s, {} particles",
+            p.time, p.end, p.step, p.dt, rate, p.particles
+        ));
+    };
+    let mut opts = RunOptions::new(&out);
+    opts.resume = resume;
+    opts.max_steps = max_steps;
+    opts.stop = stop;
+    opts.shuffle = shuffle;
+    opts.progress = Some(&mut progress);
+    let result = run_scene(&s, opts).map_err(miette::Report::new)?;
+    bar.finish_and_clear();
+    let sm = &result.summary;
+    let ph = &sm.phase_seconds;
+    println!("status      {}", sm.status);
+    if let Some(m) = &sm.message {
+        println!("reason      {m}");
+    }
+    println!("steps       {} (t = {:.6} s)", sm.steps, sm.time);
+    println!("remeshes    {}", sm.remeshes);
+    println!("particles   {} -> {}", sm.particles.initial, sm.particles.r#final);
+    println!(
+        "volume      {:.6e} -> {:.6e} (max change {:.3} %)",
+        sm.volume.initial,
+        sm.volume.r#final,
+        100.0 * sm.volume.max_rel_change
+    );
+    println!("wall time   {:.3} s ({:.3} ms/step)", sm.wall_seconds, sm.ms_per_step);
+    println!("  remesh    {:.3} s", ph.remesh);
+    println!("  assemble  {:.3} s", ph.assemble);
+    println!("  solve     {:.3} s", ph.solve);
+    println!("  couple    {:.3} s", ph.couple);
+    println!("  output    {:.3} s", ph.output);
+    for (name, c) in &sm.couplings {
+        println!(
+            "coupling    {name}: {:.2} iterations/step (max {}, {} unconverged)",
+            c.mean_iterations, c.max_iterations, c.unconverged_steps
+        );
+    }
+    println!("output      {}", out.display());
+    Ok(match result.status {
+        Status::Completed | Status::StepLimit => ExitCode::SUCCESS,
+        Status::Interrupted => ExitCode::from(130),
+        Status::Diverged(_) => ExitCode::from(3),
+    })
+}

@@ -173,6 +173,10 @@ pub trait Coupler<D: Dim>: Send {
     /// Iterated: writes the interface vector into the world.
     fn scatter(&self, _x: &[f64], _world: &mut World<D>) {}
 
+    /// Iterated: quantities whose change between iterations must also converge (for instance
+    /// the pressure when the accelerator drives the wall position).
+    fn monitored(&self, _world: &World<D>, _y: &mut Vec<f64>) {}
+
     /// Iterated: sizes of the sub-vectors of the interface vector (one per physical quantity),
     /// for per-field scaling by the accelerator. Default: one block.
     fn blocks(&self, world: &World<D>) -> Vec<usize> {

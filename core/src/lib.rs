@@ -11,10 +11,19 @@ pub mod delaunay;
 pub mod field;
 pub mod math;
 pub mod mesh;
+pub mod output;
 pub mod particles;
 pub mod point_sets;
+pub mod probes;
 pub mod remesher;
+pub mod run;
+pub mod scene;
+pub mod simulation;
 pub mod spatial_sort;
 pub mod world;
 
 pub use math::{D2, D3, Dim};
+
+// Re-exported for the plugin registration macros.
+#[doc(hidden)]
+pub use inventory;

@@ -26,6 +26,8 @@ mod sealed {
 pub trait VertexArray:
     Copy
     + Clone
+    + serde::Serialize
+    + serde::de::DeserializeOwned
     + Debug
     + Default
     + PartialEq
@@ -67,6 +69,8 @@ vertex_array!(2, 3, 4);
 pub trait Vector:
     Copy
     + Clone
+    + serde::Serialize
+    + serde::de::DeserializeOwned
     + Debug
     + Default
     + PartialEq
@@ -148,7 +152,7 @@ pub trait Dim: sealed::Sealed + Copy + Clone + Debug + Default + Send + Sync + '
     /// `"2D"` or `"3D"`, for messages.
     const NAME: &'static str;
     /// A point or vector.
-    type Point: Vector;
+    type Point: Vector + crate::particles::AttrValue;
     /// Vertex ids of a simplex (`[u32; N + 1]`).
     type Simplex: VertexArray;
     /// Vertex ids of a facet (`[u32; N]`).

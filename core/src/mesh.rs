@@ -8,7 +8,7 @@ use crate::particles::Flags;
 pub const NO_ELEMENT: u32 = u32::MAX;
 
 /// What lies beyond a boundary facet.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 pub enum FacetKind {
     /// Every node of the facet is a wall node: the domain touches a wall here.
     Wall,
@@ -17,7 +17,8 @@ pub enum FacetKind {
 }
 
 /// A facet on the boundary of the meshed domain.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(bound = "")]
 pub struct BoundaryFacet<D: Dim> {
     /// Facet nodes, ordered so that the outward normal follows the right-hand rule (2D: the
     /// domain lies to the left of the directed segment).
@@ -31,7 +32,8 @@ pub struct BoundaryFacet<D: Dim> {
 }
 
 /// Simplices with adjacency and boundary, over particle indices.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
+#[serde(bound = "")]
 pub struct Mesh<D: Dim> {
     /// Positively oriented simplices.
     pub elements: Vec<D::Simplex>,

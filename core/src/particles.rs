@@ -231,6 +231,33 @@ pub enum AttrError {
     Missing(String),
 }
 
+/// Saved copies of some attribute columns (and optionally positions), to restart a coupling
+/// iteration from the start of the step.
+pub struct Snapshot<D: Dim> {
+    columns: Vec<(String, Box<dyn Column>)>,
+    positions: Option<Vec<D::Point>>,
+}
+
+/// All particle data in a plain form, for checkpoints.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(bound = "")]
+pub struct ParticlesState<D: Dim> {
+    pos: Vec<D::Point>,
+    id: Vec<ParticleId>,
+    flags: Vec<Flags>,
+    material: Vec<u16>,
+    next_id: ParticleId,
+    columns: Vec<(String, ColumnState<D>)>,
+}
+
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(bound = "")]
+enum ColumnState<D: Dim> {
+    Scalar(Vec<f64>),
+    Vector(Vec<D::Point>),
+    Index(Vec<u32>),
+}
+
 /// How indices changed when particles were removed: `new_index[old]` or `u32::MAX` if removed.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct Renumbering {
@@ -457,6 +484,74 @@ impl<D: Dim> Particles<D> {
         let va = ca.as_any_mut().downcast_mut::<Vec<A>>().ok_or_else(|| AttrError::Missing(a.name().to_string()))?;
         let vb = cb.as_any().downcast_ref::<Vec<B>>().ok_or_else(|| AttrError::Missing(b.name().to_string()))?;
         Ok((va.as_mut_slice(), vb.as_slice()))
+    }
+
+    /// Everything, for a checkpoint.
+    pub fn to_state(&self) -> ParticlesState<D> {
+        let columns = self
+            .columns
+            .iter()
+            .map(|(n, c)| {
+                let any = c.as_any();
+                let st = if let Some(v) = any.downcast_ref::<Vec<f64>>() {
+                    ColumnState::Scalar(v.clone())
+                } else if let Some(v) = any.downcast_ref::<Vec<D::Point>>() {
+                    ColumnState::Vector(v.clone())
+                } else if let Some(v) = any.downcast_ref::<Vec<u32>>() {
+                    ColumnState::Index(v.clone())
+                } else {
+                    unreachable!("columns hold f64, D::Point or u32")
+                };
+                (n.clone(), st)
+            })
+            .collect();
+        ParticlesState {
+            pos: self.pos.clone(),
+            id: self.id.clone(),
+            flags: self.flags.clone(),
+            material: self.material.clone(),
+            next_id: self.next_id,
+            columns,
+        }
+    }
+
+    /// Rebuilds the store from [`to_state`](Self::to_state).
+    pub fn from_state(s: ParticlesState<D>) -> Self {
+        let columns = s
+            .columns
+            .into_iter()
+            .map(|(n, c)| {
+                let b: Box<dyn Column> = match c {
+                    ColumnState::Scalar(v) => Box::new(Typed(v)),
+                    ColumnState::Vector(v) => Box::new(Typed(v)),
+                    ColumnState::Index(v) => Box::new(Typed(v)),
+                };
+                (n, b)
+            })
+            .collect();
+        Self { pos: s.pos, id: s.id, flags: s.flags, material: s.material, columns, next_id: s.next_id }
+    }
+
+    /// Copies of the named columns (those that exist) and, if asked, the positions.
+    pub fn snapshot(&self, names: &[String], positions: bool) -> Snapshot<D> {
+        let columns = names
+            .iter()
+            .filter_map(|n| self.find(n).ok().map(|k| (n.clone(), self.columns[k].1.clone_box())))
+            .collect();
+        Snapshot { columns, positions: positions.then(|| self.pos.clone()) }
+    }
+
+    /// Puts back what [`snapshot`](Self::snapshot) saved (the particle set must not have
+    /// changed in between).
+    pub fn restore(&mut self, s: &Snapshot<D>) {
+        for (n, c) in &s.columns {
+            if let Ok(k) = self.find(n) {
+                self.columns[k].1 = c.clone_box();
+            }
+        }
+        if let Some(p) = &s.positions {
+            self.pos.clone_from(p);
+        }
     }
 
     /// Registered attributes, sorted by name.

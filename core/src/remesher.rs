@@ -13,10 +13,11 @@ const FRAME_MARGIN: f64 = 2.0;
 use crate::math::{Dim, Vector, gather};
 use crate::mesh::{Mesh, total_measure};
 use crate::particles::{Flags, ParticleId, Particles, Renumbering};
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 /// Where a new particle goes in an element that is too large.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum InsertAt {
     /// The element's centroid (seed Fig. 7b).
@@ -27,7 +28,7 @@ pub enum InsertAt {
 }
 
 /// A region of space, for refinement zones.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(tag = "shape", rename_all = "kebab-case", deny_unknown_fields)]
 pub enum Region {
     /// Axis-aligned box between two corners.
@@ -67,7 +68,7 @@ impl Region {
 }
 
 /// A zone with its own spacing or alpha (seed section 2.2.5).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct RefinementZone {
     /// Where the zone applies.
@@ -79,9 +80,14 @@ pub struct RefinementZone {
 }
 
 /// Remeshing parameters.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct RemeshConfig {
+    /// Remesh every this many steps (1: every step, the original PFEM).
+    pub every: u64,
+    /// Also remesh as soon as the worst element quality (radius ratio, 1 for a regular simplex)
+    /// falls below this value.
+    pub min_quality: Option<f64>,
     /// Alpha-shape threshold (seed eq. 3): an element is kept when its circumradius is at most
     /// `alpha * h`. At least 1; peers use 1.2-1.25 for fluids.
     pub alpha: f64,
@@ -108,6 +114,8 @@ pub struct RemeshConfig {
 impl Default for RemeshConfig {
     fn default() -> Self {
         Self {
+            every: 1,
+            min_quality: None,
             alpha: 1.25,
             alpha_boundary: None,
             remove_distance: 0.3,
@@ -122,7 +130,7 @@ impl Default for RemeshConfig {
 }
 
 /// Diagnostics of one remesh.
-#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct RemeshReport {
     /// Elements kept by the alpha shape.
     pub elements: usize,
@@ -191,7 +199,8 @@ pub struct Remeshed<D: Dim> {
 }
 
 /// Runs the remeshing step and keeps the tessellation between steps.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(bound = "")]
 pub struct Remesher<D: Dim> {
     config: RemeshConfig,
     h: f64,
@@ -222,6 +231,14 @@ impl<D: Dim> Remesher<D> {
         ] {
             if !at_least(v, 0.0) {
                 return bad(key, v, "must be zero (off) or positive");
+            }
+        }
+        if config.every == 0 {
+            return bad("every", 0.0, "remesh at least every N >= 1 steps, or leave out [remesh]");
+        }
+        if let Some(q) = config.min_quality {
+            if !(q.is_finite() && q > 0.0 && q < 1.0) {
+                return bad("min_quality", q, "a radius-ratio quality threshold must be in (0, 1)");
             }
         }
         if config.remove_distance >= 1.0 {

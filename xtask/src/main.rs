@@ -19,6 +19,9 @@ enum Task {
         #[command(subcommand)]
         what: Bench,
     },
+    /// Renders docs/scene-reference.md from the doc comments of the scene structs and the
+    /// registered field and coupler types.
+    SceneDocs,
 }
 
 #[derive(Subcommand)]
@@ -43,9 +46,20 @@ fn main() {
         Task::Bench { what: Bench::Remesh { json, quick, repeat } } => {
             bench_remesh::run(json.as_deref(), quick, repeat)
         }
+        Task::SceneDocs => scene_docs(),
     };
     if let Err(e) = result {
         eprintln!("error: {e}");
         std::process::exit(1);
     }
+}
+
+fn scene_docs() -> Result<(), String> {
+    pfem::link_plugins();
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let path = root.join("docs/scene-reference.md");
+    let text = pfem_core::scene::docs::reference_markdown();
+    pfem_core::output::write_atomic(&path, text.as_bytes()).map_err(|e| format!("{}: {e}", path.display()))?;
+    println!("wrote {}", path.display());
+    Ok(())
 }

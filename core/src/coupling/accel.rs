@@ -114,6 +114,22 @@ pub trait Accelerator: Send {
     /// Sizes of the sub-vectors (for per-field scaling); called before the first iteration of a
     /// step.
     fn set_blocks(&mut self, _blocks: &[usize]) {}
+    /// Its state, for checkpoints.
+    fn save(&self) -> Vec<u8>;
+    /// Restores [`save`](Self::save)'s state.
+    fn load(&mut self, bytes: &[u8]) -> Result<(), String>;
+}
+
+macro_rules! persist {
+    () => {
+        fn save(&self) -> Vec<u8> {
+            postcard::to_allocvec(self).unwrap_or_default()
+        }
+        fn load(&mut self, bytes: &[u8]) -> Result<(), String> {
+            *self = postcard::from_bytes(bytes).map_err(|e| e.to_string())?;
+            Ok(())
+        }
+    };
 }
 
 impl AcceleratorConfig {
@@ -154,7 +170,7 @@ impl AcceleratorConfig {
 }
 
 /// Constant relaxation.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Constant {
     /// Relaxation factor.
     pub omega: f64,
@@ -169,10 +185,11 @@ impl Accelerator for Constant {
     }
     fn end_time_step(&mut self) {}
     fn reset(&mut self) {}
+    persist!();
 }
 
 /// Aitken's dynamic relaxation.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Aitken {
     max_omega: f64,
     omega: f64,
@@ -218,10 +235,11 @@ impl Accelerator for Aitken {
     fn reset(&mut self) {
         *self = Aitken::new(self.max_omega);
     }
+    persist!();
 }
 
 /// IQN-ILS (see the module documentation).
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct IqnIls {
     c: IqnIlsConfig,
     /// Unscaled residual differences, newest first.
@@ -407,6 +425,7 @@ impl Accelerator for IqnIls {
     fn reset(&mut self) {
         *self = IqnIls::new(self.c.clone()).with_blocks(&self.blocks);
     }
+    persist!();
 }
 
 impl IqnIls {

@@ -7,7 +7,7 @@
 //! Everything is O(n m) per update for n rows and m columns.
 
 /// Thin QR factor of an n x m matrix.
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Qr {
     n: usize,
     /// Columns of Q (orthonormal), each of length n.

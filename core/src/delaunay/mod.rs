@@ -90,7 +90,7 @@ pub enum DelaunayError {
 }
 
 /// What to do with points that coincide exactly with an earlier point.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 pub enum Duplicates {
     /// Leave them out of the tessellation and list them in [`Delaunay::duplicates`].
     #[default]
@@ -100,7 +100,7 @@ pub enum Duplicates {
 }
 
 /// Counters of the work done, for diagnostics and benchmarks.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct Counters {
     /// Points inserted.
     pub inserted: u64,
@@ -111,7 +111,8 @@ pub struct Counters {
 }
 
 /// A Delaunay tessellation over an indexed point set.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+#[serde(bound = "")]
 pub struct Delaunay<D: Dim> {
     /// Coordinates in insertion order (local vertex ids): walks and predicates touch memory
     /// in the order the curve visits space, whatever the caller's point order.
@@ -136,6 +137,7 @@ pub struct Delaunay<D: Dim> {
     epoch: u32,
     hint: u32,
     rng: u64,
+    #[serde(skip)]
     scratch: Scratch<D>,
     counters: Counters,
     options: Options,
@@ -146,7 +148,7 @@ pub struct Delaunay<D: Dim> {
 }
 
 /// Build options.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 pub struct Options {
     /// What to do with exact duplicates.
     pub duplicates: Duplicates,
@@ -193,7 +195,8 @@ fn frame_corners<D: Dim>(pts: &[D::Point], margin: f64) -> (Vec<D::Point>, Aabb<
 }
 
 /// One cell of the tessellation.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, serde::Serialize, serde::Deserialize)]
+#[serde(bound = "")]
 struct Cell<D: Dim> {
     /// Vertex ids (local), `INF` for the vertex at infinity, `DEAD` in `v[0]` for a free slot.
     v: D::Simplex,

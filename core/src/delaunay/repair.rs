@@ -21,7 +21,7 @@ use super::{conflicts, orient_cell, orient_replace};
 use crate::math::{Dim, Vector, VertexArray, sphere_test};
 
 /// What a repair did.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct RepairReport {
     /// Finite simplices found inverted or flat after the motion.
     pub inverted: usize,
