@@ -10,4 +10,5 @@ pub const DEFAULT_SCENE: (&str, &str) = ("scenarios/tracer.toml", include_str!("
 /// Links the built-in plugins. Call once before loading scenes.
 pub fn link_plugins() {
     pfem_tracer::link();
+    pfem_tube::link();
 }

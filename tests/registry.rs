@@ -8,10 +8,15 @@ fn every_built_in_type_is_registered() {
     pfem::link_plugins();
     let names: Vec<(ConfigKind, &str)> = registered().iter().map(|t| (t.kind, t.name)).collect();
     // Update this list when a plugin is added: it is the contract of what `pfem` links.
-    let expected = [(ConfigKind::Field, "tracer")];
-    for e in expected {
-        assert!(names.contains(&e), "{e:?} missing from {names:?}");
-    }
+    let expected = [
+        (ConfigKind::Field, "drift"),
+        (ConfigKind::Field, "tracer"),
+        (ConfigKind::Field, "tube-flow"),
+        (ConfigKind::Field, "tube-wall"),
+        (ConfigKind::Coupler, "iterated"),
+        (ConfigKind::Coupler, "scale"),
+    ];
+    assert_eq!(names, expected, "registered types");
     for t in registered() {
         let schema = (t.schema)();
         assert!(schema.as_object().is_some_and(|o| o.contains_key("properties")), "{} has a schema with keys", t.name);

@@ -5,20 +5,10 @@ use pfem::core::D2;
 use pfem::core::output::checkpoint::{Checkpoint, scene_hash};
 use pfem::core::run::{RunOptions, Status, run_scene};
 use pfem::core::scene::Scene;
-use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicUsize, Ordering};
+mod common;
 
-fn tmp(name: &str) -> PathBuf {
-    static N: AtomicUsize = AtomicUsize::new(0);
-    let d = std::env::temp_dir().join(format!(
-        "pfem-test-{}-{}-{name}",
-        std::process::id(),
-        N.fetch_add(1, Ordering::Relaxed)
-    ));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
+use common::tmp;
+use std::path::Path;
 
 fn scene(extra: &str, fields: &str) -> String {
     format!(

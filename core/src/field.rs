@@ -143,6 +143,8 @@ pub struct IterSettings {
     pub max_iterations: usize,
     /// Accelerator.
     pub accelerator: crate::coupling::AcceleratorConfig,
+    /// Start each step from a linear extrapolation of the last two converged interfaces.
+    pub extrapolate: bool,
 }
 
 /// A link between fields.

@@ -163,6 +163,10 @@ impl<'s, 'a, D: Dim + FromAny<D>> Runner<'s, 'a, D> {
         } else {
             self.record_probes();
             self.write_frame()?;
+            if self.scene.spec.output.checkpoint_every.is_some() {
+                // A first good state to fall back on.
+                self.write_checkpoint(Instant::now())?;
+            }
             self.schedule_next();
         }
         let t0 = Instant::now();
@@ -288,6 +292,7 @@ impl<'s, 'a, D: Dim + FromAny<D>> Runner<'s, 'a, D> {
             accelerators: s.accelerator_states(),
             motions: s.motions.clone(),
             coupling: s.coupling.clone(),
+            interface_history: s.interface_history.clone(),
             remeshes: s.remeshes,
             last_remesh: s.last_remesh.clone(),
             initial_volume: s.initial_volume,
@@ -328,6 +333,7 @@ impl<'s, 'a, D: Dim + FromAny<D>> Runner<'s, 'a, D> {
         s.load_accelerators(&ck.accelerators).map_err(|e| io(path, e))?;
         s.motions = ck.motions;
         s.coupling = ck.coupling;
+        s.interface_history = ck.interface_history;
         s.remeshes = ck.remeshes;
         s.last_remesh = ck.last_remesh;
         s.initial_volume = ck.initial_volume;

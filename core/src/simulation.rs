@@ -90,6 +90,8 @@ pub struct RemeshPolicy {
     pub every: Option<u64>,
     /// Also when the worst element quality falls below this.
     pub min_quality: Option<f64>,
+    /// Whether there is a mesh at all.
+    pub mesh: bool,
 }
 
 /// A prescribed motion of wall particles.
@@ -186,6 +188,9 @@ pub struct Simulation<D: Dim> {
     pub times: PhaseTimes,
     /// Iterated couplings' counts.
     pub coupling: Vec<CouplingStats>,
+    /// Per iterated coupling: the converged interface vector of the step before the last (for
+    /// the linear predictor).
+    pub interface_history: Vec<Option<Vec<f64>>>,
     /// Remeshes done (the initial mesh included).
     pub remeshes: u64,
     /// Last remesh's report.
@@ -265,6 +270,7 @@ impl<D: Dim> Simulation<D> {
             time,
             motions: Vec::new(),
             times: PhaseTimes::default(),
+            interface_history: vec![None; coupling.len()],
             coupling,
             remeshes: 0,
             last_remesh: None,
@@ -280,6 +286,9 @@ impl<D: Dim> Simulation<D> {
 
     /// Builds the first mesh.
     pub fn start(&mut self) -> Result<(), SimError> {
+        if !self.remesh_policy.mesh {
+            return Ok(());
+        }
         self.remesh()?;
         self.initial_volume = self.world.mesh.total_measure(self.world.particles.positions());
         Ok(())
@@ -402,9 +411,23 @@ impl<D: Dim> Simulation<D> {
         let snapshot = self.world.particles.snapshot(&saved, moves);
         let mut x = Vec::new();
         self.couplers[ci].gather(&self.world, &mut x);
+        // Predictor: linear extrapolation from the last two converged interfaces.
+        let converged_now = x.clone();
+        if settings.extrapolate {
+            if let Some(prev) = self.interface_history[j].as_ref().filter(|p| p.len() == x.len()) {
+                for (xi, pi) in x.iter_mut().zip(prev) {
+                    *xi = 2.0 * *xi - pi;
+                }
+            }
+        }
+        self.interface_history[j] = Some(converged_now);
         let blocks = self.couplers[ci].blocks(&self.world);
         self.accelerators[j].set_blocks(&blocks);
-        let (mut xt, mut next, mut y, mut y_prev) = (Vec::new(), Vec::new(), Vec::new(), None::<Vec<f64>>);
+        let (mut xt, mut next, mut y) = (Vec::new(), Vec::new(), Vec::new());
+        // The first iterate's monitored values are compared with those at the start of the step.
+        let mut y_prev = Vec::new();
+        self.couplers[ci].monitored(&self.world, &mut y_prev);
+        let mut y_prev = Some(y_prev);
         let mut iterations = 0;
         let mut converged = false;
         self.times.couple += t0.elapsed().as_secs_f64();
@@ -478,6 +501,9 @@ impl<D: Dim> Simulation<D> {
     }
 
     fn due_for_remesh(&self) -> bool {
+        if !self.remesh_policy.mesh {
+            return false;
+        }
         if self.remesh_policy.every.is_some_and(|n| self.world.step % n == 0) {
             return true;
         }

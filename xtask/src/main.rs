@@ -1,5 +1,6 @@
 //! `cargo xtask <task>`: benchmarks, validations and generated documentation for pfem.
 
+mod bench_coupling;
 mod bench_remesh;
 
 use clap::{Parser, Subcommand};
@@ -38,6 +39,12 @@ enum Bench {
         #[arg(long, default_value_t = 3)]
         repeat: usize,
     },
+    /// Coupling iterations per step on the 1D flexible tube: constant, Aitken, IQN-ILS.
+    Coupling {
+        /// Also write the results as JSON.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
 }
 
 fn main() {
@@ -46,6 +53,7 @@ fn main() {
         Task::Bench { what: Bench::Remesh { json, quick, repeat } } => {
             bench_remesh::run(json.as_deref(), quick, repeat)
         }
+        Task::Bench { what: Bench::Coupling { json } } => bench_coupling::bench(json.as_deref()),
         Task::SceneDocs => scene_docs(),
     };
     if let Err(e) = result {

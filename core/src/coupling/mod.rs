@@ -4,6 +4,7 @@
 
 pub mod accel;
 pub mod graph;
+pub mod iterated;
 pub mod qr;
 
 pub use accel::{Accelerator, AcceleratorConfig, IqnIlsConfig};

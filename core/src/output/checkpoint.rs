@@ -61,6 +61,8 @@ pub struct Checkpoint<D: Dim> {
     pub motions: Vec<Motion<D::Point>>,
     /// Coupling counters.
     pub coupling: Vec<CouplingStats>,
+    /// Interface history for the predictor.
+    pub interface_history: Vec<Option<Vec<f64>>>,
     /// Remeshes.
     pub remeshes: u64,
     /// Last remesh report.

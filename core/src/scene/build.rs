@@ -64,7 +64,7 @@ impl Scene {
             any_velocity |= b.velocity.is_some() || b.motion.is_some();
         }
         any_velocity |= s.regions.iter().any(|r| r.velocity.is_some());
-        if world.particles.len() < D::V {
+        if s.mesh && world.particles.len() < D::V {
             return Err(self.error(
                 "bodies",
                 format!(
@@ -102,7 +102,7 @@ impl Scene {
             Some(r) => (r.clone(), Some(r.every)),
             None => (RemeshConfig::default(), None),
         };
-        let policy = RemeshPolicy { every, min_quality: s.remesh.as_ref().and_then(|r| r.min_quality) };
+        let policy = RemeshPolicy { every, min_quality: s.remesh.as_ref().and_then(|r| r.min_quality), mesh: s.mesh };
         let remesher = Remesher::<D>::new(config, s.h).map_err(|e| self.error("remesh", e.to_string()))?;
         let step = match (&s.time.dt, &s.time.adaptive) {
             (Some(dt), _) => StepSize::Fixed(*dt),

@@ -72,6 +72,9 @@ impl Scene {
             }
         }
         // Remeshing.
+        if !s.mesh && s.remesh.is_some() {
+            return Err(self.error("remesh", "remeshing needs a mesh: remove `mesh = false` or the [remesh] table"));
+        }
         if let Some(r) = &s.remesh {
             let res = if dim == 2 {
                 Remesher::<D2>::new(r.clone(), s.h).map(|_| ())
@@ -183,7 +186,9 @@ impl Scene {
                             positive(self, &format!("{p}.motion.frequency"), f, "the frequency must be positive")?
                         }
                         None => {
-                            return Err(self.error(&format!("{p}.motion"), "a harmonic `amplitude` needs a `frequency`"));
+                            return Err(
+                                self.error(&format!("{p}.motion"), "a harmonic `amplitude` needs a `frequency`")
+                            );
                         }
                     }
                 }

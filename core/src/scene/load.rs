@@ -189,7 +189,11 @@ impl Scene {
             Some(n) => match n.get_ref() {
                 DeValue::String(s) if !s.is_empty() => s.to_string(),
                 _ => {
-                    return Err(self.error_span(n.span(), &format!("{path}.name"), "`name` must be a non-empty string"));
+                    return Err(self.error_span(
+                        n.span(),
+                        &format!("{path}.name"),
+                        "`name` must be a non-empty string",
+                    ));
                 }
             },
         };
@@ -336,6 +340,7 @@ fn dummy_spec() -> SceneSpec {
         dim: 2,
         h: 1.0,
         gravity: None,
+        mesh: true,
         time: super::spec::TimeSpec { end: 0.0, dt: None, adaptive: None, max_steps: None },
         output: Default::default(),
         remesh: None,

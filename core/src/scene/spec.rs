@@ -20,6 +20,10 @@ pub struct SceneSpec {
     /// Gravity in m/s^2, one value per axis (default: no gravity).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub gravity: Option<Vec<f64>>,
+    /// Build a mesh over the particles (false for scenes whose fields need none, such as the 1D
+    /// tube, whose fields create their own particles).
+    #[serde(default = "yes")]
+    pub mesh: bool,
     /// Time control.
     pub time: TimeSpec,
     /// What is written and how often.
@@ -76,6 +80,10 @@ pub struct AdaptiveDt {
     /// Largest growth factor from one step to the next.
     #[serde(default = "default_growth")]
     pub growth: f64,
+}
+
+fn yes() -> bool {
+    true
 }
 
 fn default_safety() -> f64 {

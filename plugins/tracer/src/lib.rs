@@ -201,3 +201,144 @@ impl<D: Dim> Field<D> for Tracer {
 
 /// Makes sure this crate is linked into a binary (its registration lives in it).
 pub fn link() {}
+
+/// Moves the fluid particles with a prescribed velocity `velocity + shear_rate * (y, 0, ...)`
+/// (example of a field that writes positions; it exercises remeshing in the time loop).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct DriftConfig {
+    /// Uniform velocity in m/s, one value per axis.
+    #[serde(default)]
+    pub velocity: Vec<f64>,
+    /// Shear rate in 1/s: adds `shear_rate * y` to the x velocity.
+    #[serde(default)]
+    pub shear_rate: f64,
+}
+
+impl FieldSpec for DriftConfig {
+    fn validate(&self, ctx: &BuildCtx) -> Result<(), ConfigError> {
+        if !self.velocity.is_empty() && self.velocity.len() != ctx.dim {
+            return Err(ConfigError::new(
+                "velocity",
+                format!("{} values given, the scene is {}D", self.velocity.len(), ctx.dim),
+            ));
+        }
+        if !self.shear_rate.is_finite() {
+            return Err(ConfigError::new("shear_rate", "must be finite"));
+        }
+        Ok(())
+    }
+
+    fn build<D: Dim>(&self, name: &str, _ctx: &BuildCtx) -> Result<Box<dyn Field<D>>, ConfigError> {
+        let mut v = D::Point::default();
+        for (k, x) in self.velocity.iter().enumerate() {
+            v[k] = *x;
+        }
+        Ok(Box::new(Drift::<D> { name: name.to_string(), velocity: v, shear: self.shear_rate }))
+    }
+}
+
+pfem_core::register_field!(
+    DriftConfig,
+    "drift",
+    "moves fluid particles with a prescribed uniform and shear velocity (example plugin)"
+);
+
+/// The runtime drift field.
+pub struct Drift<D: Dim> {
+    name: String,
+    velocity: D::Point,
+    shear: f64,
+}
+
+impl<D: Dim> Field<D> for Drift<D> {
+    fn name(&self) -> &str {
+        &self.name
+    }
+    fn access(&self) -> Access {
+        Access::new([], [pfem_core::field::position()])
+    }
+    fn setup(&mut self, _world: &mut World<D>) -> Result<(), FieldError> {
+        Ok(())
+    }
+    fn advance(&mut self, ctx: &StepCtx, world: &mut World<D>) -> Result<StepInfo, FieldError> {
+        let fluid: Vec<bool> =
+            world.particles.flags().iter().map(|f| f.contains(pfem_core::particles::Flags::FLUID)).collect();
+        for (p, &f) in world.particles.positions_mut().iter_mut().zip(&fluid) {
+            if f {
+                let mut v = self.velocity;
+                v[0] += self.shear * p[1];
+                *p += v * ctx.dt;
+            }
+        }
+        Ok(StepInfo::default())
+    }
+}
+
+/// Writes `to = scale * from + offset` every step (example of a one-way transfer coupler).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ScaleConfig {
+    /// Attribute read.
+    pub from: String,
+    /// Attribute written (registered by the coupler if no field declares it).
+    pub to: String,
+    /// Factor.
+    #[serde(default = "one")]
+    pub scale: f64,
+    /// Offset.
+    #[serde(default)]
+    pub offset: f64,
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+impl pfem_core::scene::CouplerSpec for ScaleConfig {
+    fn validate(&self, _ctx: &BuildCtx) -> Result<(), ConfigError> {
+        if self.from == self.to {
+            return Err(ConfigError::new("to", "must differ from `from`"));
+        }
+        Ok(())
+    }
+    fn build<D: Dim>(&self, name: &str, _ctx: &BuildCtx) -> Result<Box<dyn pfem_core::field::Coupler<D>>, ConfigError> {
+        Ok(Box::new(Scale { name: name.to_string(), c: self.clone() }))
+    }
+}
+
+pfem_core::register_coupler!(ScaleConfig, "scale", "one-way transfer: to = scale * from + offset (example plugin)");
+
+/// The runtime transfer.
+pub struct Scale {
+    name: String,
+    c: ScaleConfig,
+}
+
+impl<D: Dim> pfem_core::field::Coupler<D> for Scale {
+    fn name(&self) -> &str {
+        &self.name
+    }
+    fn kind(&self) -> pfem_core::field::CouplingKind {
+        pfem_core::field::CouplingKind::Transfer
+    }
+    fn access(&self) -> Access {
+        Access::new([Attr::<f64>::named(self.c.from.clone()).id()], [Attr::<f64>::named(self.c.to.clone()).id()])
+    }
+    fn setup(&mut self, world: &mut World<D>) -> Result<(), FieldError> {
+        world
+            .particles
+            .register(&Attr::<f64>::named(self.c.to.clone()))
+            .map_err(|e| FieldError::Setup { field: self.name.clone(), reason: e.to_string() })
+    }
+    fn transfer(&mut self, _ctx: &StepCtx, world: &mut World<D>) -> Result<(), FieldError> {
+        let (to, from) = world
+            .particles
+            .get_pair_mut(&Attr::<f64>::named(self.c.to.clone()), &Attr::<f64>::named(self.c.from.clone()))
+            .map_err(|e| FieldError::Setup { field: self.name.clone(), reason: e.to_string() })?;
+        for (t, f) in to.iter_mut().zip(from) {
+            *t = self.c.scale * f + self.c.offset;
+        }
+        Ok(())
+    }
+}
