@@ -162,3 +162,25 @@ fn a_diverging_run_keeps_its_last_good_checkpoint_and_says_where() {
     .unwrap();
     assert!(ck.step <= sm["steps"].as_u64().unwrap());
 }
+
+#[test]
+fn probes_front_mass_and_kinetic_energy() {
+    // A block and a detached drop: the front is the block's, not the drop's.
+    let text = format!(
+        "{BLOCK}[[bodies]]\nkind = \"fluid\"\nmaterial = \"m\"\nball = {{ center = [2.0, 0.25], radius = 0.1 }}\nvelocity = [0.0, 0.0]\n\
+         [[regions]]\nbox = {{ min = [-1.0, -1.0], max = [1.5, 1.0] }}\nvelocity = [2.0, 0.0]\n\
+         [[probes]]\nname = \"front\"\nkind = \"front\"\naxis = \"x\"\n[[probes]]\nname = \"mass\"\nkind = \"mass\"\n\
+         [[probes]]\nname = \"ke\"\nkind = \"kinetic-energy\"\n[[probes]]\nname = \"n\"\nkind = \"count\"\n"
+    );
+    let s = parse(&text);
+    let b = s.build::<D2>(None).unwrap();
+    let v = |k: usize| b.probes[k].value(&b.sim.world);
+    // Cell-centred fill: the block's last column of particles is at x = 1 - h/2.
+    assert!((v(0) - 0.975).abs() < 1e-12, "front {}", v(0));
+    let area = b.sim.volume();
+    assert!((v(1) - 2.0 * area).abs() < 1e-12, "mass = rho * area");
+    // Only the block moves (2 m/s): KE = 1/2 m v^2 over the lumped masses of the block's
+    // particles; the drop's mass is its own.
+    assert!(v(2) > 0.0 && v(2) < 0.5 * 2.0 * area * 4.0);
+    assert_eq!(v(3) as usize, b.sim.world.particles.len());
+}
