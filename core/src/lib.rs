@@ -19,6 +19,7 @@ pub mod remesher;
 pub mod run;
 pub mod scene;
 pub mod simulation;
+pub mod sparse;
 pub mod spatial_sort;
 pub mod world;
 
