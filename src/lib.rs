@@ -5,10 +5,11 @@
 pub use pfem_core as core;
 
 /// The built-in default scene (`pfem run` with no scene).
-pub const DEFAULT_SCENE: (&str, &str) = ("scenarios/tracer.toml", include_str!("../scenarios/tracer.toml"));
+pub const DEFAULT_SCENE: (&str, &str) = ("scenarios/dam_break.toml", include_str!("../scenarios/dam_break.toml"));
 
 /// Links the built-in plugins. Call once before loading scenes.
 pub fn link_plugins() {
     pfem_tracer::link();
     pfem_tube::link();
+    pfem_fluid::link();
 }

@@ -10,6 +10,7 @@ fn every_built_in_type_is_registered() {
     // Update this list when a plugin is added: it is the contract of what `pfem` links.
     let expected = [
         (ConfigKind::Field, "drift"),
+        (ConfigKind::Field, "fluid"),
         (ConfigKind::Field, "tracer"),
         (ConfigKind::Field, "tube-flow"),
         (ConfigKind::Field, "tube-wall"),

@@ -6,10 +6,14 @@
 //! per pattern and reused for every numeric factorisation (Picard and Newton iterations, every
 //! step until the next remesh changes the mesh).
 
+use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::solvers::Solve;
-use faer::sparse::linalg::solvers::{Llt, Lu, SymbolicLlt, SymbolicLu};
+use faer::sparse::linalg::SupernodalThreshold;
+use faer::sparse::linalg::lu::{LuSymbolicParams, NumericLu, SymbolicLu, factorize_symbolic_lu};
+use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
 use faer::sparse::{Pair, SparseColMat, SymbolicSparseColMat};
-use faer::Side;
+use faer::{Conj, Par, Side};
+use std::sync::Arc;
 
 /// Why a sparse solve failed.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -31,7 +35,7 @@ pub struct Pattern {
     symbolic: SymbolicSparseColMat<usize>,
     argsort: faer::sparse::Argsort<usize>,
     entries: usize,
-    lu: Option<SymbolicLu<usize>>,
+    lu: Option<Arc<SymbolicLu<usize>>>,
     llt: Option<SymbolicLlt<usize>>,
 }
 
@@ -46,8 +50,8 @@ impl Pattern {
     /// (repeats are summed).
     pub fn new(n: usize, pairs: &[(usize, usize)]) -> Result<Self, SparseError> {
         let idx: Vec<Pair<usize, usize>> = pairs.iter().map(|&(row, col)| Pair { row, col }).collect();
-        let (symbolic, argsort) =
-            SymbolicSparseColMat::try_new_from_indices(n, n, &idx).map_err(|e| SparseError::Pattern(format!("{e:?}")))?;
+        let (symbolic, argsort) = SymbolicSparseColMat::try_new_from_indices(n, n, &idx)
+            .map_err(|e| SparseError::Pattern(format!("{e:?}")))?;
         Ok(Self { n, symbolic, argsort, entries: pairs.len(), lu: None, llt: None })
     }
 
@@ -65,17 +69,31 @@ impl Pattern {
         if values.len() != self.entries {
             return Err(SparseError::Pattern(format!("{} values for a pattern of {}", values.len(), self.entries)));
         }
-        SparseColMat::new_from_argsort(self.symbolic.clone(), &self.argsort, values).map_err(|e| SparseError::Pattern(format!("{e:?}")))
+        SparseColMat::new_from_argsort(self.symbolic.clone(), &self.argsort, values)
+            .map_err(|e| SparseError::Pattern(format!("{e:?}")))
     }
 
-    /// Factorises with LU (partial pivoting); the symbolic part is computed on first use.
+    /// Factorises with LU (partial pivoting); the symbolic part is computed on first use. The
+    /// supernodal kernels are forced: faer's default heuristic picks the simplicial ones for
+    /// the PFEM systems, which measured 5-10x slower on the dam break's monolithic matrices.
     pub fn lu(&mut self, values: &[f64]) -> Result<Factor, SparseError> {
         let a = self.matrix(values)?;
         if self.lu.is_none() {
-            self.lu = Some(SymbolicLu::try_new(a.symbolic()).map_err(|e| SparseError::Factor(format!("{e:?}")))?);
+            let params = LuSymbolicParams {
+                supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
+                ..Default::default()
+            };
+            let sym = factorize_symbolic_lu(a.symbolic(), params).map_err(|e| SparseError::Factor(format!("{e:?}")))?;
+            self.lu = Some(Arc::new(sym));
         }
-        let lu = Lu::try_new_with_symbolic(self.lu.clone().expect("set"), a.as_ref()).map_err(|e| SparseError::Factor(format!("{e:?}")))?;
-        Ok(Factor::Lu(lu))
+        let sym = self.lu.clone().expect("set");
+        let mut numeric = NumericLu::new();
+        let par = Par::Seq;
+        let mut buf = MemBuffer::try_new(sym.factorize_numeric_lu_scratch::<f64>(par, Default::default()))
+            .map_err(|e| SparseError::Factor(format!("{e:?}")))?;
+        sym.factorize_numeric_lu(&mut numeric, a.as_ref(), par, MemStack::new(&mut buf), Default::default())
+            .map_err(|e| SparseError::Factor(format!("{e:?}")))?;
+        Ok(Factor::Lu(Box::new(LuFactor { symbolic: sym, numeric })))
     }
 
     /// Factorises a symmetric positive definite matrix with Cholesky (the lower triangle is
@@ -83,7 +101,9 @@ impl Pattern {
     pub fn cholesky(&mut self, values: &[f64]) -> Result<Factor, SparseError> {
         let a = self.matrix(values)?;
         if self.llt.is_none() {
-            self.llt = Some(SymbolicLlt::try_new(a.symbolic(), Side::Lower).map_err(|e| SparseError::Factor(format!("{e:?}")))?);
+            self.llt = Some(
+                SymbolicLlt::try_new(a.symbolic(), Side::Lower).map_err(|e| SparseError::Factor(format!("{e:?}")))?,
+            );
         }
         let llt = Llt::try_new_with_symbolic(self.llt.clone().expect("set"), a.as_ref(), Side::Lower)
             .map_err(|e| SparseError::Factor(format!("{e:?}")))?;
@@ -104,10 +124,16 @@ impl Pattern {
     }
 }
 
+/// A numeric LU factorisation with its symbolic part.
+pub struct LuFactor {
+    symbolic: Arc<SymbolicLu<usize>>,
+    numeric: NumericLu<usize, f64>,
+}
+
 /// A numeric factorisation.
 pub enum Factor {
     /// LU.
-    Lu(Lu<usize, f64>),
+    Lu(Box<LuFactor>),
     /// Cholesky.
     Llt(Llt<usize, f64>),
 }
@@ -118,7 +144,13 @@ impl Factor {
         let n = b.len();
         let mut m = faer::Mat::<f64>::from_fn(n, 1, |i, _| b[i]);
         match self {
-            Factor::Lu(lu) => lu.solve_in_place(m.as_mut()),
+            Factor::Lu(lu) => {
+                let par = Par::Seq;
+                let req = lu.symbolic.solve_in_place_scratch::<f64>(1, par);
+                let mut buf = MemBuffer::try_new(req).map_err(|e| SparseError::Factor(format!("{e:?}")))?;
+                let lu_ref = faer::sparse::linalg::lu::LuRef::new_unchecked(&lu.symbolic, &lu.numeric);
+                lu_ref.solve_in_place_with_conj(Conj::No, m.as_mut(), par, MemStack::new(&mut buf));
+            }
             Factor::Llt(l) => l.solve_in_place(m.as_mut()),
         }
         for (i, v) in b.iter_mut().enumerate() {

@@ -284,6 +284,20 @@ impl Scene {
             dim: self.spec.dim as usize,
             h: self.spec.h,
             materials: self.spec.materials.keys().cloned().collect(),
+            properties: self.spec.materials.values().cloned().collect(),
+            fluid_materials: {
+                let mut m: Vec<String> = self
+                    .spec
+                    .bodies
+                    .iter()
+                    .filter(|b| b.kind == super::spec::BodyKind::Fluid)
+                    .filter_map(|b| b.material.clone())
+                    .collect();
+                m.sort();
+                m.dedup();
+                m
+            },
+            gravity: self.spec.gravity.clone().unwrap_or_else(|| vec![0.0; self.spec.dim as usize]),
         }
     }
 

@@ -44,6 +44,12 @@ pub struct BuildCtx {
     pub h: f64,
     /// Material names, by id.
     pub materials: Vec<String>,
+    /// Material properties, by id.
+    pub properties: Vec<crate::world::Material>,
+    /// Materials of the scene's fluid bodies (names).
+    pub fluid_materials: Vec<String>,
+    /// Gravity, one value per axis (zero when the scene gives none).
+    pub gravity: Vec<f64>,
 }
 
 /// A field for the scene's dimension.

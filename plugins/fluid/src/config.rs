@@ -1,0 +1,343 @@
+//! The `fluid` field's scene table: scheme, time integration, nonlinear solver, rheology and
+//! boundary conditions, with the checks that name the offending key.
+
+use pfem_core::scene::{BuildCtx, ConfigError};
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+
+/// Free-surface incompressible (or weakly compressible) Navier-Stokes on the PFEM mesh, updated
+/// Lagrangian with P1/P1 elements (seed sections 3.1-3.5).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct FluidConfig {
+    /// How velocity and pressure are solved: `monolithic` (coupled, sparse LU), `fractional-step`
+    /// (velocity, then a pressure equation by sparse Cholesky) or `explicit` (weakly
+    /// compressible, no linear solve, acoustic time-step limit).
+    #[serde(default)]
+    pub scheme: Scheme,
+    /// Time integration of the implicit schemes: `backward-euler` (first order) or `bdf2`
+    /// (second order, variable step).
+    #[serde(default)]
+    pub time_integration: TimeIntegration,
+    /// Nonlinear iterations of the monolithic scheme: `picard` (the system is rebuilt on the
+    /// last iterate's geometry and viscosity) or `newton` (exact Jacobian, including how the
+    /// geometry and the apparent viscosity depend on the velocity).
+    #[serde(default)]
+    pub nonlinear: Nonlinear,
+    /// Convergence test of the nonlinear iterations: stop when
+    /// `|dv| <= tolerance * max(|v|, velocity_scale * sqrt(n))` (2-norms over the free velocity
+    /// unknowns, `dv` the change over the last iteration).
+    #[serde(default = "default_tolerance")]
+    pub tolerance: f64,
+    /// Iteration limit per step; a step that does not converge (or inverts an element) is
+    /// retried as two half steps, at most `max_cuts` times.
+    #[serde(default = "default_max_iterations")]
+    pub max_iterations: usize,
+    /// Largest number of step halvings before the run stops with a diagnostic.
+    #[serde(default = "default_max_cuts")]
+    pub max_cuts: u32,
+    /// Velocity scale in m/s of the convergence test for flows near rest (default
+    /// `sqrt(|g| h)`, or 1e-3 m/s without gravity).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub velocity_scale: Option<f64>,
+    /// Rheology (seed section 3.4).
+    #[serde(default)]
+    pub rheology: RheologyConfig,
+    /// Read the dynamic viscosity (Pa s) from this particle attribute, written by another field
+    /// or coupler (for instance from the temperature), instead of the materials' `viscosity`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub viscosity_attribute: Option<String>,
+    /// Quasi-incompressible implicit schemes: keep `dp/dt + K div v = 0` (seed eq. 10) with the
+    /// materials' `bulk_modulus` (or `bulk_modulus` here) instead of `div v = 0`.
+    #[serde(default)]
+    pub quasi_incompressible: bool,
+    /// Bulk modulus K in Pa, overriding the materials' (required by `explicit` when the
+    /// materials give none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bulk_modulus: Option<f64>,
+    /// Body force per unit mass in m/s^2 added to gravity, one value per axis.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub body_force: Option<Vec<f64>>,
+    /// Symmetry planes: fluid and wall particles on a plane keep a zero normal velocity and slide
+    /// freely along it.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub symmetry: Vec<PlaneSpec>,
+    /// Scale of the PSPG stabilisation parameter (1: Tezduyar's value).
+    #[serde(default = "one")]
+    pub stabilisation: f64,
+    /// Keep isolated particles from passing through walls: a particle in free flight that
+    /// would come closer than `wall_contact * h` to a wall particle stops there and loses its
+    /// velocity towards the wall (0 turns it off).
+    #[serde(default = "default_wall_contact")]
+    pub wall_contact: f64,
+}
+
+/// Velocity-pressure scheme.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "kebab-case")]
+pub enum Scheme {
+    /// Velocity and pressure coupled in one system.
+    #[default]
+    Monolithic,
+    /// Velocity predictor, pressure equation, velocity correction.
+    FractionalStep,
+    /// Weakly compressible, explicit.
+    Explicit,
+}
+
+/// Time integration of the implicit schemes.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "kebab-case")]
+pub enum TimeIntegration {
+    /// First order.
+    #[default]
+    BackwardEuler,
+    /// Second-order backward differences (variable step).
+    Bdf2,
+}
+
+/// Nonlinear solver of the monolithic scheme.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "kebab-case")]
+pub enum Nonlinear {
+    /// Fixed point on geometry and viscosity.
+    #[default]
+    Picard,
+    /// Newton with the exact Jacobian.
+    Newton,
+}
+
+/// A plane through `point` with normal `normal`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct PlaneSpec {
+    /// A point of the plane in m.
+    pub point: Vec<f64>,
+    /// Its normal (any length).
+    pub normal: Vec<f64>,
+}
+
+/// Rheological law: the apparent viscosity as a function of the strain rate (and pressure).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct RheologyConfig {
+    /// `newtonian` (seed eq. 13), `bingham` (Papanastasiou-regularised, eq. 17, with the
+    /// materials' `yield_stress`), `frictional` (eq. 17 with `tau0 = c + max(p, 0) tan(phi)`,
+    /// eq. 18, the materials' `friction_angle` and `cohesion` here) or `mu-i` (regularised mu(I)
+    /// of Jop, Forterre and Pouliquen 2006).
+    #[serde(default)]
+    pub model: RheologyModel,
+    /// Papanastasiou exponent m in s: `(1 - exp(-m |eps|)) / |eps|` replaces `1 / |eps|`.
+    #[serde(default = "default_regularisation")]
+    pub regularisation: f64,
+    /// Cohesion c in Pa of the frictional model.
+    #[serde(default)]
+    pub cohesion: f64,
+    /// mu(I): static friction coefficient mu_s.
+    #[serde(default = "default_mu_s")]
+    pub mu_s: f64,
+    /// mu(I): limiting friction coefficient mu_2.
+    #[serde(default = "default_mu_2")]
+    pub mu_2: f64,
+    /// mu(I): inertial number scale I_0.
+    #[serde(default = "default_i0")]
+    pub i0: f64,
+    /// mu(I): grain diameter in m.
+    #[serde(default = "default_grain")]
+    pub grain_diameter: f64,
+    /// mu(I): grain density in kg/m^3 (default: the material's density).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub grain_density: Option<f64>,
+}
+
+impl Default for RheologyConfig {
+    fn default() -> Self {
+        Self {
+            model: RheologyModel::Newtonian,
+            regularisation: default_regularisation(),
+            cohesion: 0.0,
+            mu_s: default_mu_s(),
+            mu_2: default_mu_2(),
+            i0: default_i0(),
+            grain_diameter: default_grain(),
+            grain_density: None,
+        }
+    }
+}
+
+/// Rheological model.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "kebab-case")]
+pub enum RheologyModel {
+    /// Constant viscosity.
+    #[default]
+    Newtonian,
+    /// Yield stress plus viscosity.
+    Bingham,
+    /// Pressure-dependent yield stress (Mohr-Coulomb).
+    Frictional,
+    /// Granular mu(I).
+    MuI,
+}
+
+fn one() -> f64 {
+    1.0
+}
+fn default_tolerance() -> f64 {
+    1e-6
+}
+fn default_max_iterations() -> usize {
+    25
+}
+fn default_max_cuts() -> u32 {
+    6
+}
+fn default_wall_contact() -> f64 {
+    0.5
+}
+fn default_regularisation() -> f64 {
+    1000.0
+}
+fn default_mu_s() -> f64 {
+    0.38
+}
+fn default_mu_2() -> f64 {
+    0.64
+}
+fn default_i0() -> f64 {
+    0.279
+}
+fn default_grain() -> f64 {
+    1e-3
+}
+
+fn positive(v: f64) -> bool {
+    v.is_finite() && v > 0.0
+}
+
+impl FluidConfig {
+    /// Checks values against each other and against the scene.
+    pub fn check(&self, ctx: &BuildCtx) -> Result<(), ConfigError> {
+        if !positive(self.tolerance) || self.tolerance >= 1.0 {
+            return Err(ConfigError::new("tolerance", format!("{}: must lie in (0, 1)", self.tolerance)));
+        }
+        if self.max_iterations == 0 {
+            return Err(ConfigError::new("max_iterations", "at least one iteration"));
+        }
+        if self.max_cuts > 30 {
+            return Err(ConfigError::new("max_cuts", format!("{}: at most 30 halvings", self.max_cuts)));
+        }
+        if let Some(u) = self.velocity_scale {
+            if !positive(u) {
+                return Err(ConfigError::new("velocity_scale", format!("{u}: must be positive")));
+            }
+        }
+        if !positive(self.stabilisation) {
+            return Err(ConfigError::new("stabilisation", format!("{}: must be positive", self.stabilisation)));
+        }
+        if !(self.wall_contact.is_finite() && (0.0..1.0).contains(&self.wall_contact)) {
+            return Err(ConfigError::new("wall_contact", format!("{}: must lie in [0, 1)", self.wall_contact)));
+        }
+        if let Some(k) = self.bulk_modulus {
+            if !positive(k) {
+                return Err(ConfigError::new("bulk_modulus", format!("{k}: must be positive")));
+            }
+        }
+        if let Some(b) = &self.body_force {
+            if b.len() != ctx.dim || b.iter().any(|x| !x.is_finite()) {
+                return Err(ConfigError::new(
+                    "body_force",
+                    format!("{} finite values needed (the scene is {}D)", ctx.dim, ctx.dim),
+                ));
+            }
+        }
+        for (k, p) in self.symmetry.iter().enumerate() {
+            if p.point.len() != ctx.dim || p.normal.len() != ctx.dim {
+                return Err(ConfigError::new(
+                    format!("symmetry[{k}]"),
+                    format!("point and normal need {} values", ctx.dim),
+                ));
+            }
+            if p.normal.iter().map(|x| x * x).sum::<f64>().sqrt() == 0.0 {
+                return Err(ConfigError::new(format!("symmetry[{k}].normal"), "the normal cannot be zero"));
+            }
+        }
+        if self.scheme == Scheme::Explicit && self.nonlinear == Nonlinear::Newton {
+            return Err(ConfigError::new("nonlinear", "the explicit scheme has no nonlinear iterations"));
+        }
+        if self.scheme == Scheme::FractionalStep && self.nonlinear == Nonlinear::Newton {
+            return Err(ConfigError::new("nonlinear", "newton is available with scheme = \"monolithic\""));
+        }
+        if self.scheme == Scheme::Explicit && self.time_integration == TimeIntegration::Bdf2 {
+            return Err(ConfigError::new("time_integration", "bdf2 applies to the implicit schemes"));
+        }
+        self.check_rheology()?;
+        self.check_materials(ctx)
+    }
+
+    fn check_rheology(&self) -> Result<(), ConfigError> {
+        let r = &self.rheology;
+        if !positive(r.regularisation) {
+            return Err(ConfigError::new("rheology.regularisation", format!("{}: must be positive", r.regularisation)));
+        }
+        if !(r.cohesion.is_finite() && r.cohesion >= 0.0) {
+            return Err(ConfigError::new("rheology.cohesion", format!("{}: cannot be negative", r.cohesion)));
+        }
+        if r.model == RheologyModel::MuI {
+            if !(r.mu_s.is_finite() && r.mu_s >= 0.0 && r.mu_2.is_finite() && r.mu_2 >= r.mu_s) {
+                return Err(ConfigError::new("rheology.mu_2", "need 0 <= mu_s <= mu_2"));
+            }
+            if !positive(r.i0) {
+                return Err(ConfigError::new("rheology.i0", format!("{}: must be positive", r.i0)));
+            }
+            if !positive(r.grain_diameter) {
+                return Err(ConfigError::new("rheology.grain_diameter", "must be positive"));
+            }
+            if let Some(g) = r.grain_density {
+                if !positive(g) {
+                    return Err(ConfigError::new("rheology.grain_density", "must be positive"));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Every fluid material has what this configuration needs.
+    fn check_materials(&self, ctx: &BuildCtx) -> Result<(), ConfigError> {
+        for name in &ctx.fluid_materials {
+            let Some(id) = ctx.materials.iter().position(|m| m == name) else { continue };
+            let m = &ctx.properties[id];
+            let need = |what: &str, v: Option<f64>, allow_zero: bool| -> Result<(), ConfigError> {
+                match v {
+                    Some(x) if x.is_finite() && (x > 0.0 || (allow_zero && x == 0.0)) => Ok(()),
+                    Some(x) => {
+                        Err(ConfigError::new("", format!("material `{name}` has {what} = {x}, which is not allowed")))
+                    }
+                    None => Err(ConfigError::new("", format!("material `{name}` needs `{what}` for this fluid"))),
+                }
+            };
+            need("density", m.density, false)?;
+            if self.viscosity_attribute.is_none() {
+                need("viscosity", m.viscosity, true)?;
+            }
+            match self.rheology.model {
+                RheologyModel::Bingham => need("yield_stress", m.yield_stress, true)?,
+                RheologyModel::Frictional => need("friction_angle", m.friction_angle, true)?,
+                _ => {}
+            }
+            if let Some(phi) = m.friction_angle {
+                if self.rheology.model == RheologyModel::Frictional && phi >= 90.0 {
+                    return Err(ConfigError::new(
+                        "",
+                        format!("material `{name}`: friction_angle {phi} must be below 90"),
+                    ));
+                }
+            }
+            let compressible = self.scheme == Scheme::Explicit || self.quasi_incompressible;
+            if compressible && self.bulk_modulus.is_none() {
+                need("bulk_modulus", m.bulk_modulus, false)?;
+            }
+        }
+        Ok(())
+    }
+}

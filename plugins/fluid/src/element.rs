@@ -1,0 +1,230 @@
+//! The P1/P1 element of the implicit schemes: linearised (Picard) matrix and right-hand side of
+//! one simplex, in local unknowns `a * (N + 1) + c` (`c < N` a velocity component of node `a`,
+//! `c = N` its pressure).
+//!
+//! Weak form on the element's current configuration (seed eqs. 4, 6-10), backward Euler:
+//!
+//! - momentum, test `w`: `rho (v - v_n) / dt . w + 2 mu~ dev(sym grad v) : grad w - p div w =
+//!   rho b . w` (zero traction on the free surface is the natural condition, seed 3.5.1);
+//! - continuity, test `q`: `q div v + q (p - p_n) / (K dt)` (the second term only when
+//!   quasi-incompressible) `+ tau grad q . ((v - v_n) / dt + grad p / rho - b) = 0`, PSPG
+//!   (Tezduyar 1992, as used in PFEM by Cremonesi et al. 2010, seed ref. 18) with
+//!   `tau = s [(2 / dt)^2 + 9 (4 nu / h^2)^2]^(-1/2)`, `h` the diameter of the disc (ball) of the
+//!   element's measure; there is no convective term in the Lagrangian frame.
+//!
+//! The mass is lumped (`rho |e| / (N + 1)` per node). The matrix has a positive definite
+//! symmetric part (`[[A, -B^T], [B, C]]`), which keeps the LU pivots tame.
+
+use pfem_core::math::Dim;
+
+/// Largest local size: a tetrahedron's 4 nodes times 4 unknowns.
+pub const MAX_LOCAL: usize = 16;
+
+/// What the element kernel needs besides positions.
+#[derive(Debug, Clone, Copy)]
+pub struct ElementInput {
+    /// Step size.
+    pub dt: f64,
+    /// BDF coefficient of the new value (1 for backward Euler).
+    pub a0: f64,
+    /// Density.
+    pub rho: f64,
+    /// Apparent viscosity.
+    pub mu: f64,
+    /// Inverse bulk modulus (0: incompressible).
+    pub inv_bulk: f64,
+    /// Body force per unit mass.
+    pub body: [f64; 3],
+    /// Scale of tau.
+    pub stab: f64,
+    /// Per node: the history part of the velocity time derivative, `dv/dt = (a0 v - hist) / dt`
+    /// (for backward Euler `hist = v_n`).
+    pub v_hist: [[f64; 3]; 4],
+    /// Per node: the same for the pressure (quasi-incompressible).
+    pub p_hist: [f64; 4],
+}
+
+/// Element geometry: shape-function gradients and measure.
+pub struct Geometry {
+    /// Gradients of the V shape functions.
+    pub grad: [[f64; 3]; 4],
+    /// Measure (area, volume), signed.
+    pub measure: f64,
+}
+
+/// Gradients and measure from node positions (`x[a][k]`).
+pub fn geometry<D: Dim>(x: &[[f64; 3]]) -> Geometry {
+    let mut grad = [[0.0; 3]; 4];
+    let measure;
+    if D::N == 2 {
+        let (a, b, c) = (x[0], x[1], x[2]);
+        let det = (b[0] - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (b[1] - a[1]);
+        measure = 0.5 * det;
+        let inv = 1.0 / det;
+        grad[0] = [(b[1] - c[1]) * inv, (c[0] - b[0]) * inv, 0.0];
+        grad[1] = [(c[1] - a[1]) * inv, (a[0] - c[0]) * inv, 0.0];
+        grad[2] = [(a[1] - b[1]) * inv, (b[0] - a[0]) * inv, 0.0];
+    } else {
+        let e = |i: usize| [x[i][0] - x[0][0], x[i][1] - x[0][1], x[i][2] - x[0][2]];
+        let (e1, e2, e3) = (e(1), e(2), e(3));
+        let cross = |u: [f64; 3], v: [f64; 3]| {
+            [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]]
+        };
+        let c23 = cross(e2, e3);
+        let det = e1[0] * c23[0] + e1[1] * c23[1] + e1[2] * c23[2];
+        measure = det / 6.0;
+        let inv = 1.0 / det;
+        // Rows of the inverse Jacobian: the gradients of nodes 1, 2, 3.
+        let c31 = cross(e3, e1);
+        let c12 = cross(e1, e2);
+        for k in 0..3 {
+            grad[1][k] = c23[k] * inv;
+            grad[2][k] = c31[k] * inv;
+            grad[3][k] = c12[k] * inv;
+            grad[0][k] = -(grad[1][k] + grad[2][k] + grad[3][k]);
+        }
+    }
+    Geometry { grad, measure }
+}
+
+/// Element size for tau: the diameter of the disc (2D) or ball (3D) of the element's measure.
+pub fn size<D: Dim>(measure: f64) -> f64 {
+    let m = measure.abs();
+    if D::N == 2 {
+        2.0 * (m / std::f64::consts::PI).sqrt()
+    } else {
+        2.0 * (3.0 * m / (4.0 * std::f64::consts::PI)).cbrt()
+    }
+}
+
+/// PSPG parameter.
+pub fn tau_pspg(dt: f64, nu: f64, h: f64, scale: f64) -> f64 {
+    let a = 2.0 / dt;
+    let b = 4.0 * nu / (h * h);
+    scale / (a * a + 9.0 * b * b).sqrt()
+}
+
+/// Strain-rate norm `sqrt(eps:eps / 2)` of the deviatoric strain rate (seed eqs. 9, 16).
+pub fn strain_rate_norm<D: Dim>(g: &Geometry, v: &[[f64; 3]]) -> f64 {
+    let n = D::N;
+    let mut l = [[0.0; 3]; 3];
+    for (a, va) in v.iter().enumerate().take(D::V) {
+        for i in 0..n {
+            for j in 0..n {
+                l[i][j] += va[i] * g.grad[a][j];
+            }
+        }
+    }
+    let div: f64 = (0..n).map(|i| l[i][i]).sum();
+    let mut s = 0.0;
+    for i in 0..3 {
+        for j in 0..3 {
+            let e = 0.5 * (l[i][j] + l[j][i]) - if i == j { div / 3.0 } else { 0.0 };
+            s += e * e;
+        }
+    }
+    (0.5 * s).sqrt()
+}
+
+/// Fills the element matrix `k` (row-major, `s x s` with `s = (N + 1) V`) and vector `f`.
+pub fn picard<D: Dim>(g: &Geometry, inp: &ElementInput, k: &mut [f64], f: &mut [f64]) {
+    let (n, nv) = (D::N, D::V);
+    let s = (n + 1) * nv;
+    k[..s * s].iter_mut().for_each(|x| *x = 0.0);
+    f[..s].iter_mut().for_each(|x| *x = 0.0);
+    let vol = g.measure.abs();
+    let share = vol / nv as f64;
+    let (dt, a0) = (inp.dt, inp.a0);
+    let h = size::<D>(vol);
+    let tau = tau_pspg(dt, inp.mu / inp.rho, h, inp.stab);
+    let row = |a: usize, c: usize| a * (n + 1) + c;
+    let dot = |x: &[f64; 3], y: &[f64; 3]| x[0] * y[0] + x[1] * y[1] + x[2] * y[2];
+    // Sum of the velocity histories (for the PSPG acceleration term).
+    let mut hist_sum = [0.0; 3];
+    for a in 0..nv {
+        for i in 0..n {
+            hist_sum[i] += inp.v_hist[a][i];
+        }
+    }
+    for a in 0..nv {
+        let ga = &g.grad[a];
+        // Momentum rows.
+        for i in 0..n {
+            let r = row(a, i);
+            k[r * s + r] += inp.rho * share * a0 / dt;
+            f[r] += inp.rho * share * (inp.v_hist[a][i] / dt + inp.body[i]);
+            for b in 0..nv {
+                let gb = &g.grad[b];
+                let gab = dot(ga, gb);
+                for kk in 0..n {
+                    let mut v = ga[kk] * gb[i] - 2.0 / 3.0 * ga[i] * gb[kk];
+                    if kk == i {
+                        v += gab;
+                    }
+                    k[r * s + row(b, kk)] += inp.mu * vol * v;
+                }
+                k[r * s + row(b, n)] -= share * ga[i];
+            }
+        }
+        // Continuity row.
+        let r = row(a, n);
+        for b in 0..nv {
+            let gb = &g.grad[b];
+            for kk in 0..n {
+                k[r * s + row(b, kk)] += share * gb[kk] + tau * vol * ga[kk] * a0 / (nv as f64 * dt);
+            }
+            k[r * s + row(b, n)] += tau * vol / inp.rho * dot(ga, gb);
+        }
+        let mut rhs = 0.0;
+        for i in 0..n {
+            rhs += ga[i] * (hist_sum[i] / (nv as f64 * dt) + inp.body[i]);
+        }
+        f[r] += tau * vol * rhs;
+        if inp.inv_bulk > 0.0 {
+            k[r * s + r] += share * inp.inv_bulk * a0 / dt;
+            f[r] += share * inp.inv_bulk * inp.p_hist[a] / dt;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pfem_core::{D2, D3};
+
+    #[test]
+    fn gradients_reproduce_linear_fields_and_measures() {
+        let x2 = [[0.1, 0.2, 0.0], [1.3, 0.1, 0.0], [0.4, 0.9, 0.0]];
+        let g = geometry::<D2>(&x2);
+        let f = |p: &[f64; 3]| 2.0 * p[0] - 3.0 * p[1] + 1.0;
+        let mut grad = [0.0; 2];
+        for a in 0..3 {
+            for k in 0..2 {
+                grad[k] += f(&x2[a]) * g.grad[a][k];
+            }
+        }
+        assert!((grad[0] - 2.0).abs() < 1e-12 && (grad[1] + 3.0).abs() < 1e-12);
+        let x3 = [[0.0, 0.0, 0.0], [1.0, 0.1, 0.0], [0.2, 1.0, 0.1], [0.1, 0.2, 1.0]];
+        let g = geometry::<D3>(&x3);
+        let f = |p: &[f64; 3]| p[0] + 2.0 * p[1] - p[2];
+        let mut grad = [0.0; 3];
+        for a in 0..4 {
+            for k in 0..3 {
+                grad[k] += f(&x3[a]) * g.grad[a][k];
+            }
+        }
+        assert!((grad[0] - 1.0).abs() < 1e-12 && (grad[1] - 2.0).abs() < 1e-12 && (grad[2] + 1.0).abs() < 1e-12);
+        assert!(g.measure > 0.0);
+    }
+
+    #[test]
+    fn rigid_rotation_has_no_strain_rate() {
+        let x = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]];
+        let g = geometry::<D2>(&x);
+        let v: Vec<[f64; 3]> = x.iter().map(|p| [-p[1], p[0], 0.0]).collect();
+        assert!(strain_rate_norm::<D2>(&g, &v) < 1e-14);
+        // Simple shear v = (gamma y, 0): |eps| = gamma / 2.
+        let v: Vec<[f64; 3]> = x.iter().map(|p| [3.0 * p[1], 0.0, 0.0]).collect();
+        assert!((strain_rate_norm::<D2>(&g, &v) - 1.5).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,382 @@
+//! The runtime `fluid` field: one step of the chosen scheme over the current mesh, free flight
+//! of isolated particles, and the volume bookkeeping.
+
+use crate::config::FluidConfig;
+use crate::element::{self, ElementInput};
+use crate::monolithic::{Dofs, FIXED, System};
+use crate::rheology::Law;
+use pfem_core::field::{Access, Field, FieldError, StepCtx, StepInfo, position};
+use pfem_core::math::{Dim, Vector};
+use pfem_core::particles::{Attr, Flags};
+use pfem_core::world::World;
+use std::collections::BTreeMap;
+use std::time::Instant;
+
+/// Attribute: velocity in m/s.
+pub const VELOCITY: &str = "velocity";
+/// Attribute: pressure in Pa.
+pub const PRESSURE: Attr<f64> = Attr::new("pressure");
+
+/// Why one attempt at a step failed (it is then retried as two half steps).
+#[derive(Debug)]
+enum Failure {
+    Inverted(usize),
+    NotConverged(f64),
+    Solver(String),
+}
+
+impl std::fmt::Display for Failure {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Failure::Inverted(e) => write!(f, "element {e} turned inside out"),
+            Failure::NotConverged(r) => write!(f, "the nonlinear iterations did not converge (last change {r:.3e})"),
+            Failure::Solver(s) => write!(f, "linear solver: {s}"),
+        }
+    }
+}
+
+/// The state of one attempt.
+struct State {
+    x: Vec<[f64; 3]>,
+    v: Vec<[f64; 3]>,
+    p: Vec<f64>,
+}
+
+/// The fluid field.
+pub struct Fluid<D: Dim> {
+    name: String,
+    c: FluidConfig,
+    laws: Vec<Law>,
+    body: [f64; 3],
+    velocity_scale: f64,
+    system: Option<(u64, Dofs, System)>,
+    elements: Vec<D::Simplex>,
+    patterns: u64,
+    /// Counters.
+    steps: u64,
+    iterations: u64,
+    cuts: u64,
+    solver_volume_change: f64,
+    _d: std::marker::PhantomData<D>,
+}
+
+impl<D: Dim> Fluid<D> {
+    /// A fluid field from its configuration.
+    pub fn new(name: &str, c: FluidConfig) -> Self {
+        Self {
+            name: name.to_string(),
+            c,
+            laws: Vec::new(),
+            body: [0.0; 3],
+            velocity_scale: 1e-3,
+            system: None,
+            elements: Vec::new(),
+            patterns: 0,
+            steps: 0,
+            iterations: 0,
+            cuts: 0,
+            solver_volume_change: 0.0,
+            _d: std::marker::PhantomData,
+        }
+    }
+
+    fn setup_err(&self, reason: impl Into<String>) -> FieldError {
+        FieldError::Setup { field: self.name.clone(), reason: reason.into() }
+    }
+
+    fn velocity_attr() -> Attr<D::Point> {
+        Attr::new(VELOCITY)
+    }
+
+    /// One attempt at a step of `dt` from `s0` over the current mesh.
+    fn attempt(&mut self, world: &World<D>, s0: &State, dt: f64) -> Result<(State, usize), Failure> {
+        let p = &world.particles;
+        let (flags, mats) = (p.flags(), p.materials());
+        let fixed: Vec<bool> = flags.iter().map(|f| f.contains(Flags::WALL)).collect();
+        let elements = &world.mesh.elements;
+        if self.system.as_ref().is_none_or(|(v, _, _)| *v != world.mesh_version) {
+            // A remesh that changed nothing (the usual case between flips) keeps the pattern
+            // and its symbolic factorisation.
+            let dofs = Dofs::new::<D>(elements, &fixed);
+            let same = self.system.as_ref().is_some_and(|(_, d, _)| d.index == dofs.index)
+                && self.elements.as_slice() == elements.as_slice();
+            if same {
+                self.system.as_mut().expect("cached").0 = world.mesh_version;
+            } else {
+                let sys = System::new::<D>(elements, &dofs).map_err(|e| Failure::Solver(e.to_string()))?;
+                self.system = Some((world.mesh_version, dofs, sys));
+                self.elements = elements.clone();
+                self.patterns += 1;
+            }
+        }
+        let visc: Option<Vec<f64>> = self
+            .c
+            .viscosity_attribute
+            .as_ref()
+            .and_then(|a| p.get(&Attr::<f64>::named(a.clone())).ok().map(|s| s.to_vec()));
+        let (_, dofs, sys) = self.system.as_mut().expect("built");
+        let n = p.len();
+        let mut s = State { x: s0.x.clone(), v: s0.v.clone(), p: s0.p.clone() };
+        let moving: Vec<bool> = (0..n).map(|i| !fixed[i] && dofs.index[i][D::N] != crate::monolithic::NONE).collect();
+        for i in 0..n {
+            if moving[i] {
+                for k in 0..D::N {
+                    s.x[i][k] = s0.x[i][k] + dt * s.v[i][k];
+                }
+            }
+        }
+        let mut rhs = vec![0.0; dofs.count];
+        let nvel = dofs.velocity.len().max(1) as f64;
+        let mut last = f64::INFINITY;
+        let (body, stab) = (self.body, self.c.stabilisation);
+        let laws = self.laws.clone();
+        for it in 1..=self.c.max_iterations {
+            let props = |e: usize, g: &element::Geometry| -> ElementInput {
+                let ids = elements[e].as_ref();
+                let (rho, mu0, m) = element_props_free(&laws, ids, flags, mats, visc.as_deref());
+                let mut v_hist = [[0.0; 3]; 4];
+                let mut p_hist = [0.0; 4];
+                let mut vk = [[0.0; 3]; 4];
+                let mut pm = 0.0;
+                for (a, &v) in ids.iter().enumerate() {
+                    v_hist[a] = s0.v[v as usize];
+                    p_hist[a] = s0.p[v as usize];
+                    vk[a] = s.v[v as usize];
+                    pm += s.p[v as usize] / D::V as f64;
+                }
+                let e_norm = element::strain_rate_norm::<D>(g, &vk[..D::V]);
+                let mu = laws.get(m).map_or(mu0, |l| l.apparent(mu0, e_norm, pm));
+                ElementInput { dt, a0: 1.0, rho, mu, inv_bulk: 0.0, body, stab, v_hist, p_hist }
+            };
+            sys.assemble::<D, _>(elements, &s.x, dofs, &s0.v, props, &mut rhs).map_err(Failure::Inverted)?;
+            let lu = sys.pattern.lu(&sys.values).map_err(|e| Failure::Solver(e.to_string()))?;
+            lu.solve(&mut rhs).map_err(|e| Failure::Solver(e.to_string()))?;
+            let (mut dv2, mut v2) = (0.0, 0.0);
+            for i in 0..n {
+                let idx = dofs.index[i];
+                if idx[D::N] == crate::monolithic::NONE {
+                    continue;
+                }
+                for k in 0..D::N {
+                    if idx[k] < FIXED {
+                        let new = rhs[idx[k] as usize];
+                        dv2 += (new - s.v[i][k]).powi(2);
+                        v2 += new * new;
+                        s.v[i][k] = new;
+                    }
+                }
+                s.p[i] = rhs[idx[D::N] as usize];
+            }
+            for i in 0..n {
+                if moving[i] {
+                    for k in 0..D::N {
+                        s.x[i][k] = s0.x[i][k] + dt * s.v[i][k];
+                    }
+                }
+            }
+            let scale = v2.sqrt().max(self.velocity_scale * nvel.sqrt());
+            last = dv2.sqrt() / scale;
+            if last <= self.c.tolerance {
+                // The geometry the converged velocity gives must be valid too.
+                for el in elements.iter() {
+                    let mut xe = [[0.0; 3]; 4];
+                    for (a, &v) in el.as_ref().iter().enumerate() {
+                        xe[a] = s.x[v as usize];
+                    }
+                    let m = element::geometry::<D>(&xe[..D::V]).measure;
+                    if m.is_nan() || m <= 0.0 {
+                        return Err(Failure::Inverted(0));
+                    }
+                }
+                return Ok((s, it));
+            }
+        }
+        Err(Failure::NotConverged(last))
+    }
+
+    /// A step of `dt`, halved on failure at most `cuts_left` times.
+    fn advance_from(
+        &mut self,
+        world: &World<D>,
+        s0: &State,
+        dt: f64,
+        cuts_left: u32,
+    ) -> Result<(State, usize), Failure> {
+        match self.attempt(world, s0, dt) {
+            Ok(r) => Ok(r),
+            Err(e) if cuts_left == 0 => Err(e),
+            Err(_) => {
+                self.cuts += 1;
+                let (mid, i1) = self.advance_from(world, s0, 0.5 * dt, cuts_left - 1)?;
+                let (end, i2) = self.advance_from(world, &mid, 0.5 * dt, cuts_left - 1)?;
+                Ok((end, i1 + i2))
+            }
+        }
+    }
+}
+
+/// Density, base viscosity and material of an element (means over its non-wall nodes).
+fn element_props_free(
+    laws: &[Law],
+    ids: &[u32],
+    flags: &[Flags],
+    mats: &[u16],
+    visc: Option<&[f64]>,
+) -> (f64, f64, usize) {
+    let (mut rho, mut mu, mut k, mut m0) = (0.0, 0.0, 0usize, 0usize);
+    for &v in ids {
+        let v = v as usize;
+        if flags[v].contains(Flags::WALL) {
+            continue;
+        }
+        let m = mats[v] as usize;
+        m0 = m;
+        rho += laws.get(m).map_or(1000.0, |l| l.mu_i[4]);
+        mu += visc.map_or(laws.get(m).map_or(0.0, |l| l.viscosity), |a| a[v]);
+        k += 1;
+    }
+    let k = k.max(1) as f64;
+    (rho / k, mu / k, m0)
+}
+
+impl<D: Dim> Field<D> for Fluid<D> {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn access(&self) -> Access {
+        let mut reads = Vec::new();
+        if let Some(a) = &self.c.viscosity_attribute {
+            reads.push(Attr::<f64>::named(a.clone()).id());
+        }
+        Access::new(reads, [position(), Self::velocity_attr().id(), PRESSURE.id()])
+    }
+
+    fn setup(&mut self, world: &mut World<D>) -> Result<(), FieldError> {
+        let p = &mut world.particles;
+        p.register(&Self::velocity_attr()).map_err(|e| self.setup_err(e.to_string()))?;
+        p.register(&PRESSURE).map_err(|e| self.setup_err(e.to_string()))?;
+        if let Some(a) = &self.c.viscosity_attribute {
+            if !p.has(a) {
+                return Err(self.setup_err(format!(
+                    "viscosity_attribute `{a}`: no field or coupler declares it (add the one that writes it)"
+                )));
+            }
+        }
+        self.laws.clear();
+        for m in &world.materials {
+            let rho = m.density.unwrap_or(1000.0);
+            let mut law = Law::new(
+                &self.c.rheology,
+                m.viscosity.unwrap_or(0.0),
+                m.yield_stress.unwrap_or(0.0),
+                m.friction_angle.unwrap_or(0.0),
+                rho,
+            );
+            // The density travels in the law's last slot when mu(I) does not use it.
+            if self.c.rheology.grain_density.is_none() || self.c.rheology.model != crate::config::RheologyModel::MuI {
+                law.mu_i[4] = rho;
+            }
+            self.laws.push(law);
+        }
+        for k in 0..D::N {
+            self.body[k] = world.gravity[k] + self.c.body_force.as_ref().map_or(0.0, |b| b[k]);
+        }
+        let g = (0..D::N).map(|k| self.body[k] * self.body[k]).sum::<f64>().sqrt();
+        self.velocity_scale = self.c.velocity_scale.unwrap_or(if g > 0.0 { (g * world.h).sqrt() } else { 1e-3 });
+        Ok(())
+    }
+
+    fn stable_dt(&self, world: &World<D>) -> Option<f64> {
+        // Particles should not cross an element per step: h / |v|max.
+        let v = world.particles.get(&Self::velocity_attr()).ok()?;
+        let vmax = v.iter().map(|x| x.length()).fold(0.0, f64::max);
+        (vmax > 0.0).then(|| world.h / vmax)
+    }
+
+    fn advance(&mut self, ctx: &StepCtx, world: &mut World<D>) -> Result<StepInfo, FieldError> {
+        let t0 = Instant::now();
+        let p = &world.particles;
+        let arr = |q: &D::Point| {
+            let mut a = [0.0; 3];
+            a[..D::N].copy_from_slice(q.coords());
+            a
+        };
+        let s0 = State {
+            x: p.positions().iter().map(arr).collect(),
+            v: p.get(&Self::velocity_attr()).expect("registered").iter().map(arr).collect(),
+            p: p.get(&PRESSURE).expect("registered").to_vec(),
+        };
+        let v_before = world.mesh.total_measure(p.positions());
+        let (s, iterations) =
+            self.advance_from(world, &s0, ctx.dt, self.c.max_cuts).map_err(|f| FieldError::Diverged {
+                field: self.name.clone(),
+                step: ctx.step,
+                time: ctx.time,
+                reason: format!("{f} after {} halvings of dt = {:.3e} s", self.c.max_cuts, ctx.dt),
+            })?;
+        self.iterations += iterations as u64;
+        self.steps += 1;
+        let dofs = &self.system.as_ref().expect("built").1;
+        let meshed: Vec<bool> = dofs.index.iter().map(|d| d[D::N] != crate::monolithic::NONE).collect();
+        let flags = world.particles.flags().to_vec();
+        let body = self.body;
+        // Write back; isolated particles fly ballistically.
+        {
+            let pr = world.particles.get_mut(&PRESSURE).expect("registered");
+            for i in 0..pr.len() {
+                pr[i] = if meshed[i] { s.p[i] } else { 0.0 };
+            }
+        }
+        let mut vel: Vec<D::Point> = world.particles.get(&Self::velocity_attr()).expect("registered").to_vec();
+        let pos = world.particles.positions_mut();
+        for i in 0..pos.len() {
+            if flags[i].contains(Flags::WALL) {
+                continue;
+            }
+            if meshed[i] {
+                for k in 0..D::N {
+                    vel[i][k] = s.v[i][k];
+                    pos[i][k] = s.x[i][k];
+                }
+            } else {
+                for k in 0..D::N {
+                    vel[i][k] += ctx.dt * body[k];
+                    pos[i][k] += ctx.dt * vel[i][k];
+                }
+            }
+        }
+        world.particles.get_mut(&Self::velocity_attr()).expect("registered").copy_from_slice(&vel);
+        self.solver_volume_change += world.mesh.total_measure(world.particles.positions()) - v_before;
+        let _ = t0;
+        Ok(StepInfo { iterations, residual: 0.0, assemble_seconds: 0.0, solve_seconds: 0.0 })
+    }
+
+    fn on_remesh(&mut self, _change: &pfem_core::remesher::RemeshChange, _world: &mut World<D>) {
+        self.system = None;
+        self.elements.clear();
+    }
+
+    fn figures(&self) -> BTreeMap<String, f64> {
+        let mut m = BTreeMap::new();
+        m.insert("nonlinear_iterations_per_step".into(), self.iterations as f64 / self.steps.max(1) as f64);
+        m.insert("step_halvings".into(), self.cuts as f64);
+        m.insert("sparse_patterns".into(), self.patterns as f64);
+        m.insert("solver_volume_change".into(), self.solver_volume_change);
+        m
+    }
+
+    fn save_state(&self) -> Vec<f64> {
+        vec![self.steps as f64, self.iterations as f64, self.cuts as f64, self.solver_volume_change]
+    }
+
+    fn load_state(&mut self, s: &[f64]) -> Result<(), FieldError> {
+        if let [a, b, c, d] = s {
+            self.steps = *a as u64;
+            self.iterations = *b as u64;
+            self.cuts = *c as u64;
+            self.solver_volume_change = *d;
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,64 @@
+//! The free-surface fluid of pfem: updated-Lagrangian Navier-Stokes on the PFEM mesh with
+//! linear simplices for velocity and pressure (seed section 3).
+//!
+//! - [`config`]: the scene table (`[[fields]] type = "fluid"`).
+//! - [`element`]: the stabilised P1/P1 element (PSPG, lumped mass).
+//! - [`monolithic`]: the coupled velocity-pressure system and its sparse LU.
+//! - [`rheology`]: apparent viscosities (Newtonian, Bingham-Papanastasiou, frictional, mu(I)).
+//! - [`field`]: the runtime field: nonlinear iterations on the geometry, step halving on
+//!   failure, free flight of isolated particles, volume bookkeeping.
+
+// Index loops mirror the formulas (components i, j, nodes a, b) in the element kernels.
+#![allow(clippy::needless_range_loop)]
+
+pub mod config;
+pub mod element;
+pub mod field;
+pub mod monolithic;
+pub mod rheology;
+
+pub use config::FluidConfig;
+pub use field::Fluid;
+
+use config::{Nonlinear, Scheme, TimeIntegration};
+use pfem_core::field::Field;
+use pfem_core::math::Dim;
+use pfem_core::scene::{BuildCtx, ConfigError, FieldSpec};
+
+impl FieldSpec for FluidConfig {
+    fn validate(&self, ctx: &BuildCtx) -> Result<(), ConfigError> {
+        // Parts of the configuration whose numerics are not in this build yet are refused
+        // rather than silently ignored.
+        let missing =
+            |key: &str, what: &str| Err(ConfigError::new(key, format!("{what} is not available yet in this build")));
+        if self.scheme != Scheme::Monolithic {
+            return missing("scheme", "only `monolithic`");
+        }
+        if self.nonlinear != Nonlinear::Picard {
+            return missing("nonlinear", "`newton`");
+        }
+        if self.time_integration != TimeIntegration::BackwardEuler {
+            return missing("time_integration", "`bdf2`");
+        }
+        if self.quasi_incompressible {
+            return missing("quasi_incompressible", "the quasi-incompressible option");
+        }
+        if !self.symmetry.is_empty() {
+            return missing("symmetry", "symmetry planes");
+        }
+        self.check(ctx)
+    }
+
+    fn build<D: Dim>(&self, name: &str, _ctx: &BuildCtx) -> Result<Box<dyn Field<D>>, ConfigError> {
+        Ok(Box::new(Fluid::<D>::new(name, self.clone())))
+    }
+}
+
+pfem_core::register_field!(
+    FluidConfig,
+    "fluid",
+    "free-surface Lagrangian Navier-Stokes (P1/P1, PSPG), Newtonian and viscoplastic"
+);
+
+/// Makes sure this crate is linked into a binary (its registration lives in it).
+pub fn link() {}

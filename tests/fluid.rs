@@ -1,0 +1,141 @@
+//! The fluid field: hydrostatics, the dam break's first instants and the checks of its table.
+
+use pfem::core::D2;
+use pfem::core::particles::{Attr, Flags};
+use pfem::core::scene::Scene;
+use std::path::Path;
+
+fn parse(text: &str) -> Result<Scene, String> {
+    pfem::link_plugins();
+    Scene::parse(&Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/fluid.toml"), text)
+        .map_err(|e| format!("{e:?}"))
+}
+
+/// A water tank W x H (cell-centred particles, spacing h) with two layers of wall particles.
+fn tank(w: f64, depth: f64, h: f64, extra: &str) -> String {
+    format!(
+        r#"dim = 2
+h = {h}
+gravity = [0.0, -9.81]
+[time]
+end = 2.0
+dt = 0.01
+[remesh]
+every = 1
+[materials.water]
+density = 998.2
+viscosity = 1.002e-3
+[[bodies]]
+kind = "fluid"
+material = "water"
+box = {{ min = [0.0, 0.0], max = [{w}, {depth}] }}
+[[bodies]]
+kind = "wall"
+box = {{ min = [{wl}, {wl}], max = [0.0, {top}] }}
+[[bodies]]
+kind = "wall"
+box = {{ min = [0.0, {wl}], max = [{w}, 0.0] }}
+[[bodies]]
+kind = "wall"
+box = {{ min = [{w}, {wl}], max = [{wr}, {top}] }}
+[[fields]]
+type = "fluid"
+{extra}
+"#,
+        wl = -2.0 * h,
+        wr = w + 2.0 * h,
+        top = depth,
+    )
+}
+
+#[test]
+fn a_tank_at_rest_keeps_hydrostatic_pressure_and_no_velocity() {
+    // Reference: p = rho g (y_s - y) with y_s the free surface (the top row of particles), and
+    // v = 0 (issue 4: within 1 % of rho g depth and below 1e-3 m/s over 2 s).
+    let (w, depth, h) = (0.2, 0.1, 0.01);
+    let s = parse(&tank(w, depth, h, "")).unwrap();
+    let mut b = s.build::<D2>(None).unwrap();
+    let rho_g = 998.2 * 9.81;
+    let mut worst_p: f64 = 0.0;
+    let mut worst_v: f64 = 0.0;
+    while !b.sim.finished() {
+        b.sim.step().unwrap();
+        let p = &b.sim.world.particles;
+        let pr = p.get(&Attr::<f64>::new("pressure")).unwrap();
+        let v = p.get(&Attr::<<D2 as pfem::core::math::Dim>::Point>::new("velocity")).unwrap();
+        let ys = p
+            .positions()
+            .iter()
+            .zip(p.flags())
+            .filter(|(_, f)| f.contains(Flags::FLUID))
+            .map(|(x, _)| x.y)
+            .fold(f64::NEG_INFINITY, f64::max);
+        for i in 0..p.len() {
+            if !p.flags()[i].contains(Flags::FLUID) {
+                continue;
+            }
+            let exact = rho_g * (ys - p.positions()[i].y);
+            worst_p = worst_p.max((pr[i] - exact).abs() / (rho_g * depth));
+            worst_v = worst_v.max(v[i].norm());
+        }
+    }
+    println!("hydrostatic tank: worst pressure error {worst_p:.3e} of rho g depth, worst speed {worst_v:.3e} m/s");
+    assert!(worst_p < 0.01, "pressure error {worst_p}");
+    assert!(worst_v < 1e-3, "speed {worst_v}");
+}
+
+#[test]
+fn unavailable_options_are_refused_with_the_key() {
+    let e = parse(&tank(0.2, 0.1, 0.01, "scheme = \"explicit\"")).unwrap_err();
+    assert!(e.contains("scheme") && e.contains("not available yet"), "{e}");
+    let e = parse(&tank(0.2, 0.1, 0.01, "tolerance = 2.0")).unwrap_err();
+    assert!(e.contains("tolerance"), "{e}");
+}
+
+#[test]
+fn a_fluid_material_without_viscosity_is_named() {
+    let text = tank(0.2, 0.1, 0.01, "").replace("viscosity = 1.002e-3\n", "");
+    let e = parse(&text).unwrap_err();
+    assert!(e.contains("water") && e.contains("viscosity"), "{e}");
+}
+
+#[test]
+fn the_dam_break_front_runs_ahead_of_martin_and_moyce_within_the_band() {
+    // Reference: ../shared/reference/01b_martin_moyce_n2_2_a2.25in.csv, (T, Z) = (0.832, 1.217)
+    // and (1.219, 1.474), T = t sqrt(2 g / L), Z = front / L. Band from issue 4: at most 20 %
+    // ahead, at most 5 % behind. Measured at h = L/20 (this scene): +14.5 % and +17.6 %.
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/dam_break.toml");
+    let text = std::fs::read_to_string(&path).unwrap().replace("end = 0.6 ", "end = 0.11 ");
+    pfem::link_plugins();
+    let s = Scene::parse(&path, &text).unwrap();
+    let mut b = s.build::<D2>(None).unwrap();
+    let (l, g): (f64, f64) = (0.146, 9.81);
+    let scale = (2.0 * g / l).sqrt();
+    let front = |sim: &pfem::core::simulation::Simulation<D2>| {
+        let p = &sim.world.particles;
+        p.positions()
+            .iter()
+            .zip(p.flags())
+            .filter(|(_, f)| f.contains(Flags::FLUID) && !f.contains(Flags::ISOLATED))
+            .map(|(x, _)| x.x)
+            .fold(f64::NEG_INFINITY, f64::max)
+    };
+    let mut checks = vec![(0.832, 1.217), (1.219, 1.474)];
+    let v0 = b.sim.volume();
+    let mut prev = (0.0, front(&b.sim) / l);
+    while !checks.is_empty() {
+        b.sim.step().unwrap();
+        let now = (b.sim.world.time * scale, front(&b.sim) / l);
+        if now.0 >= checks[0].0 {
+            // Linear interpolation between the two steps around the reference time.
+            let (tt, z) = checks.remove(0);
+            let zs = prev.1 + (now.1 - prev.1) * (tt - prev.0) / (now.0 - prev.0);
+            let ratio = zs / z;
+            println!("T = {tt}: Z = {zs:.3} vs {z}, ahead by {:+.1} %", 100.0 * (ratio - 1.0));
+            assert!((0.95..=1.20).contains(&ratio), "front {ratio} x the experiment at T = {tt}");
+        }
+        prev = now;
+    }
+    let dv = (b.sim.volume() - v0) / v0;
+    println!("volume change to t = {:.3} s: {:+.2} %", b.sim.world.time, 100.0 * dv);
+}
