@@ -52,6 +52,7 @@ pub struct Fluid<D: Dim> {
     system: Option<(u64, Dofs, System)>,
     elements: Vec<D::Simplex>,
     patterns: u64,
+    assemble_seconds: f64,
     /// Counters.
     steps: u64,
     iterations: u64,
@@ -72,6 +73,7 @@ impl<D: Dim> Fluid<D> {
             system: None,
             elements: Vec::new(),
             patterns: 0,
+            assemble_seconds: 0.0,
             steps: 0,
             iterations: 0,
             cuts: 0,
@@ -115,6 +117,7 @@ impl<D: Dim> Fluid<D> {
             .as_ref()
             .and_then(|a| p.get(&Attr::<f64>::named(a.clone())).ok().map(|s| s.to_vec()));
         let (_, dofs, sys) = self.system.as_mut().expect("built");
+        let mut assemble_seconds = 0.0;
         let n = p.len();
         let mut s = State { x: s0.x.clone(), v: s0.v.clone(), p: s0.p.clone() };
         let moving: Vec<bool> = (0..n).map(|i| !fixed[i] && dofs.index[i][D::N] != crate::monolithic::NONE).collect();
@@ -148,7 +151,9 @@ impl<D: Dim> Fluid<D> {
                 let mu = laws.get(m).map_or(mu0, |l| l.apparent(mu0, e_norm, pm));
                 ElementInput { dt, a0: 1.0, rho, mu, inv_bulk: 0.0, body, stab, v_hist, p_hist }
             };
+            let ta = Instant::now();
             sys.assemble::<D, _>(elements, &s.x, dofs, &s0.v, props, &mut rhs).map_err(Failure::Inverted)?;
+            assemble_seconds += ta.elapsed().as_secs_f64();
             let lu = sys.pattern.lu(&sys.values).map_err(|e| Failure::Solver(e.to_string()))?;
             lu.solve(&mut rhs).map_err(|e| Failure::Solver(e.to_string()))?;
             let (mut dv2, mut v2) = (0.0, 0.0);
@@ -188,9 +193,11 @@ impl<D: Dim> Fluid<D> {
                         return Err(Failure::Inverted(0));
                     }
                 }
+                self.assemble_seconds += assemble_seconds;
                 return Ok((s, it));
             }
         }
+        self.assemble_seconds += assemble_seconds;
         Err(Failure::NotConverged(last))
     }
 
@@ -308,6 +315,7 @@ impl<D: Dim> Field<D> for Fluid<D> {
             p: p.get(&PRESSURE).expect("registered").to_vec(),
         };
         let v_before = world.mesh.total_measure(p.positions());
+        let asm0 = self.assemble_seconds;
         let (s, iterations) =
             self.advance_from(world, &s0, ctx.dt, self.c.max_cuts).map_err(|f| FieldError::Diverged {
                 field: self.name.clone(),
@@ -348,8 +356,9 @@ impl<D: Dim> Field<D> for Fluid<D> {
         }
         world.particles.get_mut(&Self::velocity_attr()).expect("registered").copy_from_slice(&vel);
         self.solver_volume_change += world.mesh.total_measure(world.particles.positions()) - v_before;
-        let _ = t0;
-        Ok(StepInfo { iterations, residual: 0.0, assemble_seconds: 0.0, solve_seconds: 0.0 })
+        let assemble_seconds = self.assemble_seconds - asm0;
+        let solve_seconds = t0.elapsed().as_secs_f64() - assemble_seconds;
+        Ok(StepInfo { iterations, residual: 0.0, assemble_seconds, solve_seconds })
     }
 
     fn on_remesh(&mut self, _change: &pfem_core::remesher::RemeshChange, _world: &mut World<D>) {
