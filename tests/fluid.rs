@@ -44,14 +44,16 @@ type = "fluid"
 "#,
         wl = -2.0 * h,
         wr = w + 2.0 * h,
-        top = depth,
+        top = depth + 4.0 * h,
     )
 }
 
 #[test]
 fn a_tank_at_rest_keeps_hydrostatic_pressure_and_no_velocity() {
     // Reference: p = rho g (y_s - y) with y_s the free surface (the top row of particles), and
-    // v = 0 (issue 4: within 1 % of rho g depth and below 1e-3 m/s over 2 s).
+    // v = 0 (issue 4: within 1 % of rho g depth and below 1e-3 m/s over 2 s). The walls rise
+    // above the water: without trimming wall tips in the alpha shape the corners drained down
+    // the walls at 0.2 m/s. Measured: 2e-14 of rho g depth, 1e-14 m/s.
     let (w, depth, h) = (0.2, 0.1, 0.01);
     let s = parse(&tank(w, depth, h, "")).unwrap();
     let mut b = s.build::<D2>(None).unwrap();
@@ -103,7 +105,7 @@ fn a_fluid_material_without_viscosity_is_named() {
 fn the_dam_break_front_runs_ahead_of_martin_and_moyce_within_the_band() {
     // Reference: ../shared/reference/01b_martin_moyce_n2_2_a2.25in.csv, (T, Z) = (0.832, 1.217)
     // and (1.219, 1.474), T = t sqrt(2 g / L), Z = front / L. Band from issue 4: at most 20 %
-    // ahead, at most 5 % behind. Measured at h = L/20 (this scene): +14.5 % and +17.6 %.
+    // ahead, at most 5 % behind. Measured at h = L/20 (this scene): +13.0 % and +13.3 %.
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/dam_break.toml");
     let text = std::fs::read_to_string(&path).unwrap().replace("end = 0.6 ", "end = 0.11 ");
     pfem::link_plugins();
@@ -138,4 +140,9 @@ fn the_dam_break_front_runs_ahead_of_martin_and_moyce_within_the_band() {
     }
     let dv = (b.sim.volume() - v0) / v0;
     println!("volume change to t = {:.3} s: {:+.2} %", b.sim.world.time, 100.0 * dv);
+    // The continuity is integrated at mid-step, which makes the solver's share of the volume
+    // change vanish in 2D (round-off only; measured 1e-10 of the volume): what is left comes
+    // from remeshing.
+    let solver = b.sim.fields[0].figures()["solver_volume_change"];
+    assert!(solver.abs() < 1e-8 * v0, "solver volume change {solver} of {v0}");
 }

@@ -33,6 +33,9 @@ pub struct AlphaParams<'a> {
     pub alpha_per_node: Option<&'a [f64]>,
     /// Spacing.
     pub spacing: Spacing<'a>,
+    /// Drop wall tips: simplices whose nodes are all wall particles but one, with a free
+    /// facet through that one (see [`alpha_shape`]).
+    pub trim_wall_tips: bool,
 }
 
 /// Keeps the simplices that pass the alpha criterion and builds the mesh with its adjacency and
@@ -46,6 +49,7 @@ pub fn alpha_shape<D: Dim>(tess: &Delaunay<D>, pts: &[D::Point], flags: &[Flags]
         .with_min_len(4096)
         .map(|c| tess.is_finite_cell(c) && keeps::<D>(&tess.cell(c), pts, flags, p))
         .collect();
+    let keep = if p.trim_wall_tips { trim_wall_tips(tess, flags, keep) } else { keep };
     let mut element_of = vec![NO_ELEMENT; n_cells];
     let mut mesh = Mesh::<D>::default();
     for c in 0..n_cells {
@@ -74,6 +78,31 @@ pub fn alpha_shape<D: Dim>(tess: &Delaunay<D>, pts: &[D::Point], flags: &[Flags]
         mesh.neighbors.push(nb);
     }
     mesh
+}
+
+/// Drops the simplices made of wall particles and a single other particle that also have a
+/// free facet through that particle (one pass over the alpha shape, so the simplices under
+/// them stay). Such a tip is fluid "climbing" a wall above its free surface, or reaching
+/// ahead of a front over dry wall: its sloped free facet cannot be in equilibrium (a tank at
+/// rest drains down its walls) and it adds volume that no particle carries.
+fn trim_wall_tips<D: Dim>(tess: &Delaunay<D>, flags: &[Flags], keep: Vec<bool>) -> Vec<bool> {
+    let wall = |v: u32| flags[v as usize].contains(Flags::WALL);
+    let mut out = keep.clone();
+    for (c, &k) in keep.iter().enumerate() {
+        if !k {
+            continue;
+        }
+        let s = tess.cell(c as u32);
+        let ids = s.as_ref();
+        let mut free = ids.iter().enumerate().filter(|(_, v)| !wall(**v));
+        let (Some((lone, _)), None) = (free.next(), free.next()) else { continue };
+        // The facets through the lone particle are those opposite the wall vertices.
+        let tip = (0..D::V).filter(|&i| i != lone).any(|i| !keep[tess.neighbor(c as u32, i) as usize]);
+        if tip {
+            out[c] = false;
+        }
+    }
+    out
 }
 
 fn keeps<D: Dim>(s: &D::Simplex, pts: &[D::Point], flags: &[Flags], p: &AlphaParams) -> bool {
@@ -141,7 +170,13 @@ mod tests {
             &t,
             pts,
             &flags,
-            &AlphaParams { alpha, alpha_boundary: None, alpha_per_node: None, spacing: Spacing::Global(h) },
+            &AlphaParams {
+                alpha,
+                alpha_boundary: None,
+                alpha_per_node: None,
+                spacing: Spacing::Global(h),
+                trim_wall_tips: false,
+            },
         )
     }
 
@@ -243,8 +278,13 @@ mod tests {
         let mut pts = grid2(|x, y| x >= 0.0 && y >= 0.0 && x <= 1.0 + 1e-9 && y <= 1.0 + 1e-9, h, 10);
         let k = pts.len();
         let flags = vec![Flags::FLUID; k + 1];
-        let params =
-            AlphaParams { alpha: 1.3, alpha_boundary: None, alpha_per_node: None, spacing: Spacing::Global(h) };
+        let params = AlphaParams {
+            alpha: 1.3,
+            alpha_boundary: None,
+            alpha_per_node: None,
+            spacing: Spacing::Global(h),
+            trim_wall_tips: false,
+        };
         pts.push(D2::point(&[0.5, 1.5]));
         let t = Delaunay::<D2>::new(&pts).unwrap();
         let m = alpha_shape::<D2>(&t, &pts, &flags, &params);
@@ -270,7 +310,13 @@ mod tests {
             &t,
             &pts,
             &flags,
-            &AlphaParams { alpha: 1.2, alpha_boundary: None, alpha_per_node: None, spacing: Spacing::Global(h) },
+            &AlphaParams {
+                alpha: 1.2,
+                alpha_boundary: None,
+                alpha_per_node: None,
+                spacing: Spacing::Global(h),
+                trim_wall_tips: false,
+            },
         );
         assert!(m.elements.iter().all(|s| s.iter().any(|&v| !flags[v as usize].contains(Flags::WALL))));
         assert!(m.boundary.iter().any(|b| b.kind == FacetKind::Wall));

@@ -109,6 +109,10 @@ pub struct RemeshConfig {
     pub repair: bool,
     /// Zones with their own spacing or alpha.
     pub zones: Vec<RefinementZone>,
+    /// Drop wall tips: elements made of wall particles and one other particle with a free
+    /// facet through it (fluid climbing a wall above its surface, or reaching over dry wall
+    /// ahead of a front).
+    pub trim_wall_tips: bool,
 }
 
 impl Default for RemeshConfig {
@@ -125,6 +129,7 @@ impl Default for RemeshConfig {
             constant_count: false,
             repair: true,
             zones: Vec::new(),
+            trim_wall_tips: true,
         }
     }
 }
@@ -396,6 +401,7 @@ impl<D: Dim> Remesher<D> {
         let params = AlphaParams {
             alpha: self.config.alpha,
             alpha_boundary: self.config.alpha_boundary,
+            trim_wall_tips: self.config.trim_wall_tips,
             alpha_per_node: alphas,
             spacing,
         };

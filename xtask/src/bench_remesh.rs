@@ -121,7 +121,13 @@ fn alpha_case(n: usize, repeat: usize) -> Case {
     let t = Delaunay::<D2>::new(&pts).unwrap();
     let flags = vec![Flags::FLUID; pts.len()];
     let h = spacing::<D2>(pts.len());
-    let params = AlphaParams { alpha: 1.25, alpha_boundary: None, alpha_per_node: None, spacing: Spacing::Global(h) };
+    let params = AlphaParams {
+        alpha: 1.25,
+        alpha_boundary: None,
+        alpha_per_node: None,
+        spacing: Spacing::Global(h),
+        trim_wall_tips: false,
+    };
     let (secs, m) = best(repeat, || alpha_shape::<D2>(&t, &pts, &flags, &params));
     let mut seconds = BTreeMap::new();
     seconds.insert("pfem".to_string(), secs);

@@ -127,13 +127,20 @@ pub fn strain_rate_norm<D: Dim>(g: &Geometry, v: &[[f64; 3]]) -> f64 {
 }
 
 /// Fills the element matrix `k` (row-major, `s x s` with `s = (N + 1) V`) and vector `f`.
-pub fn picard<D: Dim>(g: &Geometry, inp: &ElementInput, k: &mut [f64], f: &mut [f64]) {
+///
+/// `mid` is the element at mid-step, `(x_n + x)/2`: the Galerkin divergence `q div v` is
+/// integrated there. In 2D the area is quadratic in the positions, so `|e(x_n + dt v)| -
+/// |e(x_n)| = dt int_{e(mid)} div v` exactly, and the continuity rows (whose PSPG parts sum to
+/// zero over the nodes) then conserve the meshed volume exactly over a step; in 3D the error is
+/// O(dt^3) instead of the O(dt^2) of integrating on either end.
+pub fn picard<D: Dim>(g: &Geometry, mid: &Geometry, inp: &ElementInput, k: &mut [f64], f: &mut [f64]) {
     let (n, nv) = (D::N, D::V);
     let s = (n + 1) * nv;
     k[..s * s].iter_mut().for_each(|x| *x = 0.0);
     f[..s].iter_mut().for_each(|x| *x = 0.0);
     let vol = g.measure.abs();
     let share = vol / nv as f64;
+    let share_mid = mid.measure.abs() / nv as f64;
     let (dt, a0) = (inp.dt, inp.a0);
     let h = size::<D>(vol);
     let tau = tau_pspg(dt, inp.mu / inp.rho, h, inp.stab);
@@ -171,7 +178,7 @@ pub fn picard<D: Dim>(g: &Geometry, inp: &ElementInput, k: &mut [f64], f: &mut [
         for b in 0..nv {
             let gb = &g.grad[b];
             for kk in 0..n {
-                k[r * s + row(b, kk)] += share * gb[kk] + tau * vol * ga[kk] * a0 / (nv as f64 * dt);
+                k[r * s + row(b, kk)] += share_mid * mid.grad[b][kk] + tau * vol * ga[kk] * a0 / (nv as f64 * dt);
             }
             k[r * s + row(b, n)] += tau * vol / inp.rho * dot(ga, gb);
         }

@@ -152,7 +152,7 @@ impl<D: Dim> Fluid<D> {
                 ElementInput { dt, a0: 1.0, rho, mu, inv_bulk: 0.0, body, stab, v_hist, p_hist }
             };
             let ta = Instant::now();
-            sys.assemble::<D, _>(elements, &s.x, dofs, &s0.v, props, &mut rhs).map_err(Failure::Inverted)?;
+            sys.assemble::<D, _>(elements, &s.x, &s0.x, dofs, &s0.v, props, &mut rhs).map_err(Failure::Inverted)?;
             assemble_seconds += ta.elapsed().as_secs_f64();
             let lu = sys.pattern.lu(&sys.values).map_err(|e| Failure::Solver(e.to_string()))?;
             lu.solve(&mut rhs).map_err(|e| Failure::Solver(e.to_string()))?;

@@ -112,12 +112,15 @@ impl System {
         })
     }
 
-    /// Assembles the Picard system at positions `x` (per particle) into `values` and `rhs`.
+    /// Assembles the Picard system at positions `x` (per particle; `x0` at the start of the
+    /// step) into `values` and `rhs`.
     /// `props(e)` gives element `e`'s input; `prescribed[i]` the velocity of fixed nodes.
+    #[allow(clippy::too_many_arguments)] // the inputs of one assembly, each used once
     pub fn assemble<D: Dim, F>(
         &mut self,
         elements: &[D::Simplex],
         x: &[[f64; 3]],
+        x0: &[[f64; 3]],
         dofs: &Dofs,
         prescribed: &[[f64; 3]],
         props: F,
@@ -131,16 +134,21 @@ impl System {
         self.local.par_chunks_mut(s * s).zip(self.local_rhs.par_chunks_mut(s)).enumerate().for_each(|(e, (k, f))| {
             let ids = elements[e].as_ref();
             let mut xe = [[0.0; 3]; 4];
+            let mut xm = [[0.0; 3]; 4];
             for (a, &v) in ids.iter().enumerate() {
                 xe[a] = x[v as usize];
+                for k in 0..3 {
+                    xm[a][k] = 0.5 * (x[v as usize][k] + x0[v as usize][k]);
+                }
             }
             let g = element::geometry::<D>(&xe[..D::V]);
+            let mid = element::geometry::<D>(&xm[..D::V]);
             if g.measure.is_nan() || g.measure <= 0.0 {
                 bad.fetch_min(e, std::sync::atomic::Ordering::Relaxed);
                 return;
             }
             let inp = props(e, &g);
-            element::picard::<D>(&g, &inp, k, f);
+            element::picard::<D>(&g, &mid, &inp, k, f);
             // Eliminate prescribed velocities.
             for (a, &v) in ids.iter().enumerate() {
                 for c in 0..D::N {
