@@ -146,3 +146,48 @@ fn the_dam_break_front_runs_ahead_of_martin_and_moyce_within_the_band() {
     let solver = b.sim.fields[0].figures()["solver_volume_change"];
     assert!(solver.abs() < 1e-8 * v0, "solver volume change {solver} of {v0}");
 }
+
+#[test]
+fn a_drop_in_free_flight_does_not_pass_through_the_floor() {
+    // One particle (too few to mesh) falls 0.3 m onto a floor of wall particles at dt = 0.02 s:
+    // by impact it moves 0.05 m = 5 h per step, so without the contact guard it would jump the
+    // two wall layers.
+    let text = r#"dim = 2
+h = 0.01
+gravity = [0.0, -9.81]
+[time]
+end = 0.6
+dt = 0.02
+[remesh]
+every = 1
+[materials.water]
+density = 998.2
+viscosity = 1.002e-3
+[[bodies]]
+kind = "fluid"
+material = "water"
+box = { min = [0.1, 0.3], max = [0.1101, 0.3101] }
+[[bodies]]
+kind = "wall"
+box = { min = [0.0, -0.02], max = [0.2, 0.0] }
+[[fields]]
+type = "fluid"
+"#;
+    let s = parse(text).unwrap();
+    let mut b = s.build::<D2>(None).unwrap();
+    let mut lowest = f64::INFINITY;
+    while !b.sim.finished() {
+        b.sim.step().unwrap();
+        let p = &b.sim.world.particles;
+        for i in 0..p.len() {
+            if p.flags()[i].contains(Flags::FLUID) {
+                lowest = lowest.min(p.positions()[i].y);
+            }
+        }
+    }
+    let contacts = b.sim.fields[0].figures()["wall_contacts"];
+    println!("lowest fluid particle: y = {lowest:.4} m, {contacts} contacts");
+    // The top wall row is at y = -0.005; contact stops the particle 0.5 h above it.
+    assert!(lowest > -0.005, "the particle went through the floor: y = {lowest}");
+    assert!(contacts > 0.0);
+}

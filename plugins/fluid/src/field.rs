@@ -53,6 +53,7 @@ pub struct Fluid<D: Dim> {
     elements: Vec<D::Simplex>,
     patterns: u64,
     assemble_seconds: f64,
+    contacts: u64,
     /// Counters.
     steps: u64,
     iterations: u64,
@@ -74,6 +75,7 @@ impl<D: Dim> Fluid<D> {
             elements: Vec::new(),
             patterns: 0,
             assemble_seconds: 0.0,
+            contacts: 0,
             steps: 0,
             iterations: 0,
             cuts: 0,
@@ -222,6 +224,30 @@ impl<D: Dim> Fluid<D> {
     }
 }
 
+/// The unit normal (from the wall particle towards the path) of the first wall particle that
+/// the straight path `a -> b` passes within `reach` of, if any. Isolated particles are few, so
+/// a scan over the wall particles is cheap enough.
+fn wall_contact<D: Dim>(walls: &[D::Point], a: &D::Point, b: &D::Point, reach: f64) -> Option<D::Point> {
+    let d = *b - *a;
+    let len2 = d.norm_sq();
+    let mut best: Option<(f64, D::Point)> = None;
+    for w in walls {
+        if (*w - *a).dot_with(&d) <= 0.0 {
+            continue; // moving away from this wall particle
+        }
+        // Closest point of the segment to w.
+        let t = if len2 > 0.0 { ((*w - *a).dot_with(&d) / len2).clamp(0.0, 1.0) } else { 0.0 };
+        let q = *a + d * t;
+        let r = q - *w;
+        let dist = r.length();
+        if dist < reach && best.as_ref().is_none_or(|(bt, _)| t < *bt) {
+            let n = if dist > 0.0 { r * (1.0 / dist) } else { d * (-1.0 / len2.sqrt().max(f64::MIN_POSITIVE)) };
+            best = Some((t, n));
+        }
+    }
+    best.map(|(_, n)| n)
+}
+
 /// Density, base viscosity and material of an element (means over its non-wall nodes).
 fn element_props_free(
     laws: &[Law],
@@ -337,6 +363,20 @@ impl<D: Dim> Field<D> for Fluid<D> {
             }
         }
         let mut vel: Vec<D::Point> = world.particles.get(&Self::velocity_attr()).expect("registered").to_vec();
+        let reach = self.c.wall_contact * world.h;
+        let walls: Vec<D::Point> =
+            if reach > 0.0 && meshed.iter().zip(&flags).any(|(m, f)| !m && !f.contains(Flags::WALL)) {
+                world
+                    .particles
+                    .positions()
+                    .iter()
+                    .zip(&flags)
+                    .filter(|(_, f)| f.contains(Flags::WALL))
+                    .map(|(x, _)| *x)
+                    .collect()
+            } else {
+                Vec::new()
+            };
         let pos = world.particles.positions_mut();
         for i in 0..pos.len() {
             if flags[i].contains(Flags::WALL) {
@@ -348,9 +388,19 @@ impl<D: Dim> Field<D> for Fluid<D> {
                     pos[i][k] = s.x[i][k];
                 }
             } else {
+                let start = pos[i];
                 for k in 0..D::N {
                     vel[i][k] += ctx.dt * body[k];
                     pos[i][k] += ctx.dt * vel[i][k];
+                }
+                if let Some(n) = wall_contact::<D>(&walls, &start, &pos[i], reach) {
+                    // Stop at the contact and drop the velocity towards the wall.
+                    pos[i] = start;
+                    let vn = vel[i].dot_with(&n);
+                    if vn < 0.0 {
+                        vel[i] -= n * vn;
+                    }
+                    self.contacts += 1;
                 }
             }
         }
@@ -371,6 +421,7 @@ impl<D: Dim> Field<D> for Fluid<D> {
         m.insert("nonlinear_iterations_per_step".into(), self.iterations as f64 / self.steps.max(1) as f64);
         m.insert("step_halvings".into(), self.cuts as f64);
         m.insert("sparse_patterns".into(), self.patterns as f64);
+        m.insert("wall_contacts".into(), self.contacts as f64);
         m.insert("solver_volume_change".into(), self.solver_volume_change);
         m
     }
