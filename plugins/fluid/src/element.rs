@@ -87,6 +87,16 @@ pub fn geometry<D: Dim>(x: &[[f64; 3]]) -> Geometry {
     Geometry { grad, measure }
 }
 
+/// Whether the simplex `ids` has a non-positive (or undefined) measure at positions `x`.
+pub fn inverted<D: Dim>(ids: &[u32], x: &[[f64; 3]]) -> bool {
+    let mut xe = [[0.0; 3]; 4];
+    for (a, &v) in ids.iter().enumerate() {
+        xe[a] = x[v as usize];
+    }
+    let m = geometry::<D>(&xe[..D::V]).measure;
+    m.is_nan() || m <= 0.0
+}
+
 /// Element size for tau: the diameter of the disc (2D) or ball (3D) of the element's measure.
 pub fn size<D: Dim>(measure: f64) -> f64 {
     let m = measure.abs();

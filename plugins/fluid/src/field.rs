@@ -123,22 +123,16 @@ impl<D: Dim> Fluid<D> {
         let n = p.len();
         let mut s = State { x: s0.x.clone(), v: s0.v.clone(), p: s0.p.clone() };
         let moving: Vec<bool> = (0..n).map(|i| !fixed[i] && dofs.index[i][D::N] != crate::monolithic::NONE).collect();
-        for i in 0..n {
-            if moving[i] {
-                for k in 0..D::N {
-                    s.x[i][k] = s0.x[i][k] + dt * s.v[i][k];
-                }
-            }
-        }
+        move_nodes::<D>(&mut s, s0, &moving, dt);
         let mut rhs = vec![0.0; dofs.count];
         let nvel = dofs.velocity.len().max(1) as f64;
         let mut last = f64::INFINITY;
         let (body, stab) = (self.body, self.c.stabilisation);
-        let laws = self.laws.clone();
+        let laws = &self.laws;
         for it in 1..=self.c.max_iterations {
             let props = |e: usize, g: &element::Geometry| -> ElementInput {
                 let ids = elements[e].as_ref();
-                let (rho, mu0, m) = element_props_free(&laws, ids, flags, mats, visc.as_deref());
+                let (rho, mu0, m) = element_props(laws, ids, flags, mats, visc.as_deref());
                 let mut v_hist = [[0.0; 3]; 4];
                 let mut p_hist = [0.0; 4];
                 let mut vk = [[0.0; 3]; 4];
@@ -174,26 +168,13 @@ impl<D: Dim> Fluid<D> {
                 }
                 s.p[i] = rhs[idx[D::N] as usize];
             }
-            for i in 0..n {
-                if moving[i] {
-                    for k in 0..D::N {
-                        s.x[i][k] = s0.x[i][k] + dt * s.v[i][k];
-                    }
-                }
-            }
+            move_nodes::<D>(&mut s, s0, &moving, dt);
             let scale = v2.sqrt().max(self.velocity_scale * nvel.sqrt());
             last = dv2.sqrt() / scale;
             if last <= self.c.tolerance {
                 // The geometry the converged velocity gives must be valid too.
-                for el in elements.iter() {
-                    let mut xe = [[0.0; 3]; 4];
-                    for (a, &v) in el.as_ref().iter().enumerate() {
-                        xe[a] = s.x[v as usize];
-                    }
-                    let m = element::geometry::<D>(&xe[..D::V]).measure;
-                    if m.is_nan() || m <= 0.0 {
-                        return Err(Failure::Inverted(0));
-                    }
+                if let Some(e) = elements.iter().position(|el| element::inverted::<D>(el.as_ref(), &s.x)) {
+                    return Err(Failure::Inverted(e));
                 }
                 self.assemble_seconds += assemble_seconds;
                 return Ok((s, it));
@@ -248,14 +229,17 @@ fn wall_contact<D: Dim>(walls: &[D::Point], a: &D::Point, b: &D::Point, reach: f
     best.map(|(_, n)| n)
 }
 
+/// Backward-Euler positions of the moving (meshed, non-wall) nodes: `x = x_n + dt v`.
+fn move_nodes<D: Dim>(s: &mut State, s0: &State, moving: &[bool], dt: f64) {
+    for (i, _) in moving.iter().enumerate().filter(|(_, m)| **m) {
+        for k in 0..D::N {
+            s.x[i][k] = s0.x[i][k] + dt * s.v[i][k];
+        }
+    }
+}
+
 /// Density, base viscosity and material of an element (means over its non-wall nodes).
-fn element_props_free(
-    laws: &[Law],
-    ids: &[u32],
-    flags: &[Flags],
-    mats: &[u16],
-    visc: Option<&[f64]>,
-) -> (f64, f64, usize) {
+fn element_props(laws: &[Law], ids: &[u32], flags: &[Flags], mats: &[u16], visc: Option<&[f64]>) -> (f64, f64, usize) {
     let (mut rho, mut mu, mut k, mut m0) = (0.0, 0.0, 0usize, 0usize);
     for &v in ids {
         let v = v as usize;
@@ -264,7 +248,7 @@ fn element_props_free(
         }
         let m = mats[v] as usize;
         m0 = m;
-        rho += laws.get(m).map_or(1000.0, |l| l.mu_i[4]);
+        rho += laws.get(m).map_or(1000.0, |l| l.density);
         mu += visc.map_or(laws.get(m).map_or(0.0, |l| l.viscosity), |a| a[v]);
         k += 1;
     }
@@ -298,19 +282,13 @@ impl<D: Dim> Field<D> for Fluid<D> {
         }
         self.laws.clear();
         for m in &world.materials {
-            let rho = m.density.unwrap_or(1000.0);
-            let mut law = Law::new(
+            self.laws.push(Law::new(
                 &self.c.rheology,
                 m.viscosity.unwrap_or(0.0),
                 m.yield_stress.unwrap_or(0.0),
                 m.friction_angle.unwrap_or(0.0),
-                rho,
-            );
-            // The density travels in the law's last slot when mu(I) does not use it.
-            if self.c.rheology.grain_density.is_none() || self.c.rheology.model != crate::config::RheologyModel::MuI {
-                law.mu_i[4] = rho;
-            }
-            self.laws.push(law);
+                m.density.unwrap_or(1000.0),
+            ));
         }
         for k in 0..D::N {
             self.body[k] = world.gravity[k] + self.c.body_force.as_ref().map_or(0.0, |b| b[k]);

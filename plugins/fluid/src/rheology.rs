@@ -8,6 +8,8 @@ use crate::config::{RheologyConfig, RheologyModel};
 pub struct Law {
     /// Model.
     pub model: RheologyModel,
+    /// The material's density in kg/m^3.
+    pub density: f64,
     /// Base (Newtonian) viscosity mu in Pa s.
     pub viscosity: f64,
     /// Yield stress tau0 in Pa (Bingham).
@@ -27,6 +29,7 @@ impl Law {
     pub fn new(c: &RheologyConfig, viscosity: f64, yield_stress: f64, friction_deg: f64, density: f64) -> Self {
         Self {
             model: c.model,
+            density,
             viscosity,
             yield_stress,
             tan_phi: friction_deg.to_radians().tan(),
@@ -112,6 +115,13 @@ mod tests {
         }
         let slow = l.apparent(0.0, 1e-5, p) * 2e-5 / p;
         assert!(slow > 0.0 && slow < 0.38, "{slow}");
+    }
+
+    #[test]
+    fn the_grain_density_of_mu_i_is_not_the_material_density() {
+        let c = RheologyConfig { model: RheologyModel::MuI, grain_density: Some(2650.0), ..Default::default() };
+        let l = Law::new(&c, 0.0, 0.0, 0.0, 1500.0);
+        assert_eq!((l.density, l.mu_i[4]), (1500.0, 2650.0));
     }
 
     #[test]
