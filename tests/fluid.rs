@@ -50,12 +50,22 @@ type = "fluid"
 
 #[test]
 fn a_tank_at_rest_keeps_hydrostatic_pressure_and_no_velocity() {
+    hydrostatic_tank("");
+}
+
+#[test]
+fn a_tank_at_rest_stays_hydrostatic_with_the_fractional_step() {
+    hydrostatic_tank("scheme = \"fractional-step\"");
+}
+
+fn hydrostatic_tank(extra: &str) {
     // Reference: p = rho g (y_s - y) with y_s the free surface (the top row of particles), and
     // v = 0 (issue 4: within 1 % of rho g depth and below 1e-3 m/s over 2 s). The walls rise
     // above the water: without trimming wall tips in the alpha shape the corners drained down
-    // the walls at 0.2 m/s. Measured: 2e-14 of rho g depth, 1e-14 m/s.
+    // the walls at 0.2 m/s. Measured: monolithic 2e-14 of rho g depth and 1e-14 m/s;
+    // fractional step 2e-8 and 3e-8 m/s (its inner pressure tolerance).
     let (w, depth, h) = (0.2, 0.1, 0.01);
-    let s = parse(&tank(w, depth, h, "")).unwrap();
+    let s = parse(&tank(w, depth, h, extra)).unwrap();
     let mut b = s.build::<D2>(None).unwrap();
     let rho_g = 998.2 * 9.81;
     let mut worst_p: f64 = 0.0;
@@ -81,7 +91,9 @@ fn a_tank_at_rest_keeps_hydrostatic_pressure_and_no_velocity() {
             worst_v = worst_v.max(v[i].norm());
         }
     }
-    println!("hydrostatic tank: worst pressure error {worst_p:.3e} of rho g depth, worst speed {worst_v:.3e} m/s");
+    println!(
+        "hydrostatic tank ({extra}): worst pressure error {worst_p:.3e} of rho g depth, worst speed {worst_v:.3e} m/s"
+    );
     assert!(worst_p < 0.01, "pressure error {worst_p}");
     assert!(worst_v < 1e-3, "speed {worst_v}");
 }
@@ -190,4 +202,37 @@ type = "fluid"
     // The top wall row is at y = -0.005; contact stops the particle 0.5 h above it.
     assert!(lowest > -0.005, "the particle went through the floor: y = {lowest}");
     assert!(contacts > 0.0);
+}
+
+/// Positions and pressures of the dam break after `end` seconds with `extra` in the fluid table.
+fn dam_break_state(extra: &str, end: f64) -> (Vec<[f64; 2]>, Vec<f64>) {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/dam_break.toml");
+    let text = std::fs::read_to_string(&path)
+        .unwrap()
+        .replace("end = 0.6 ", &format!("end = {end} "))
+        .replace("type = \"fluid\"", &format!("type = \"fluid\"\n{extra}"));
+    pfem::link_plugins();
+    let mut b = Scene::parse(&path, &text).unwrap().build::<D2>(None).unwrap();
+    while !b.sim.finished() {
+        b.sim.step().unwrap();
+    }
+    let p = &b.sim.world.particles;
+    let x = p.positions().iter().map(|q| [q.x, q.y]).collect();
+    (x, p.get(&Attr::<f64>::new("pressure")).unwrap().to_vec())
+}
+
+#[test]
+fn the_fractional_step_converges_to_the_monolithic_solution() {
+    // Both schemes solve the same discrete equations (the splitting is iterated to the same
+    // tolerance), so over the first 20 steps of the dam break they must agree to about the
+    // nonlinear tolerance (1e-6): measured 6e-11 m in positions and 3e-9 of rho g 2L in
+    // pressure.
+    let (xm, pm) = dam_break_state("", 0.04);
+    let (xf, pf) = dam_break_state("scheme = \"fractional-step\"", 0.04);
+    assert_eq!(xm.len(), xf.len(), "the remeshes diverged");
+    let dx = xm.iter().zip(&xf).map(|(a, b)| (a[0] - b[0]).hypot(a[1] - b[1])).fold(0.0, f64::max);
+    let dp = pm.iter().zip(&pf).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max) / (998.2 * 9.81 * 0.292);
+    println!("fractional vs monolithic after 0.04 s: positions {dx:.2e} m, pressure {dp:.2e} of rho g 2L");
+    assert!(dx < 1e-6, "positions differ by {dx} m");
+    assert!(dp < 1e-3, "pressures differ by {dp} of rho g 2L");
 }

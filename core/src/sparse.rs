@@ -7,10 +7,11 @@
 //! step until the next remesh changes the mesh).
 
 use faer::dyn_stack::{MemBuffer, MemStack};
-use faer::linalg::solvers::Solve;
 use faer::sparse::linalg::SupernodalThreshold;
+use faer::sparse::linalg::cholesky::{
+    CholeskySymbolicParams, LltRef, SymbolicCholesky, SymmetricOrdering, factorize_symbolic_cholesky,
+};
 use faer::sparse::linalg::lu::{LuSymbolicParams, NumericLu, SymbolicLu, factorize_symbolic_lu};
-use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
 use faer::sparse::{Pair, SparseColMat, SymbolicSparseColMat};
 use faer::{Conj, Par, Side};
 use std::sync::Arc;
@@ -33,10 +34,14 @@ pub enum SparseError {
 pub struct Pattern {
     n: usize,
     symbolic: SymbolicSparseColMat<usize>,
-    argsort: faer::sparse::Argsort<usize>,
+    /// How assembly-order values map to the matrix (`None`: they are in column order already).
+    argsort: Option<faer::sparse::Argsort<usize>>,
     entries: usize,
     lu: Option<Arc<SymbolicLu<usize>>>,
-    llt: Option<SymbolicLlt<usize>>,
+    llt: Option<Arc<SymbolicCholesky<usize>>>,
+    /// Numeric storage kept between factorisations of the same pattern.
+    lu_numeric: Option<NumericLu<usize, f64>>,
+    llt_values: Vec<f64>,
 }
 
 impl std::fmt::Debug for Pattern {
@@ -52,7 +57,25 @@ impl Pattern {
         let idx: Vec<Pair<usize, usize>> = pairs.iter().map(|&(row, col)| Pair { row, col }).collect();
         let (symbolic, argsort) = SymbolicSparseColMat::try_new_from_indices(n, n, &idx)
             .map_err(|e| SparseError::Pattern(format!("{e:?}")))?;
-        Ok(Self { n, symbolic, argsort, entries: pairs.len(), lu: None, llt: None })
+        Ok(Self {
+            n,
+            symbolic,
+            argsort: Some(argsort),
+            entries: pairs.len(),
+            lu: None,
+            llt: None,
+            lu_numeric: None,
+            llt_values: Vec::new(),
+        })
+    }
+
+    /// A pattern from compressed columns (`col_ptr` of length `n + 1`, the rows of each column
+    /// sorted and unique); values are then given in that order, and no sort is needed, which
+    /// matters when the mesh changes every step.
+    pub fn from_columns(n: usize, col_ptr: Vec<usize>, rows: Vec<usize>) -> Result<Self, SparseError> {
+        let entries = rows.len();
+        let symbolic = SymbolicSparseColMat::new_checked(n, n, col_ptr, None, rows);
+        Ok(Self { n, symbolic, argsort: None, entries, lu: None, llt: None, lu_numeric: None, llt_values: Vec::new() })
     }
 
     /// Matrix size.
@@ -69,16 +92,40 @@ impl Pattern {
         if values.len() != self.entries {
             return Err(SparseError::Pattern(format!("{} values for a pattern of {}", values.len(), self.entries)));
         }
-        SparseColMat::new_from_argsort(self.symbolic.clone(), &self.argsort, values)
-            .map_err(|e| SparseError::Pattern(format!("{e:?}")))
+        match &self.argsort {
+            Some(a) => SparseColMat::new_from_argsort(self.symbolic.clone(), a, values)
+                .map_err(|e| SparseError::Pattern(format!("{e:?}"))),
+            None => Ok(SparseColMat::new(self.symbolic.clone(), values.to_vec())),
+        }
     }
 
     /// Factorises with LU (partial pivoting); the symbolic part is computed on first use. The
     /// supernodal kernels are forced: faer's default heuristic picks the simplicial ones for
     /// the PFEM systems, which measured 5-10x slower on the dam break's monolithic matrices.
     pub fn lu(&mut self, values: &[f64]) -> Result<Factor, SparseError> {
-        let a = self.matrix(values)?;
+        let sym = self.lu_symbolic(values)?;
+        let mut numeric = NumericLu::new();
+        self.lu_numeric_into(&sym, values, &mut numeric)?;
+        Ok(Factor::Lu(Box::new(LuFactor { symbolic: sym, numeric })))
+    }
+
+    /// Factorises with LU and solves `A x = b` in place, keeping the numeric storage for the
+    /// next factorisation of this pattern (no allocation in the Picard loop).
+    pub fn lu_solve(&mut self, values: &[f64], b: &mut [f64]) -> Result<(), SparseError> {
+        let sym = self.lu_symbolic(values)?;
+        let mut numeric = self.lu_numeric.take().unwrap_or_default();
+        self.lu_numeric_into(&sym, values, &mut numeric)?;
+        let f = Factor::Lu(Box::new(LuFactor { symbolic: sym, numeric }));
+        let out = f.solve(b);
+        if let Factor::Lu(l) = f {
+            self.lu_numeric = Some(l.numeric);
+        }
+        out
+    }
+
+    fn lu_symbolic(&mut self, values: &[f64]) -> Result<Arc<SymbolicLu<usize>>, SparseError> {
         if self.lu.is_none() {
+            let a = self.matrix(values)?;
             let params = LuSymbolicParams {
                 supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
                 ..Default::default()
@@ -86,28 +133,65 @@ impl Pattern {
             let sym = factorize_symbolic_lu(a.symbolic(), params).map_err(|e| SparseError::Factor(format!("{e:?}")))?;
             self.lu = Some(Arc::new(sym));
         }
-        let sym = self.lu.clone().expect("set");
-        let mut numeric = NumericLu::new();
+        Ok(self.lu.clone().expect("set"))
+    }
+
+    fn lu_numeric_into(
+        &self,
+        sym: &SymbolicLu<usize>,
+        values: &[f64],
+        numeric: &mut NumericLu<usize, f64>,
+    ) -> Result<(), SparseError> {
+        let a = self.matrix(values)?;
         let par = Par::Seq;
         let mut buf = MemBuffer::try_new(sym.factorize_numeric_lu_scratch::<f64>(par, Default::default()))
             .map_err(|e| SparseError::Factor(format!("{e:?}")))?;
-        sym.factorize_numeric_lu(&mut numeric, a.as_ref(), par, MemStack::new(&mut buf), Default::default())
+        sym.factorize_numeric_lu(numeric, a.as_ref(), par, MemStack::new(&mut buf), Default::default())
             .map_err(|e| SparseError::Factor(format!("{e:?}")))?;
-        Ok(Factor::Lu(Box::new(LuFactor { symbolic: sym, numeric })))
+        Ok(())
     }
 
     /// Factorises a symmetric positive definite matrix with Cholesky (the lower triangle is
-    /// read); the symbolic part is computed on first use.
+    /// read); the symbolic part (AMD ordering) is computed on first use. Supernodal kernels are
+    /// forced for the same reason as in [`Pattern::lu`].
     pub fn cholesky(&mut self, values: &[f64]) -> Result<Factor, SparseError> {
         let a = self.matrix(values)?;
         if self.llt.is_none() {
-            self.llt = Some(
-                SymbolicLlt::try_new(a.symbolic(), Side::Lower).map_err(|e| SparseError::Factor(format!("{e:?}")))?,
-            );
+            let params = CholeskySymbolicParams {
+                supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
+                ..Default::default()
+            };
+            let sym = factorize_symbolic_cholesky(a.symbolic(), Side::Lower, SymmetricOrdering::Amd, params)
+                .map_err(|e| SparseError::Factor(format!("{e:?}")))?;
+            self.llt = Some(Arc::new(sym));
         }
-        let llt = Llt::try_new_with_symbolic(self.llt.clone().expect("set"), a.as_ref(), Side::Lower)
-            .map_err(|e| SparseError::Factor(format!("{e:?}")))?;
-        Ok(Factor::Llt(llt))
+        let sym = self.llt.clone().expect("set");
+        let mut l = std::mem::take(&mut self.llt_values);
+        l.resize(sym.len_val(), 0.0);
+        let req = sym.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default());
+        let mut buf = MemBuffer::try_new(req).map_err(|e| SparseError::Factor(format!("{e:?}")))?;
+        sym.factorize_numeric_llt(
+            &mut l,
+            a.as_ref(),
+            Side::Lower,
+            Default::default(),
+            Par::Seq,
+            MemStack::new(&mut buf),
+            Default::default(),
+        )
+        .map_err(|e| SparseError::Factor(format!("{e:?}")))?;
+        Ok(Factor::Llt(Box::new(LltFactor { symbolic: sym, values: l })))
+    }
+
+    /// Factorises with Cholesky and solves `A x = b` in place, keeping the factor's storage for
+    /// the next factorisation of this pattern.
+    pub fn cholesky_solve(&mut self, values: &[f64], b: &mut [f64]) -> Result<(), SparseError> {
+        let f = self.cholesky(values)?;
+        let r = f.solve(b);
+        if let Factor::Llt(l) = f {
+            self.llt_values = l.values;
+        }
+        r
     }
 
     /// `y = A x` for assembled values (for residuals).
@@ -130,12 +214,18 @@ pub struct LuFactor {
     numeric: NumericLu<usize, f64>,
 }
 
+/// A numeric Cholesky factorisation with its symbolic part.
+pub struct LltFactor {
+    symbolic: Arc<SymbolicCholesky<usize>>,
+    values: Vec<f64>,
+}
+
 /// A numeric factorisation.
 pub enum Factor {
     /// LU.
     Lu(Box<LuFactor>),
     /// Cholesky.
-    Llt(Llt<usize, f64>),
+    Llt(Box<LltFactor>),
 }
 
 impl Factor {
@@ -151,7 +241,16 @@ impl Factor {
                 let lu_ref = faer::sparse::linalg::lu::LuRef::new_unchecked(&lu.symbolic, &lu.numeric);
                 lu_ref.solve_in_place_with_conj(Conj::No, m.as_mut(), par, MemStack::new(&mut buf));
             }
-            Factor::Llt(l) => l.solve_in_place(m.as_mut()),
+            Factor::Llt(l) => {
+                let req = l.symbolic.solve_in_place_scratch::<f64>(1, Par::Seq);
+                let mut buf = MemBuffer::try_new(req).map_err(|e| SparseError::Factor(format!("{e:?}")))?;
+                LltRef::new(&l.symbolic, &l.values).solve_in_place_with_conj(
+                    Conj::No,
+                    m.as_mut(),
+                    Par::Seq,
+                    MemStack::new(&mut buf),
+                );
+            }
         }
         for (i, v) in b.iter_mut().enumerate() {
             *v = m[(i, 0)];
@@ -185,5 +284,11 @@ mod tests {
         let mut w = b.clone();
         p.lu(&vals2).unwrap().solve(&mut w).unwrap();
         assert!(w.iter().zip(&x).all(|(a, b)| (a - 0.5 * b).abs() < 1e-12));
+        // The same matrix given by columns.
+        let mut q = Pattern::from_columns(3, vec![0, 2, 5, 7], vec![0, 1, 0, 1, 2, 1, 2]).unwrap();
+        let cols = [4.0, 1.0, 1.0, 3.0, 1.0, 1.0, 2.0];
+        let mut u = b.clone();
+        q.lu(&cols).unwrap().solve(&mut u).unwrap();
+        assert!(u.iter().zip(&x).all(|(a, b)| (a - b).abs() < 1e-12), "{u:?}");
     }
 }

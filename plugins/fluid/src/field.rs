@@ -2,8 +2,11 @@
 //! of isolated particles, and the volume bookkeeping.
 
 use crate::config::FluidConfig;
+use crate::config::Scheme;
 use crate::element::{self, ElementInput};
-use crate::monolithic::{Dofs, FIXED, System};
+use crate::fractional::Fractional;
+use crate::graph::Graph;
+use crate::monolithic::{Dofs, FIXED, Local, NONE, System};
 use crate::rheology::Law;
 use pfem_core::field::{Access, Field, FieldError, StepCtx, StepInfo, position};
 use pfem_core::math::{Dim, Vector};
@@ -35,6 +38,20 @@ impl std::fmt::Display for Failure {
     }
 }
 
+/// The linear solver of one mesh and numbering.
+enum Linear {
+    Monolithic(Box<System>),
+    Fractional(Box<Fractional>),
+}
+
+/// Everything built per mesh: numbering, element buffers, solver.
+struct Cache {
+    mesh_version: u64,
+    dofs: Dofs,
+    local: Local,
+    linear: Linear,
+}
+
 /// The state of one attempt.
 struct State {
     x: Vec<[f64; 3]>,
@@ -49,9 +66,12 @@ pub struct Fluid<D: Dim> {
     laws: Vec<Law>,
     body: [f64; 3],
     velocity_scale: f64,
-    system: Option<(u64, Dofs, System)>,
+    system: Option<Cache>,
     elements: Vec<D::Simplex>,
     patterns: u64,
+    /// Inner iterations of the fractional-step scheme (conjugate gradients, pressure).
+    cg_iterations: u64,
+    pressure_iterations: u64,
     assemble_seconds: f64,
     contacts: u64,
     /// Counters.
@@ -74,6 +94,8 @@ impl<D: Dim> Fluid<D> {
             system: None,
             elements: Vec::new(),
             patterns: 0,
+            cg_iterations: 0,
+            pressure_iterations: 0,
             assemble_seconds: 0.0,
             contacts: 0,
             steps: 0,
@@ -98,17 +120,25 @@ impl<D: Dim> Fluid<D> {
         let (flags, mats) = (p.flags(), p.materials());
         let fixed: Vec<bool> = flags.iter().map(|f| f.contains(Flags::WALL)).collect();
         let elements = &world.mesh.elements;
-        if self.system.as_ref().is_none_or(|(v, _, _)| *v != world.mesh_version) {
+        if self.system.as_ref().is_none_or(|c| c.mesh_version != world.mesh_version) {
             // A remesh that changed nothing (the usual case between flips) keeps the pattern
             // and its symbolic factorisation.
             let dofs = Dofs::new::<D>(elements, &fixed);
-            let same = self.system.as_ref().is_some_and(|(_, d, _)| d.index == dofs.index)
+            let same = self.system.as_ref().is_some_and(|c| c.dofs.index == dofs.index)
                 && self.elements.as_slice() == elements.as_slice();
             if same {
-                self.system.as_mut().expect("cached").0 = world.mesh_version;
+                self.system.as_mut().expect("cached").mesh_version = world.mesh_version;
             } else {
-                let sys = System::new::<D>(elements, &dofs).map_err(|e| Failure::Solver(e.to_string()))?;
-                self.system = Some((world.mesh_version, dofs, sys));
+                let solver = |e: pfem_core::sparse::SparseError| Failure::Solver(e.to_string());
+                let graph = Graph::new::<D>(&world.mesh, p.len());
+                let linear = match self.c.scheme {
+                    Scheme::FractionalStep => {
+                        Linear::Fractional(Box::new(Fractional::new::<D>(elements, &dofs, &graph).map_err(solver)?))
+                    }
+                    _ => Linear::Monolithic(Box::new(System::new::<D>(elements, &dofs, &graph).map_err(solver)?)),
+                };
+                let local = Local::new::<D>(elements.len(), dofs.count);
+                self.system = Some(Cache { mesh_version: world.mesh_version, dofs, local, linear });
                 self.elements = elements.clone();
                 self.patterns += 1;
             }
@@ -118,13 +148,15 @@ impl<D: Dim> Fluid<D> {
             .viscosity_attribute
             .as_ref()
             .and_then(|a| p.get(&Attr::<f64>::named(a.clone())).ok().map(|s| s.to_vec()));
-        let (_, dofs, sys) = self.system.as_mut().expect("built");
+        let cache = self.system.as_mut().expect("built");
+        let (dofs, local) = (&cache.dofs, &mut cache.local);
         let mut assemble_seconds = 0.0;
         let n = p.len();
         let mut s = State { x: s0.x.clone(), v: s0.v.clone(), p: s0.p.clone() };
-        let moving: Vec<bool> = (0..n).map(|i| !fixed[i] && dofs.index[i][D::N] != crate::monolithic::NONE).collect();
+        let moving: Vec<bool> = (0..n).map(|i| !fixed[i] && dofs.index[i][D::N] != NONE).collect();
         move_nodes::<D>(&mut s, s0, &moving, dt);
-        let mut rhs = vec![0.0; dofs.count];
+        let mut x = vec![0.0; dofs.count];
+        let cg_tolerance = 1e-2 * self.c.tolerance;
         let nvel = dofs.velocity.len().max(1) as f64;
         let mut last = f64::INFINITY;
         let (body, stab) = (self.body, self.c.stabilisation);
@@ -148,25 +180,35 @@ impl<D: Dim> Fluid<D> {
                 ElementInput { dt, a0: 1.0, rho, mu, inv_bulk: 0.0, body, stab, v_hist, p_hist }
             };
             let ta = Instant::now();
-            sys.assemble::<D, _>(elements, &s.x, &s0.x, dofs, &s0.v, props, &mut rhs).map_err(Failure::Inverted)?;
+            local.assemble::<D, _>(elements, &s.x, &s0.x, dofs, &s0.v, props).map_err(Failure::Inverted)?;
             assemble_seconds += ta.elapsed().as_secs_f64();
-            let lu = sys.pattern.lu(&sys.values).map_err(|e| Failure::Solver(e.to_string()))?;
-            lu.solve(&mut rhs).map_err(|e| Failure::Solver(e.to_string()))?;
+            gather_unknowns::<D>(dofs, &s, &mut x);
+            match &mut cache.linear {
+                Linear::Monolithic(sys) => sys.solve(local, &mut x),
+                Linear::Fractional(fs) => {
+                    let before = (fs.cg_iterations, fs.pressure_iterations);
+                    let r = fs.solve::<D>(local, &mut x, cg_tolerance);
+                    self.cg_iterations += fs.cg_iterations - before.0;
+                    self.pressure_iterations += fs.pressure_iterations - before.1;
+                    r
+                }
+            }
+            .map_err(|e| Failure::Solver(e.to_string()))?;
             let (mut dv2, mut v2) = (0.0, 0.0);
             for i in 0..n {
                 let idx = dofs.index[i];
-                if idx[D::N] == crate::monolithic::NONE {
+                if idx[D::N] == NONE {
                     continue;
                 }
                 for k in 0..D::N {
                     if idx[k] < FIXED {
-                        let new = rhs[idx[k] as usize];
+                        let new = x[idx[k] as usize];
                         dv2 += (new - s.v[i][k]).powi(2);
                         v2 += new * new;
                         s.v[i][k] = new;
                     }
                 }
-                s.p[i] = rhs[idx[D::N] as usize];
+                s.p[i] = x[idx[D::N] as usize];
             }
             move_nodes::<D>(&mut s, s0, &moving, dt);
             let scale = v2.sqrt().max(self.velocity_scale * nvel.sqrt());
@@ -227,6 +269,21 @@ fn wall_contact<D: Dim>(walls: &[D::Point], a: &D::Point, b: &D::Point, reach: f
         }
     }
     best.map(|(_, n)| n)
+}
+
+/// The unknowns of state `s` in the numbering `dofs`.
+fn gather_unknowns<D: Dim>(dofs: &Dofs, s: &State, x: &mut [f64]) {
+    for (i, idx) in dofs.index.iter().enumerate() {
+        if idx[D::N] == NONE {
+            continue;
+        }
+        for k in 0..D::N {
+            if idx[k] < FIXED {
+                x[idx[k] as usize] = s.v[i][k];
+            }
+        }
+        x[idx[D::N] as usize] = s.p[i];
+    }
 }
 
 /// Backward-Euler positions of the moving (meshed, non-wall) nodes: `x = x_n + dt v`.
@@ -329,8 +386,8 @@ impl<D: Dim> Field<D> for Fluid<D> {
             })?;
         self.iterations += iterations as u64;
         self.steps += 1;
-        let dofs = &self.system.as_ref().expect("built").1;
-        let meshed: Vec<bool> = dofs.index.iter().map(|d| d[D::N] != crate::monolithic::NONE).collect();
+        let dofs = &self.system.as_ref().expect("built").dofs;
+        let meshed: Vec<bool> = dofs.index.iter().map(|d| d[D::N] != NONE).collect();
         let flags = world.particles.flags().to_vec();
         let body = self.body;
         // Write back; isolated particles fly ballistically.
@@ -398,6 +455,11 @@ impl<D: Dim> Field<D> for Fluid<D> {
         let mut m = BTreeMap::new();
         m.insert("nonlinear_iterations_per_step".into(), self.iterations as f64 / self.steps.max(1) as f64);
         m.insert("step_halvings".into(), self.cuts as f64);
+        if self.c.scheme == Scheme::FractionalStep {
+            let per = |x: u64| x as f64 / self.iterations.max(1) as f64;
+            m.insert("cg_iterations_per_iteration".into(), per(self.cg_iterations));
+            m.insert("pressure_iterations_per_iteration".into(), per(self.pressure_iterations));
+        }
         m.insert("sparse_patterns".into(), self.patterns as f64);
         m.insert("wall_contacts".into(), self.contacts as f64);
         m.insert("solver_volume_change".into(), self.solver_volume_change);

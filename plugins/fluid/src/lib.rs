@@ -3,7 +3,10 @@
 //!
 //! - [`config`]: the scene table (`[[fields]] type = "fluid"`).
 //! - [`element`]: the stabilised P1/P1 element (PSPG, lumped mass).
-//! - [`monolithic`]: the coupled velocity-pressure system and its sparse LU.
+//! - [`monolithic`]: the unknowns, the element buffers, the coupled system and its sparse LU.
+//! - [`fractional`]: the velocity-pressure splitting (conjugate gradients and a pressure
+//!   Cholesky) of the same system.
+//! - [`graph`]: the node graph every sparse layout is built from in linear time.
 //! - [`rheology`]: apparent viscosities (Newtonian, Bingham-Papanastasiou, frictional, mu(I)).
 //! - [`field`]: the runtime field: nonlinear iterations on the geometry, step halving on
 //!   failure, free flight of isolated particles, volume bookkeeping.
@@ -14,6 +17,8 @@
 pub mod config;
 pub mod element;
 pub mod field;
+pub mod fractional;
+pub mod graph;
 pub mod monolithic;
 pub mod rheology;
 
@@ -31,8 +36,8 @@ impl FieldSpec for FluidConfig {
         // rather than silently ignored.
         let missing =
             |key: &str, what: &str| Err(ConfigError::new(key, format!("{what} is not available yet in this build")));
-        if self.scheme != Scheme::Monolithic {
-            return missing("scheme", "only `monolithic`");
+        if self.scheme == Scheme::Explicit {
+            return missing("scheme", "`explicit`");
         }
         if self.nonlinear != Nonlinear::Picard {
             return missing("nonlinear", "`newton`");

@@ -7,7 +7,8 @@
 //! matrix is computed in parallel into its own block of a buffer; the sparse values are then
 //! gathered from that buffer by an index list built once per pattern.
 
-use crate::element::{self, ElementInput, MAX_LOCAL};
+use crate::element::{self, ElementInput};
+use crate::graph::Graph;
 use pfem_core::math::Dim;
 use pfem_core::sparse::{Pattern, SparseError};
 use rayon::prelude::*;
@@ -62,59 +63,28 @@ impl Dofs {
     }
 }
 
-/// The sparse pattern of one mesh and numbering, with the gather list.
-pub struct System {
-    /// Pattern and symbolic factorisation.
-    pub pattern: Pattern,
-    /// `values[k] = local[src[k]]`.
-    src: Vec<u32>,
-    /// Element-matrix buffer.
-    local: Vec<f64>,
-    /// Element-vector buffer.
-    local_rhs: Vec<f64>,
-    /// Sparse values.
-    pub values: Vec<f64>,
+/// The element matrices and vectors of one assembly (shared by the implicit schemes), with
+/// prescribed velocities eliminated, and the assembled right-hand side.
+pub struct Local {
+    /// Element matrices, `s x s` each, row-major (`s = (N + 1) V`).
+    pub k: Vec<f64>,
+    /// Element vectors.
+    pub f: Vec<f64>,
+    /// Assembled right-hand side, indexed by unknown.
+    pub rhs: Vec<f64>,
 }
 
-impl System {
-    /// The pattern for elements and a numbering.
-    pub fn new<D: Dim>(elements: &[D::Simplex], dofs: &Dofs) -> Result<Self, SparseError> {
+impl Local {
+    /// Buffers for `elements` elements and `unknowns` unknowns.
+    pub fn new<D: Dim>(elements: usize, unknowns: usize) -> Self {
         let s = (D::N + 1) * D::V;
-        let mut pairs = Vec::with_capacity(elements.len() * s * s);
-        let mut src = Vec::with_capacity(elements.len() * s * s);
-        let mut map = [NONE; MAX_LOCAL];
-        for (e, el) in elements.iter().enumerate() {
-            for (a, &v) in el.as_ref().iter().enumerate() {
-                for c in 0..=D::N {
-                    map[a * (D::N + 1) + c] = dofs.index[v as usize][c];
-                }
-            }
-            for r in 0..s {
-                if map[r] >= FIXED {
-                    continue;
-                }
-                for c in 0..s {
-                    if map[c] >= FIXED {
-                        continue;
-                    }
-                    pairs.push((map[r] as usize, map[c] as usize));
-                    src.push((e * s * s + r * s + c) as u32);
-                }
-            }
-        }
-        let pattern = Pattern::new(dofs.count, &pairs)?;
-        Ok(Self {
-            pattern,
-            values: vec![0.0; src.len()],
-            src,
-            local: vec![0.0; elements.len() * s * s],
-            local_rhs: vec![0.0; elements.len() * s],
-        })
+        Self { k: vec![0.0; elements * s * s], f: vec![0.0; elements * s], rhs: vec![0.0; unknowns] }
     }
 
-    /// Assembles the Picard system at positions `x` (per particle; `x0` at the start of the
-    /// step) into `values` and `rhs`.
+    /// Computes every element's Picard matrix and vector at positions `x` (`x0` at the start of
+    /// the step) in parallel, eliminates prescribed velocities and assembles the right-hand side.
     /// `props(e)` gives element `e`'s input; `prescribed[i]` the velocity of fixed nodes.
+    /// Fails with the first element whose measure is not positive.
     #[allow(clippy::too_many_arguments)] // the inputs of one assembly, each used once
     pub fn assemble<D: Dim, F>(
         &mut self,
@@ -124,14 +94,13 @@ impl System {
         dofs: &Dofs,
         prescribed: &[[f64; 3]],
         props: F,
-        rhs: &mut [f64],
     ) -> Result<(), usize>
     where
         F: Fn(usize, &element::Geometry) -> ElementInput + Sync,
     {
         let s = (D::N + 1) * D::V;
         let bad = std::sync::atomic::AtomicUsize::new(usize::MAX);
-        self.local.par_chunks_mut(s * s).zip(self.local_rhs.par_chunks_mut(s)).enumerate().for_each(|(e, (k, f))| {
+        self.k.par_chunks_mut(s * s).zip(self.f.par_chunks_mut(s)).enumerate().for_each(|(e, (k, f))| {
             let ids = elements[e].as_ref();
             let mut xe = [[0.0; 3]; 4];
             let mut xm = [[0.0; 3]; 4];
@@ -168,19 +137,122 @@ impl System {
         if bad != usize::MAX {
             return Err(bad);
         }
-        let (local, src) = (&self.local, &self.src);
-        self.values.par_iter_mut().zip(src.par_iter()).for_each(|(v, &k)| *v = local[k as usize]);
-        rhs.iter_mut().for_each(|r| *r = 0.0);
+        self.rhs.iter_mut().for_each(|r| *r = 0.0);
         for (e, el) in elements.iter().enumerate() {
             for (a, &v) in el.as_ref().iter().enumerate() {
                 for c in 0..=D::N {
                     let d = dofs.index[v as usize][c];
                     if d < FIXED {
-                        rhs[d as usize] += self.local_rhs[e * s + a * (D::N + 1) + c];
+                        self.rhs[d as usize] += self.f[e * s + a * (D::N + 1) + c];
                     }
                 }
             }
         }
         Ok(())
+    }
+}
+
+/// Number of unknowns of node `u` (0 when unmeshed) and the rank of component `c` among them
+/// (`None` when prescribed).
+fn rank(dofs: &Dofs, u: usize, c: usize, n: usize) -> Option<u32> {
+    let idx = &dofs.index[u];
+    if idx[c] >= FIXED {
+        return None;
+    }
+    Some(if idx[0] < FIXED {
+        c as u32
+    } else {
+        debug_assert!(c == n);
+        0
+    })
+}
+
+/// Unknowns of node `u`.
+pub fn unknowns_of(dofs: &Dofs, u: usize, n: usize) -> u32 {
+    (0..=n).filter(|&c| dofs.index[u][c] < FIXED).count() as u32
+}
+
+/// The monolithic system of one mesh and numbering: its pattern by columns (with the symbolic
+/// LU) and where each element entry lands.
+pub struct System {
+    /// Pattern and symbolic factorisation.
+    pub pattern: Pattern,
+    /// `values[pos[k]] += local[k]` (`u32::MAX`: a prescribed row or column).
+    pos: Vec<u32>,
+    /// Sparse values.
+    pub values: Vec<f64>,
+}
+
+impl System {
+    /// The pattern for elements and a numbering: column `(b, c)` holds the unknowns of `b`'s
+    /// neighbours, in node order (the numbering is node-major, so the rows come sorted).
+    pub fn new<D: Dim>(elements: &[D::Simplex], dofs: &Dofs, graph: &Graph) -> Result<Self, SparseError> {
+        let (n, v) = (D::N, D::V);
+        let s = (n + 1) * v;
+        let nodes = dofs.index.len();
+        let per: Vec<u32> = (0..nodes).map(|u| unknowns_of(dofs, u, n)).collect();
+        // Offset of each neighbour's unknowns within a column of node u.
+        let mut off = vec![0u32; graph.nbr.len()];
+        let mut col_ptr = vec![0usize];
+        let mut rows = Vec::new();
+        for u in 0..nodes {
+            let (lo, hi) = (graph.ptr[u] as usize, graph.ptr[u + 1] as usize);
+            let mut o = 0;
+            for k in lo..hi {
+                off[k] = o;
+                o += per[graph.nbr[k] as usize];
+            }
+            for c in 0..=n {
+                if dofs.index[u][c] >= FIXED {
+                    continue;
+                }
+                for &a in &graph.nbr[lo..hi] {
+                    for cc in 0..=n {
+                        let d = dofs.index[a as usize][cc];
+                        if d < FIXED {
+                            rows.push(d as usize);
+                        }
+                    }
+                }
+                col_ptr.push(rows.len());
+            }
+        }
+        let mut pos = vec![u32::MAX; elements.len() * s * s];
+        for (e, el) in elements.iter().enumerate() {
+            let ids = el.as_ref();
+            for b in 0..v {
+                for cj in 0..=n {
+                    let col = dofs.index[ids[b] as usize][cj];
+                    if col >= FIXED {
+                        continue;
+                    }
+                    for a in 0..v {
+                        let at = off[graph.slot[e * v * v + b * v + a] as usize];
+                        for ci in 0..=n {
+                            if let Some(r) = rank(dofs, ids[a] as usize, ci, n) {
+                                pos[e * s * s + (a * (n + 1) + ci) * s + b * (n + 1) + cj] =
+                                    (col_ptr[col as usize] + (at + r) as usize) as u32;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        let entries = rows.len();
+        let pattern = Pattern::from_columns(dofs.count, col_ptr, rows)?;
+        Ok(Self { pattern, pos, values: vec![0.0; entries] })
+    }
+
+    /// Solves the linearised system of the element matrices in `local`: `x` receives the new
+    /// unknowns.
+    pub fn solve(&mut self, local: &Local, x: &mut [f64]) -> Result<(), SparseError> {
+        self.values.iter_mut().for_each(|v| *v = 0.0);
+        for (&p, &k) in self.pos.iter().zip(&local.k) {
+            if p != u32::MAX {
+                self.values[p as usize] += k;
+            }
+        }
+        x.copy_from_slice(&local.rhs);
+        self.pattern.lu_solve(&self.values, x)
     }
 }

@@ -1,0 +1,504 @@
+//! The fractional-step scheme: the same stabilised P1/P1 system as the monolithic scheme,
+//! solved by an algebraic velocity-pressure splitting instead of one LU of the coupled matrix.
+//!
+//! With the element blocks `[[A, G], [D, C]] [v; p] = [f; g]` (`A` mass plus viscosity, `G`
+//! the pressure gradient, `D` the divergence with its PSPG acceleration part, `C` the PSPG
+//! pressure Laplacian), one iteration from the last iterate `p*` is
+//!
+//! 1. momentum with the old pressure: `A v~ = f - G p*` (symmetric positive definite: Jacobi
+//!    preconditioned conjugate gradients, a sparse Cholesky of `A` if they stall);
+//! 2. pressure increment: `S dp = g - D v~ - C p*` with `S = C - D diag(A)^-1 G` (the SIMPLE
+//!    approximation of the Schur complement), symmetrised and factorised by sparse Cholesky;
+//! 3. correction: `v = v~ - diag(A)^-1 G dp`, `p = p* + dp`.
+//!
+//! `S` is the discrete `B M^-1 B^T` of the splitting plus the PSPG term, so the free surface
+//! needs no `p = 0` condition: zero traction stays natural, as in the monolithic scheme (seed
+//! 3.5.1). The field repeats the iteration (with the geometry update) until the velocity
+//! settles: a fixed point satisfies the coupled equations exactly, so the converged step equals
+//! the monolithic one, while each iteration costs a few sparse products, a short CG and the
+//! Cholesky of a pressure-sized matrix instead of an LU three (four) times that size.
+
+use crate::graph::Graph;
+use crate::monolithic::{Dofs, FIXED, Local};
+use pfem_core::math::Dim;
+use pfem_core::sparse::{Pattern, SparseError};
+use rayon::prelude::*;
+
+/// Products with fewer entries run on one thread.
+const PARALLEL_ENTRIES: usize = 200_000;
+
+/// A compressed-row block.
+struct Csr {
+    row_ptr: Vec<u32>,
+    col: Vec<u32>,
+    val: Vec<f64>,
+}
+
+impl Csr {
+    fn rows(&self) -> usize {
+        self.row_ptr.len() - 1
+    }
+
+    fn range(&self, i: usize) -> std::ops::Range<usize> {
+        self.row_ptr[i] as usize..self.row_ptr[i + 1] as usize
+    }
+
+    /// `y = A x`, in parallel only for large blocks: a rayon call costs a thread wake-up, more
+    /// than a product with a few thousand rows (measured on the dam break's conjugate gradients).
+    fn mul(&self, x: &[f64], y: &mut [f64]) {
+        let row = |(i, yi): (usize, &mut f64)| {
+            let r = self.range(i);
+            *yi = self.col[r.clone()].iter().zip(&self.val[r]).map(|(&c, v)| v * x[c as usize]).sum();
+        };
+        if self.val.len() > PARALLEL_ENTRIES {
+            y.par_iter_mut().enumerate().for_each(row);
+        } else {
+            y.iter_mut().enumerate().for_each(row);
+        }
+    }
+
+    /// `y = A^T x` (sequential scatter).
+    fn mul_t(&self, x: &[f64], y: &mut [f64]) {
+        y.iter_mut().for_each(|v| *v = 0.0);
+        for i in 0..self.rows() {
+            for k in self.range(i) {
+                y[self.col[k] as usize] += self.val[k] * x[i];
+            }
+        }
+    }
+}
+
+/// Which block an element entry lands in.
+const BLOCK_A: usize = 0;
+const BLOCK_G: usize = 1;
+const BLOCK_DT: usize = 2;
+const BLOCK_C: usize = 3;
+
+/// The splitting of one mesh and numbering.
+pub struct Fractional {
+    /// Position of each unknown in its block (velocity or pressure).
+    block: Vec<u32>,
+    is_pressure: Vec<bool>,
+    /// `A` (velocity rows and columns), `G` (velocity rows, pressure columns), `D^T` (the same
+    /// layout as `G`) and `C` (pressure rows and columns).
+    a: Csr,
+    g: Csr,
+    dt: Csr,
+    c: Csr,
+    /// Per block, `(element entry, position)`: `block[position] += local[entry]`.
+    scatter: [Vec<(u32, u32)>; 4],
+    /// Position of each velocity unknown's diagonal in `a`.
+    diag_at: Vec<u32>,
+    /// First velocity unknown of each node (`u32::MAX`: none).
+    vel_of: Vec<u32>,
+    /// The nodes of the pressure unknowns, and the graph (`C` has its layout).
+    p_node: Vec<u32>,
+    graph_ptr: Vec<u32>,
+    graph_nbr: Vec<u32>,
+    /// For each graph entry `u -> w`, the index of `w -> u`.
+    transpose: Vec<u32>,
+    /// `S` by columns (stored as the rows of its transpose), with the node of each row.
+    s_full: Csr,
+    s_row_node: Vec<u32>,
+    /// Pattern of the lower triangle of `(S + S^T) / 2`, the full entries it averages, and its
+    /// values.
+    s: Pattern,
+    s_lower: Vec<(u32, u32)>,
+    s_lower_values: Vec<f64>,
+    /// Cholesky of `A` when conjugate gradients stall (very viscous flows).
+    a_direct: Option<Pattern>,
+    /// Conjugate-gradient iterations so far.
+    pub cg_iterations: u64,
+    /// Pressure (Richardson) iterations so far.
+    pub pressure_iterations: u64,
+}
+
+impl Fractional {
+    /// The blocks and the pattern of `S` for elements and a numbering.
+    pub fn new<D: Dim>(elements: &[D::Simplex], dofs: &Dofs, graph: &Graph) -> Result<Self, SparseError> {
+        let (n, v) = (D::N, D::V);
+        let s = (n + 1) * v;
+        let nodes = dofs.index.len();
+        let mut is_pressure = vec![false; dofs.count];
+        let (mut vel_of, mut p_of) = (vec![u32::MAX; nodes], vec![u32::MAX; nodes]);
+        let mut p_node = Vec::new();
+        let (mut nv, mut np) = (0u32, 0u32);
+        let mut block = vec![0u32; dofs.count];
+        for (u, idx) in dofs.index.iter().enumerate() {
+            if idx[n] >= FIXED {
+                continue;
+            }
+            if idx[0] < FIXED {
+                vel_of[u] = nv;
+                for c in 0..n {
+                    block[idx[c] as usize] = nv + c as u32;
+                }
+                nv += n as u32;
+            }
+            is_pressure[idx[n] as usize] = true;
+            block[idx[n] as usize] = np;
+            p_of[u] = np;
+            p_node.push(u as u32);
+            np += 1;
+        }
+        let has_vel = |u: u32| vel_of[u as usize] != u32::MAX;
+        // Offsets of each neighbour's velocity unknowns within a row of `A`.
+        let mut voff = vec![0u32; graph.nbr.len()];
+        let (mut a_ptr, mut a_col, mut g_ptr, mut g_col) = (vec![0u32], Vec::new(), vec![0u32], Vec::new());
+        let mut diag_at = vec![0u32; nv as usize];
+        for u in 0..nodes {
+            if vel_of[u] == u32::MAX {
+                continue;
+            }
+            let nb = graph.neighbours(u);
+            let mut o = 0;
+            for (t, &b) in nb.iter().enumerate() {
+                voff[graph.ptr[u] as usize + t] = o;
+                if has_vel(b) {
+                    o += n as u32;
+                }
+            }
+            for i in 0..n {
+                for &b in nb {
+                    if has_vel(b) {
+                        if b as usize == u {
+                            diag_at[vel_of[u] as usize + i] = a_col.len() as u32 + i as u32;
+                        }
+                        a_col.extend((0..n as u32).map(|k| vel_of[b as usize] + k));
+                    }
+                }
+                a_ptr.push(a_col.len() as u32);
+                g_col.extend(nb.iter().map(|&b| p_of[b as usize]));
+                g_ptr.push(g_col.len() as u32);
+            }
+        }
+        // `C` has the graph's layout: unmeshed nodes have no neighbours.
+        let (mut c_ptr, mut c_col) = (vec![0u32], Vec::new());
+        for &u in &p_node {
+            c_col.extend(graph.neighbours(u as usize).iter().map(|&b| p_of[b as usize]));
+            c_ptr.push(c_col.len() as u32);
+        }
+        let mut scatter: [Vec<(u32, u32)>; 4] = Default::default();
+        for (e, el) in elements.iter().enumerate() {
+            let ids = el.as_ref();
+            for a in 0..v {
+                let ua = ids[a] as usize;
+                for b in 0..v {
+                    let ub = ids[b] as usize;
+                    let sl = graph.slot[e * v * v + a * v + b] as usize; // b in a's list
+                    let rel = (sl - graph.ptr[ua] as usize) as u32;
+                    for ci in 0..=n {
+                        for cj in 0..=n {
+                            let k = e * s * s + (a * (n + 1) + ci) * s + b * (n + 1) + cj;
+                            let (rp, cp) = (ci == n, cj == n);
+                            let (blk, at) = match (rp, cp) {
+                                (false, false) if has_vel(ua as u32) && has_vel(ub as u32) => {
+                                    let j = vel_of[ua] as usize + ci;
+                                    (BLOCK_A, a_ptr[j] + voff[sl] + cj as u32)
+                                }
+                                (false, true) if has_vel(ua as u32) => (BLOCK_G, g_ptr[vel_of[ua] as usize + ci] + rel),
+                                (true, false) if has_vel(ub as u32) => {
+                                    // D_(a),(b, cj) goes to D^T row (b, cj), column a.
+                                    let slb = graph.slot[e * v * v + b * v + a] as usize;
+                                    let relb = (slb - graph.ptr[ub] as usize) as u32;
+                                    (BLOCK_DT, g_ptr[vel_of[ub] as usize + cj] + relb)
+                                }
+                                (true, true) => (BLOCK_C, c_ptr[p_of[ua] as usize] + rel),
+                                _ => continue,
+                            };
+                            scatter[blk].push((k as u32, at));
+                        }
+                    }
+                }
+            }
+        }
+        // S by columns: rows among c's neighbours and the neighbours of c's velocity
+        // neighbours.
+        let mut mark = vec![u32::MAX; nodes];
+        let (mut s_col_ptr, mut s_rows, mut s_row_node) = (vec![0usize], Vec::new(), Vec::new());
+        let mut list = Vec::new();
+        for (pc, &c) in p_node.iter().enumerate() {
+            list.clear();
+            let mut add = |b: u32, list: &mut Vec<u32>| {
+                if mark[b as usize] != pc as u32 {
+                    mark[b as usize] = pc as u32;
+                    list.push(b);
+                }
+            };
+            for &a in graph.neighbours(c as usize) {
+                add(a, &mut list);
+                if has_vel(a) {
+                    for &b in graph.neighbours(a as usize) {
+                        add(b, &mut list);
+                    }
+                }
+            }
+            list.sort_unstable();
+            s_rows.extend(list.iter().map(|&b| p_of[b as usize] as usize));
+            s_row_node.extend_from_slice(&list);
+            s_col_ptr.push(s_rows.len());
+        }
+        // Its lower triangle, symmetrised, for the Cholesky factorisation: each entry with the
+        // full entry of (b, c) and of (c, b).
+        let (mut l_col_ptr, mut l_rows, mut s_lower) = (vec![0usize], Vec::new(), Vec::new());
+        for pc in 0..np as usize {
+            for k in s_col_ptr[pc]..s_col_ptr[pc + 1] {
+                let pb = s_rows[k];
+                if pb >= pc {
+                    let t = s_rows[s_col_ptr[pb]..s_col_ptr[pb + 1]].binary_search(&pc).expect("symmetric pattern");
+                    l_rows.push(pb);
+                    s_lower.push((k as u32, (s_col_ptr[pb] + t) as u32));
+                }
+            }
+            l_col_ptr.push(l_rows.len());
+        }
+        let sp = Pattern::from_columns(np as usize, l_col_ptr, l_rows)?;
+        let s_full = Csr {
+            row_ptr: s_col_ptr.iter().map(|&k| k as u32).collect(),
+            col: s_rows.iter().map(|&r| r as u32).collect(),
+            val: vec![0.0; s_rows.len()],
+        };
+        let csr = |row_ptr: Vec<u32>, col: Vec<u32>| {
+            let val = vec![0.0; col.len()];
+            Csr { row_ptr, col, val }
+        };
+        Ok(Self {
+            block,
+            is_pressure,
+            a: csr(a_ptr, a_col),
+            dt: csr(g_ptr.clone(), g_col.clone()),
+            g: csr(g_ptr, g_col),
+            c: csr(c_ptr, c_col),
+            scatter,
+            transpose: (0..nodes)
+                .flat_map(|u| graph.neighbours(u).iter().map(move |&w| graph.find(w as usize, u as u32) as u32))
+                .collect(),
+            diag_at,
+            vel_of,
+            p_node,
+            graph_ptr: graph.ptr.clone(),
+            graph_nbr: graph.nbr.clone(),
+            s_lower_values: vec![0.0; s_lower.len()],
+            s: sp,
+            s_full,
+            s_row_node,
+            s_lower,
+            a_direct: None,
+            cg_iterations: 0,
+            pressure_iterations: 0,
+        })
+    }
+
+    fn neighbours(&self, u: usize) -> &[u32] {
+        &self.graph_nbr[self.graph_ptr[u] as usize..self.graph_ptr[u + 1] as usize]
+    }
+
+    /// Adds the element entries into the blocks.
+    fn scatter(&mut self, k: &[f64]) {
+        let blocks = [&mut self.a, &mut self.g, &mut self.dt, &mut self.c];
+        for (m, list) in blocks.into_iter().zip(&self.scatter) {
+            m.val.iter_mut().for_each(|v| *v = 0.0);
+            for &(e, p) in list {
+                m.val[p as usize] += k[e as usize];
+            }
+        }
+    }
+
+    /// The values of `S = C - D diag(A)^-1 G`, column by column, and of its symmetric part.
+    fn schur_values(&mut self, diag: &[f64], n: usize) {
+        let nodes = self.vel_of.len();
+        let mut work = vec![0.0; nodes];
+        for pc in 0..self.p_node.len() {
+            let c = self.p_node[pc] as usize;
+            let lo = self.graph_ptr[c] as usize;
+            let nb_c = self.neighbours(c);
+            for (t, &b) in nb_c.iter().enumerate() {
+                work[b as usize] += self.c.val[self.transpose[lo + t] as usize];
+            }
+            for (t, &a) in nb_c.iter().enumerate() {
+                let va = self.vel_of[a as usize];
+                if va == u32::MAX {
+                    continue;
+                }
+                let nb_a = self.neighbours(a as usize);
+                let tc = self.transpose[lo + t] as usize - self.graph_ptr[a as usize] as usize;
+                for i in 0..n {
+                    let j = va as usize + i;
+                    let gi = self.g.row_ptr[j] as usize;
+                    let w = self.g.val[gi + tc] / diag[j];
+                    for (&b, &db) in nb_a.iter().zip(&self.dt.val[gi..gi + nb_a.len()]) {
+                        work[b as usize] -= w * db;
+                    }
+                }
+            }
+            for k in self.s_full.range(pc) {
+                let b = self.s_row_node[k] as usize;
+                self.s_full.val[k] = work[b];
+                work[b] = 0.0;
+            }
+        }
+        let full = &self.s_full.val;
+        for (v, &(k, t)) in self.s_lower_values.iter_mut().zip(&self.s_lower) {
+            *v = 0.5 * (full[k as usize] + full[t as usize]);
+        }
+    }
+
+    /// Solves `S dp = r` (in place) by Richardson iterations preconditioned with the Cholesky
+    /// factor of the symmetric part of `S`: `S` is not symmetric (mid-step divergence, PSPG
+    /// acceleration term), and its symmetric part alone leaves the splitting converging at
+    /// 0.2-0.3 per iteration instead of the monolithic 0.03 (measured on the dam break).
+    fn pressure(&mut self, r: &mut [f64]) -> Result<(), SparseError> {
+        const MAX_INNER: usize = 10;
+        const INNER_TOLERANCE: f64 = 1e-3;
+        let f = self.s.cholesky(&self.s_lower_values)?;
+        let norm = |x: &[f64]| x.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let r0 = r.to_vec();
+        let n0 = norm(&r0);
+        let (mut dp, mut res, mut sx) = (vec![0.0; r.len()], r0.clone(), vec![0.0; r.len()]);
+        for _ in 0..MAX_INNER {
+            f.solve(&mut res)?;
+            dp.iter_mut().zip(&res).for_each(|(d, z)| *d += z);
+            // res = r0 - S dp, with S stored by columns.
+            self.s_full.mul_t(&dp, &mut sx);
+            res.iter_mut().zip(r0.iter().zip(&sx)).for_each(|(x, (a, b))| *x = a - b);
+            self.pressure_iterations += 1;
+            if norm(&res) <= INNER_TOLERANCE * n0 {
+                break;
+            }
+        }
+        r.copy_from_slice(&dp);
+        Ok(())
+    }
+
+    /// One splitting iteration on the element matrices in `local`: `x` holds the last iterate
+    /// (all unknowns) and receives the next one.
+    pub fn solve<D: Dim>(&mut self, local: &Local, x: &mut [f64], cg_tolerance: f64) -> Result<(), SparseError> {
+        self.scatter(&local.k);
+        let (nv, np) = (self.a.rows(), self.c.rows());
+        let (mut v, mut p, mut f, mut gq) = (vec![0.0; nv], vec![0.0; np], vec![0.0; nv], vec![0.0; np]);
+        for i in 0..x.len() {
+            let b = self.block[i] as usize;
+            if self.is_pressure[i] {
+                p[b] = x[i];
+                gq[b] = local.rhs[i];
+            } else {
+                v[b] = x[i];
+                f[b] = local.rhs[i];
+            }
+        }
+        // 1. Momentum with the last pressure.
+        let mut tmp = vec![0.0; nv];
+        self.g.mul(&p, &mut tmp);
+        f.iter_mut().zip(&tmp).for_each(|(fi, t)| *fi -= t);
+        let diag: Vec<f64> = self.diag_at.iter().map(|&k| self.a.val[k as usize]).collect();
+        self.momentum(&f, &diag, &mut v, cg_tolerance)?;
+        // 2. Pressure increment.
+        let mut r = vec![0.0; np];
+        self.dt.mul_t(&v, &mut r);
+        let mut cp = vec![0.0; np];
+        self.c.mul(&p, &mut cp);
+        for b in 0..np {
+            r[b] = gq[b] - r[b] - cp[b];
+        }
+        self.schur_values(&diag, D::N);
+        self.pressure(&mut r)?;
+        // 3. Correction.
+        self.g.mul(&r, &mut tmp);
+        for j in 0..nv {
+            v[j] -= tmp[j] / diag[j];
+        }
+        for i in 0..x.len() {
+            let b = self.block[i] as usize;
+            x[i] = if self.is_pressure[i] { p[b] + r[b] } else { v[b] };
+        }
+        Ok(())
+    }
+
+    /// Solves `A v = f` (warm start in `v`).
+    fn momentum(&mut self, f: &[f64], diag: &[f64], v: &mut [f64], tol: f64) -> Result<(), SparseError> {
+        const MAX_CG: usize = 400;
+        if let Some(it) = pcg(&self.a, diag, f, v, tol, MAX_CG) {
+            self.cg_iterations += it as u64;
+            return Ok(());
+        }
+        self.cg_iterations += MAX_CG as u64;
+        // `A` is symmetric: the lower triangle by columns is the upper one by rows.
+        let a = &self.a;
+        let upper = |j: usize| a.range(j).filter(move |&k| a.col[k] as usize >= j);
+        let vals: Vec<f64> = (0..a.rows()).flat_map(|j| upper(j).map(|k| a.val[k])).collect();
+        if self.a_direct.is_none() {
+            let mut col_ptr = vec![0usize];
+            let mut rows = Vec::new();
+            for j in 0..a.rows() {
+                rows.extend(upper(j).map(|k| a.col[k] as usize));
+                col_ptr.push(rows.len());
+            }
+            self.a_direct = Some(Pattern::from_columns(a.rows(), col_ptr, rows)?);
+        }
+        v.copy_from_slice(f);
+        self.a_direct.as_mut().expect("set").cholesky_solve(&vals, v)
+    }
+}
+
+/// Jacobi-preconditioned conjugate gradients for `A x = b` from the guess in `x`, until
+/// `|r| <= tol |b|`; the iterations taken, or `None` after `max` without converging.
+fn pcg(a: &Csr, diag: &[f64], b: &[f64], x: &mut [f64], tol: f64, max: usize) -> Option<usize> {
+    let n = b.len();
+    let dot = |u: &[f64], w: &[f64]| u.iter().zip(w).map(|(a, b)| a * b).sum::<f64>();
+    let bn = dot(b, b).sqrt();
+    if bn == 0.0 {
+        x.iter_mut().for_each(|v| *v = 0.0);
+        return Some(0);
+    }
+    let mut r = vec![0.0; n];
+    a.mul(x, &mut r);
+    r.iter_mut().zip(b).for_each(|(ri, bi)| *ri = bi - *ri);
+    let mut z: Vec<f64> = r.iter().zip(diag).map(|(ri, d)| ri / d).collect();
+    let mut p = z.clone();
+    let mut rz = dot(&r, &z);
+    let mut q = vec![0.0; n];
+    for it in 0..=max {
+        if dot(&r, &r).sqrt() <= tol * bn {
+            return Some(it);
+        }
+        if it == max {
+            break;
+        }
+        a.mul(&p, &mut q);
+        let pq = dot(&p, &q);
+        if pq.is_nan() || pq <= 0.0 {
+            return None;
+        }
+        let alpha = rz / pq;
+        for i in 0..n {
+            x[i] += alpha * p[i];
+            r[i] -= alpha * q[i];
+            z[i] = r[i] / diag[i];
+        }
+        let rz_new = dot(&r, &z);
+        let beta = rz_new / rz;
+        rz = rz_new;
+        for i in 0..n {
+            p[i] = z[i] + beta * p[i];
+        }
+    }
+    None
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pcg_solves_an_spd_system() {
+        // [[4, 1], [1, 3]].
+        let a = Csr { row_ptr: vec![0, 2, 4], col: vec![0, 1, 0, 1], val: vec![4.0, 1.0, 1.0, 3.0] };
+        let mut x = vec![0.0; 2];
+        let it = pcg(&a, &[4.0, 3.0], &[1.0, 2.0], &mut x, 1e-12, 10).unwrap();
+        assert!(it <= 2, "{it}");
+        assert!((x[0] - 1.0 / 11.0).abs() < 1e-12 && (x[1] - 7.0 / 11.0).abs() < 1e-12, "{x:?}");
+        let mut y = vec![0.0; 2];
+        a.mul_t(&[1.0, 1.0], &mut y);
+        assert_eq!(y, vec![5.0, 4.0]);
+    }
+}

@@ -1,0 +1,61 @@
+//! The node graph of a mesh: which nodes share an element. Every sparse matrix of the implicit
+//! schemes is laid out from it in linear time (the rows of a node's unknowns hold its
+//! neighbours' unknowns in node order), and every element entry knows where it lands, so a mesh
+//! that changes every step costs no sort of the assembly triplets.
+
+use pfem_core::math::Dim;
+use pfem_core::mesh::Mesh;
+
+/// Sorted neighbour lists (each node included in its own) and the slots of element node pairs.
+pub struct Graph {
+    /// `nbr[ptr[u]..ptr[u + 1]]`: the neighbours of node `u`, ascending.
+    pub ptr: Vec<u32>,
+    /// Neighbour nodes.
+    pub nbr: Vec<u32>,
+    /// Per element, `V x V`: `slot[e V^2 + a V + b]` is the index in `nbr` of element node `b`
+    /// in the list of element node `a`.
+    pub slot: Vec<u32>,
+}
+
+impl Graph {
+    /// The graph of a mesh over `nodes` particles.
+    pub fn new<D: Dim>(mesh: &Mesh<D>, nodes: usize) -> Self {
+        let (v, elements) = (D::V, &mesh.elements);
+        let (count, of) = mesh.node_elements(nodes);
+        let mut ptr = vec![0u32; nodes + 1];
+        let mut nbr = Vec::with_capacity(elements.len() * v * 2);
+        let mut list = Vec::new();
+        for u in 0..nodes {
+            list.clear();
+            for &e in &of[count[u] as usize..count[u + 1] as usize] {
+                list.extend_from_slice(elements[e as usize].as_ref());
+            }
+            list.sort_unstable();
+            list.dedup();
+            nbr.extend_from_slice(&list);
+            ptr[u + 1] = nbr.len() as u32;
+        }
+        let mut slot = vec![0u32; elements.len() * v * v];
+        for (e, el) in elements.iter().enumerate() {
+            let ids = el.as_ref();
+            for a in 0..v {
+                let (lo, hi) = (ptr[ids[a] as usize] as usize, ptr[ids[a] as usize + 1] as usize);
+                for b in 0..v {
+                    let k = nbr[lo..hi].binary_search(&ids[b]).expect("neighbour listed");
+                    slot[e * v * v + a * v + b] = (lo + k) as u32;
+                }
+            }
+        }
+        Self { ptr, nbr, slot }
+    }
+
+    /// The neighbours of node `u`.
+    pub fn neighbours(&self, u: usize) -> &[u32] {
+        &self.nbr[self.ptr[u] as usize..self.ptr[u + 1] as usize]
+    }
+
+    /// The index in `nbr` of node `b` in the list of node `a` (they must be neighbours).
+    pub fn find(&self, a: usize, b: u32) -> usize {
+        self.ptr[a] as usize + self.neighbours(a).binary_search(&b).expect("neighbours")
+    }
+}
