@@ -236,3 +236,40 @@ fn the_fractional_step_converges_to_the_monolithic_solution() {
     assert!(dx < 1e-6, "positions differ by {dx} m");
     assert!(dp < 1e-3, "pressures differ by {dp} of rho g 2L");
 }
+
+#[test]
+fn a_quasi_incompressible_column_settles_with_the_volume_its_pressure_compresses() {
+    // Linear compressibility, dp/dt + K div v = 0 (seed eq. 10): a water column at rest under
+    // gravity compresses until p = rho g (y_s - y); the volume lost is then int p / K dV (here
+    // rho g H / 2K = 0.5 % with K = 1e5 Pa). Measured with both schemes: pressure 4e-4 of
+    // rho g H off hydrostatic, volume lost within 0.1 % of int p / K.
+    let (w, depth, h) = (0.2, 0.1, 0.01);
+    for scheme in ["monolithic", "fractional-step"] {
+        let extra = format!("scheme = \"{scheme}\"\nquasi_incompressible = true\nbulk_modulus = 1e5");
+        let s = parse(&tank(w, depth, h, &extra)).unwrap();
+        let mut b = s.build::<D2>(None).unwrap();
+        while !b.sim.finished() {
+            b.sim.step().unwrap();
+        }
+        let p = &b.sim.world.particles;
+        let pr = p.get(&Attr::<f64>::new("pressure")).unwrap();
+        let x = p.positions();
+        let fluid = |i: usize| p.flags()[i].contains(Flags::FLUID);
+        let ys = (0..p.len()).filter(|&i| fluid(i)).map(|i| x[i].y).fold(f64::NEG_INFINITY, f64::max);
+        let rho_g = 998.2 * 9.81;
+        let worst = (0..p.len())
+            .filter(|&i| fluid(i))
+            .map(|i| (pr[i] - rho_g * (ys - x[i].y)).abs() / (rho_g * depth))
+            .fold(0.0, f64::max);
+        // int p dV with the lumped (nodal) volumes of the mesh.
+        let mesh = &b.sim.world.mesh;
+        let p_volume: f64 = (0..mesh.len())
+            .map(|e| mesh.measure(x, e) / 3.0 * mesh.elements[e].iter().map(|&v| pr[v as usize]).sum::<f64>())
+            .sum();
+        let expected = -p_volume / 1e5;
+        let lost = b.sim.fields[0].figures()["solver_volume_change"];
+        println!("{scheme}: pressure off hydrostatic by {worst:.2e} of rho g H; volume change {lost:.4e} vs {expected:.4e}");
+        assert!(worst < 0.01, "{scheme}: pressure error {worst}");
+        assert!((lost - expected).abs() < 0.02 * expected.abs(), "{scheme}: volume {lost} vs {expected}");
+    }
+}

@@ -64,6 +64,8 @@ pub struct Fluid<D: Dim> {
     name: String,
     c: FluidConfig,
     laws: Vec<Law>,
+    /// Per material: `1 / K` when quasi-incompressible (or explicit), else 0.
+    inv_bulk: Vec<f64>,
     body: [f64; 3],
     velocity_scale: f64,
     system: Option<Cache>,
@@ -89,6 +91,7 @@ impl<D: Dim> Fluid<D> {
             name: name.to_string(),
             c,
             laws: Vec::new(),
+            inv_bulk: Vec::new(),
             body: [0.0; 3],
             velocity_scale: 1e-3,
             system: None,
@@ -160,7 +163,7 @@ impl<D: Dim> Fluid<D> {
         let nvel = dofs.velocity.len().max(1) as f64;
         let mut last = f64::INFINITY;
         let (body, stab) = (self.body, self.c.stabilisation);
-        let laws = &self.laws;
+        let (laws, inv_bulk) = (&self.laws, &self.inv_bulk);
         for it in 1..=self.c.max_iterations {
             let props = |e: usize, g: &element::Geometry| -> ElementInput {
                 let ids = elements[e].as_ref();
@@ -177,7 +180,8 @@ impl<D: Dim> Fluid<D> {
                 }
                 let e_norm = element::strain_rate_norm::<D>(g, &vk[..D::V]);
                 let mu = laws.get(m).map_or(mu0, |l| l.apparent(mu0, e_norm, pm));
-                ElementInput { dt, a0: 1.0, rho, mu, inv_bulk: 0.0, body, stab, v_hist, p_hist }
+                let inv_bulk = inv_bulk.get(m).copied().unwrap_or(0.0);
+                ElementInput { dt, a0: 1.0, rho, mu, inv_bulk, body, stab, v_hist, p_hist }
             };
             let ta = Instant::now();
             local.assemble::<D, _>(elements, &s.x, &s0.x, dofs, &s0.v, props).map_err(Failure::Inverted)?;
@@ -338,6 +342,15 @@ impl<D: Dim> Field<D> for Fluid<D> {
             }
         }
         self.laws.clear();
+        let compressible = self.c.quasi_incompressible || self.c.scheme == Scheme::Explicit;
+        self.inv_bulk = world
+            .materials
+            .iter()
+            .map(|m| match (compressible, self.c.bulk_modulus.or(m.bulk_modulus)) {
+                (true, Some(k)) => 1.0 / k,
+                _ => 0.0,
+            })
+            .collect();
         for m in &world.materials {
             self.laws.push(Law::new(
                 &self.c.rheology,

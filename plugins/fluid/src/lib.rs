@@ -45,9 +45,6 @@ impl FieldSpec for FluidConfig {
         if self.time_integration != TimeIntegration::BackwardEuler {
             return missing("time_integration", "`bdf2`");
         }
-        if self.quasi_incompressible {
-            return missing("quasi_incompressible", "the quasi-incompressible option");
-        }
         if !self.symmetry.is_empty() {
             return missing("symmetry", "symmetry planes");
         }
