@@ -100,8 +100,10 @@ fn hydrostatic_tank(extra: &str) {
 
 #[test]
 fn unavailable_options_are_refused_with_the_key() {
+    let e = parse(&tank(0.2, 0.1, 0.01, "nonlinear = \"newton\"")).unwrap_err();
+    assert!(e.contains("nonlinear") && e.contains("not available yet"), "{e}");
     let e = parse(&tank(0.2, 0.1, 0.01, "scheme = \"explicit\"")).unwrap_err();
-    assert!(e.contains("scheme") && e.contains("not available yet"), "{e}");
+    assert!(e.contains("bulk_modulus"), "the explicit scheme needs a bulk modulus: {e}");
     let e = parse(&tank(0.2, 0.1, 0.01, "tolerance = 2.0")).unwrap_err();
     assert!(e.contains("tolerance"), "{e}");
 }
@@ -246,21 +248,10 @@ fn a_quasi_incompressible_column_settles_with_the_volume_its_pressure_compresses
     let (w, depth, h) = (0.2, 0.1, 0.01);
     for scheme in ["monolithic", "fractional-step"] {
         let extra = format!("scheme = \"{scheme}\"\nquasi_incompressible = true\nbulk_modulus = 1e5");
-        let s = parse(&tank(w, depth, h, &extra)).unwrap();
-        let mut b = s.build::<D2>(None).unwrap();
-        while !b.sim.finished() {
-            b.sim.step().unwrap();
-        }
+        let b = settle(&tank(w, depth, h, &extra));
+        let (worst, _) = off_hydrostatic(&b.sim, depth);
         let p = &b.sim.world.particles;
-        let pr = p.get(&Attr::<f64>::new("pressure")).unwrap();
-        let x = p.positions();
-        let fluid = |i: usize| p.flags()[i].contains(Flags::FLUID);
-        let ys = (0..p.len()).filter(|&i| fluid(i)).map(|i| x[i].y).fold(f64::NEG_INFINITY, f64::max);
-        let rho_g = 998.2 * 9.81;
-        let worst = (0..p.len())
-            .filter(|&i| fluid(i))
-            .map(|i| (pr[i] - rho_g * (ys - x[i].y)).abs() / (rho_g * depth))
-            .fold(0.0, f64::max);
+        let (pr, x) = (p.get(&Attr::<f64>::new("pressure")).unwrap(), p.positions());
         // int p dV with the lumped (nodal) volumes of the mesh.
         let mesh = &b.sim.world.mesh;
         let p_volume: f64 = (0..mesh.len())
@@ -268,8 +259,55 @@ fn a_quasi_incompressible_column_settles_with_the_volume_its_pressure_compresses
             .sum();
         let expected = -p_volume / 1e5;
         let lost = b.sim.fields[0].figures()["solver_volume_change"];
-        println!("{scheme}: pressure off hydrostatic by {worst:.2e} of rho g H; volume change {lost:.4e} vs {expected:.4e}");
+        println!(
+            "{scheme}: pressure off hydrostatic by {worst:.2e} of rho g H; volume change {lost:.4e} vs {expected:.4e}"
+        );
         assert!(worst < 0.01, "{scheme}: pressure error {worst}");
         assert!((lost - expected).abs() < 0.02 * expected.abs(), "{scheme}: volume {lost} vs {expected}");
     }
+}
+
+#[test]
+fn an_explicit_weakly_compressible_column_settles_to_hydrostatic_pressure() {
+    // The explicit scheme (seed eq. 10) with K = 1e5 Pa (sound speed 10 m/s): released with
+    // p = 0, the column rings, and the linear bulk viscosity damps it; after 2 s the pressure
+    // must be hydrostatic within 1 % of rho g H and the speed below 1e-3 m/s (issue 4's
+    // bounds). The step conserves acoustic energy: with the default c_L = 0.06 the ringing
+    // decays slowly (measured 22 % of rho g H left at 2 s), with c_L = 0.3 it settles
+    // (measured 4e-3 of rho g H, 2e-4 m/s).
+    let (w, depth, h) = (0.2, 0.1, 0.01);
+    let extra = "scheme = \"explicit\"\nbulk_modulus = 1e5\nbulk_viscosity = 0.3";
+    // dt = 0.01 s is about 30 times the acoustic limit: the field sub-cycles on each mesh.
+    let b = settle(&tank(w, depth, h, extra));
+    let (worst, speed) = off_hydrostatic(&b.sim, depth);
+    let sub = b.sim.fields[0].figures()["substeps_per_step"];
+    println!(
+        "explicit column after 2 s ({sub} sub-steps per step): pressure off by {worst:.2e} of rho g H, speed {speed:.2e} m/s"
+    );
+    assert!(sub > 10.0, "the step should be sub-cycled: {sub}");
+    assert!(worst < 0.01, "pressure error {worst}");
+    assert!(speed < 1e-3, "speed {speed}");
+}
+
+/// Runs a scene to its end.
+fn settle(text: &str) -> pfem::core::scene::build::Built<D2> {
+    let mut b = parse(text).unwrap().build::<D2>(None).unwrap();
+    while !b.sim.finished() {
+        b.sim.step().unwrap();
+    }
+    b
+}
+
+/// Largest deviation of the fluid pressure from rho g (y_s - y), as a share of rho g `depth`
+/// (y_s the highest fluid particle), and the largest fluid speed.
+fn off_hydrostatic(sim: &pfem::core::simulation::Simulation<D2>, depth: f64) -> (f64, f64) {
+    let p = &sim.world.particles;
+    let pr = p.get(&Attr::<f64>::new("pressure")).unwrap();
+    let v = p.get(&Attr::<<D2 as pfem::core::math::Dim>::Point>::new("velocity")).unwrap();
+    let x = p.positions();
+    let fluid: Vec<usize> = (0..p.len()).filter(|&i| p.flags()[i].contains(Flags::FLUID)).collect();
+    let ys = fluid.iter().map(|&i| x[i].y).fold(f64::NEG_INFINITY, f64::max);
+    let rho_g = 998.2 * 9.81;
+    let worst = fluid.iter().map(|&i| (pr[i] - rho_g * (ys - x[i].y)).abs() / (rho_g * depth)).fold(0.0, f64::max);
+    (worst, fluid.iter().map(|&i| v[i].norm()).fold(0.0, f64::max))
 }

@@ -55,6 +55,12 @@ pub struct FluidConfig {
     /// materials give none).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub bulk_modulus: Option<f64>,
+    /// Explicit scheme: linear artificial bulk viscosity `c_L` (`zeta = c_L rho c h`, c the
+    /// sound speed, h the element height; Landshoff's linear term, 0.06 as in LS-DYNA). The
+    /// explicit step conserves acoustic energy, so a wave released from rest rings until this
+    /// damps it; 0 turns it off.
+    #[serde(default = "default_bulk_viscosity")]
+    pub bulk_viscosity: f64,
     /// Body force per unit mass in m/s^2 added to gravity, one value per axis.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub body_force: Option<Vec<f64>>,
@@ -192,6 +198,9 @@ fn default_max_iterations() -> usize {
 fn default_max_cuts() -> u32 {
     6
 }
+fn default_bulk_viscosity() -> f64 {
+    0.06
+}
 fn default_wall_contact() -> f64 {
     0.5
 }
@@ -242,6 +251,9 @@ impl FluidConfig {
             if !positive(k) {
                 return Err(ConfigError::new("bulk_modulus", format!("{k}: must be positive")));
             }
+        }
+        if !(self.bulk_viscosity.is_finite() && self.bulk_viscosity >= 0.0) {
+            return Err(ConfigError::new("bulk_viscosity", format!("{}: cannot be negative", self.bulk_viscosity)));
         }
         if let Some(b) = &self.body_force {
             if b.len() != ctx.dim || b.iter().any(|x| !x.is_finite()) {

@@ -97,6 +97,27 @@ pub fn inverted<D: Dim>(ids: &[u32], x: &[[f64; 3]]) -> bool {
     m.is_nan() || m <= 0.0
 }
 
+/// Smallest height of a simplex: `N |e| / (largest facet measure)`, the length in the acoustic
+/// and viscous time-step limits.
+pub fn min_height<D: Dim>(x: &[[f64; 3]]) -> f64 {
+    let m = geometry::<D>(x).measure.abs();
+    let sub = |a: [f64; 3], b: [f64; 3]| [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
+    let mut facet: f64 = 0.0;
+    for skip in 0..D::V {
+        let f: Vec<[f64; 3]> = (0..D::V).filter(|&k| k != skip).map(|k| x[k]).collect();
+        let area = if D::N == 2 {
+            let d = sub(f[1], f[0]);
+            d[0].hypot(d[1])
+        } else {
+            let (u, w) = (sub(f[1], f[0]), sub(f[2], f[0]));
+            let c = [u[1] * w[2] - u[2] * w[1], u[2] * w[0] - u[0] * w[2], u[0] * w[1] - u[1] * w[0]];
+            0.5 * (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt()
+        };
+        facet = facet.max(area);
+    }
+    D::N as f64 * m / facet
+}
+
 /// Element size for tau: the diameter of the disc (2D) or ball (3D) of the element's measure.
 pub fn size<D: Dim>(measure: f64) -> f64 {
     let m = measure.abs();
@@ -232,6 +253,16 @@ mod tests {
         }
         assert!((grad[0] - 1.0).abs() < 1e-12 && (grad[1] - 2.0).abs() < 1e-12 && (grad[2] + 1.0).abs() < 1e-12);
         assert!(g.measure > 0.0);
+    }
+
+    #[test]
+    fn min_height_of_a_right_triangle_and_a_corner_tetrahedron() {
+        // Legs 1 and 2: the height onto the hypotenuse is 2 / sqrt(5).
+        let t = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 2.0, 0.0]];
+        assert!((min_height::<D2>(&t) - 2.0 / 5f64.sqrt()).abs() < 1e-12);
+        // Unit corner: the height onto the face x + y + z = 1 is 1 / sqrt(3).
+        let c = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+        assert!((min_height::<D3>(&c) - 1.0 / 3f64.sqrt()).abs() < 1e-12);
     }
 
     #[test]

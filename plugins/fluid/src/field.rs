@@ -117,6 +117,12 @@ impl<D: Dim> Fluid<D> {
         Attr::new(VELOCITY)
     }
 
+    /// The nodal viscosity another field writes, when configured.
+    fn viscosity(&self, world: &World<D>) -> Option<Vec<f64>> {
+        let a = self.c.viscosity_attribute.as_ref()?;
+        world.particles.get(&Attr::<f64>::named(a.clone())).ok().map(|s| s.to_vec())
+    }
+
     /// One attempt at a step of `dt` from `s0` over the current mesh.
     fn attempt(&mut self, world: &World<D>, s0: &State, dt: f64) -> Result<(State, usize), Failure> {
         let p = &world.particles;
@@ -146,11 +152,7 @@ impl<D: Dim> Fluid<D> {
                 self.patterns += 1;
             }
         }
-        let visc: Option<Vec<f64>> = self
-            .c
-            .viscosity_attribute
-            .as_ref()
-            .and_then(|a| p.get(&Attr::<f64>::named(a.clone())).ok().map(|s| s.to_vec()));
+        let visc = self.viscosity(world);
         let cache = self.system.as_mut().expect("built");
         let (dofs, local) = (&cache.dofs, &mut cache.local);
         let mut assemble_seconds = 0.0;
@@ -230,6 +232,76 @@ impl<D: Dim> Fluid<D> {
         Err(Failure::NotConverged(last))
     }
 
+    /// The input of element `e` for the explicit scheme (velocities `ve` for the rheology).
+    #[allow(clippy::too_many_arguments)] // the element's state, each used once
+    fn explicit_input(
+        &self,
+        world: &World<D>,
+        visc: Option<&[f64]>,
+        e: usize,
+        g: &element::Geometry,
+        ve: &[[f64; 3]],
+        p: &[f64],
+        dt: f64,
+    ) -> ElementInput {
+        let pt = &world.particles;
+        let ids = world.mesh.elements[e].as_ref();
+        let (rho, mu0, m) = element_props(&self.laws, ids, pt.flags(), pt.materials(), visc);
+        let pm = ids.iter().map(|&v| p[v as usize]).sum::<f64>() / D::V as f64;
+        let mu = self.laws.get(m).map_or(mu0, |l| l.apparent(mu0, element::strain_rate_norm::<D>(g, ve), pm));
+        let inv_bulk = self.inv_bulk.get(m).copied().unwrap_or(0.0);
+        ElementInput {
+            dt,
+            a0: 1.0,
+            rho,
+            mu,
+            inv_bulk,
+            body: self.body,
+            stab: self.c.stabilisation,
+            v_hist: [[0.0; 3]; 4],
+            p_hist: [0.0; 4],
+        }
+    }
+
+    /// The explicit scheme over `dt`, in as many equal sub-steps as its stability limit needs
+    /// (on the current mesh): the iterations reported are the sub-steps.
+    fn explicit(&mut self, world: &World<D>, s0: &State, dt: f64) -> Result<(State, usize), Failure> {
+        let pt = &world.particles;
+        let fixed: Vec<bool> = pt.flags().iter().map(|f| f.contains(Flags::WALL)).collect();
+        let meshed = meshed_nodes::<D>(world);
+        let elements = &world.mesh.elements;
+        let bulk_viscosity = self.c.bulk_viscosity;
+        let stepper = crate::explicit::Explicit::<D> { elements, fixed: &fixed, meshed: &meshed, bulk_viscosity };
+        let mut s = State { x: s0.x.clone(), v: s0.v.clone(), p: s0.p.clone() };
+        let visc = self.viscosity(world);
+        let visc = visc.as_deref();
+        let vmax = s0.v.iter().map(|v| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()).fold(0.0, f64::max);
+        let lim = crate::explicit::limit::<D, _>(elements, &s.x, vmax, |e| {
+            let g = element::geometry::<D>(&crate::explicit::gather::<D>(elements[e].as_ref(), &s.x)[..D::V]);
+            self.explicit_input(world, visc, e, &g, &[[0.0; 3]; 4][..D::V], &s.p, dt)
+        });
+        let count = if lim.is_finite() && lim > 0.0 { (dt / lim).ceil().max(1.0) as usize } else { 1 };
+        if count > MAX_SUBSTEPS {
+            return Err(Failure::Solver(format!(
+                "the explicit step {dt:.3e} s needs {count} sub-steps of the stability limit {lim:.3e} s (at most {MAX_SUBSTEPS}); lower dt or the bulk modulus"
+            )));
+        }
+        let h = dt / count as f64;
+        for _ in 0..count {
+            let (x1, v1, p1) = stepper
+                .step(&s.x, &s.v, &s.p, h, |e, g, ve| self.explicit_input(world, visc, e, g, ve, &s.p, h))
+                .map_err(Failure::Inverted)?;
+            if let Some(e) = elements.iter().position(|el| element::inverted::<D>(el.as_ref(), &x1)) {
+                return Err(Failure::Inverted(e));
+            }
+            if v1.iter().any(|v| !v.iter().all(|c| c.is_finite())) || p1.iter().any(|p| !p.is_finite()) {
+                return Err(Failure::NotConverged(f64::NAN));
+            }
+            s = State { x: x1, v: v1, p: p1 };
+        }
+        Ok((s, count))
+    }
+
     /// A step of `dt`, halved on failure at most `cuts_left` times.
     fn advance_from(
         &mut self,
@@ -238,7 +310,9 @@ impl<D: Dim> Fluid<D> {
         dt: f64,
         cuts_left: u32,
     ) -> Result<(State, usize), Failure> {
-        match self.attempt(world, s0, dt) {
+        let tried =
+            if self.c.scheme == Scheme::Explicit { self.explicit(world, s0, dt) } else { self.attempt(world, s0, dt) };
+        match tried {
             Ok(r) => Ok(r),
             Err(e) if cuts_left == 0 => Err(e),
             Err(_) => {
@@ -273,6 +347,20 @@ fn wall_contact<D: Dim>(walls: &[D::Point], a: &D::Point, b: &D::Point, reach: f
         }
     }
     best.map(|(_, n)| n)
+}
+
+/// Most explicit sub-steps per step before the step is refused.
+const MAX_SUBSTEPS: usize = 10_000;
+
+/// Whether each particle is a node of the mesh.
+fn meshed_nodes<D: Dim>(world: &World<D>) -> Vec<bool> {
+    let mut m = vec![false; world.particles.len()];
+    for el in &world.mesh.elements {
+        for &v in el.as_ref() {
+            m[v as usize] = true;
+        }
+    }
+    m
 }
 
 /// The unknowns of state `s` in the numbering `dofs`.
@@ -372,7 +460,29 @@ impl<D: Dim> Field<D> for Fluid<D> {
         // Particles should not cross an element per step: h / |v|max.
         let v = world.particles.get(&Self::velocity_attr()).ok()?;
         let vmax = v.iter().map(|x| x.length()).fold(0.0, f64::max);
-        (vmax > 0.0).then(|| world.h / vmax)
+        let transport = (vmax > 0.0).then(|| world.h / vmax);
+        if self.c.scheme != Scheme::Explicit {
+            return transport;
+        }
+        // The explicit scheme also has its acoustic and viscous limits.
+        let x: Vec<[f64; 3]> = world
+            .particles
+            .positions()
+            .iter()
+            .map(|q| {
+                let mut a = [0.0; 3];
+                a[..D::N].copy_from_slice(q.coords());
+                a
+            })
+            .collect();
+        let p = world.particles.get(&PRESSURE).ok()?;
+        let visc = self.viscosity(world);
+        let elements = &world.mesh.elements;
+        let lim = crate::explicit::limit::<D, _>(elements, &x, vmax, |e| {
+            let g = element::geometry::<D>(&crate::explicit::gather::<D>(elements[e].as_ref(), &x)[..D::V]);
+            self.explicit_input(world, visc.as_deref(), e, &g, &[[0.0; 3]; 4][..D::V], p, 1.0)
+        });
+        Some(transport.map_or(lim, |t| t.min(lim)))
     }
 
     fn advance(&mut self, ctx: &StepCtx, world: &mut World<D>) -> Result<StepInfo, FieldError> {
@@ -399,8 +509,7 @@ impl<D: Dim> Field<D> for Fluid<D> {
             })?;
         self.iterations += iterations as u64;
         self.steps += 1;
-        let dofs = &self.system.as_ref().expect("built").dofs;
-        let meshed: Vec<bool> = dofs.index.iter().map(|d| d[D::N] != NONE).collect();
+        let meshed = meshed_nodes::<D>(world);
         let flags = world.particles.flags().to_vec();
         let body = self.body;
         // Write back; isolated particles fly ballistically.
@@ -466,7 +575,12 @@ impl<D: Dim> Field<D> for Fluid<D> {
 
     fn figures(&self) -> BTreeMap<String, f64> {
         let mut m = BTreeMap::new();
-        m.insert("nonlinear_iterations_per_step".into(), self.iterations as f64 / self.steps.max(1) as f64);
+        let per_step = self.iterations as f64 / self.steps.max(1) as f64;
+        if self.c.scheme == Scheme::Explicit {
+            m.insert("substeps_per_step".into(), per_step);
+        } else {
+            m.insert("nonlinear_iterations_per_step".into(), per_step);
+        }
         m.insert("step_halvings".into(), self.cuts as f64);
         if self.c.scheme == Scheme::FractionalStep {
             let per = |x: u64| x as f64 / self.iterations.max(1) as f64;

@@ -7,6 +7,7 @@
 //! - [`fractional`]: the velocity-pressure splitting (conjugate gradients and a pressure
 //!   Cholesky) of the same system.
 //! - [`graph`]: the node graph every sparse layout is built from in linear time.
+//! - [`explicit`]: the weakly compressible explicit scheme.
 //! - [`rheology`]: apparent viscosities (Newtonian, Bingham-Papanastasiou, frictional, mu(I)).
 //! - [`field`]: the runtime field: nonlinear iterations on the geometry, step halving on
 //!   failure, free flight of isolated particles, volume bookkeeping.
@@ -16,6 +17,7 @@
 
 pub mod config;
 pub mod element;
+pub mod explicit;
 pub mod field;
 pub mod fractional;
 pub mod graph;
@@ -25,7 +27,7 @@ pub mod rheology;
 pub use config::FluidConfig;
 pub use field::Fluid;
 
-use config::{Nonlinear, Scheme, TimeIntegration};
+use config::{Nonlinear, TimeIntegration};
 use pfem_core::field::Field;
 use pfem_core::math::Dim;
 use pfem_core::scene::{BuildCtx, ConfigError, FieldSpec};
@@ -36,9 +38,6 @@ impl FieldSpec for FluidConfig {
         // rather than silently ignored.
         let missing =
             |key: &str, what: &str| Err(ConfigError::new(key, format!("{what} is not available yet in this build")));
-        if self.scheme == Scheme::Explicit {
-            return missing("scheme", "`explicit`");
-        }
         if self.nonlinear != Nonlinear::Picard {
             return missing("nonlinear", "`newton`");
         }

@@ -1,0 +1,220 @@
+//! The explicit scheme: weakly compressible Navier-Stokes (seed eq. 10), lumped mass, no
+//! linear solve, limited by the acoustic time step.
+//!
+//! One step from `(x, v, p)` on the current mesh (symplectic Euler):
+//!
+//! 1. momentum: `M_a (v1 - v) / dt = sum_e |e| (p_e I - 2 mu dev eps(v)) g_a + M_a b`, with
+//!    `p_e` the element mean of the nodal pressures (the same Galerkin terms as the implicit
+//!    element, evaluated with the old state);
+//! 2. positions: `x1 = x + dt v1`;
+//! 3. pressure: `(sum_e |e| / V / K) (p1 - p) / dt + int N_a div v1 + tau int grad N_a . R = 0`,
+//!    the divergence integrated at mid-step (so the compressed volume matches the pressure
+//!    change exactly in 2D, as in the implicit schemes) and `R = (v1 - v) / dt + grad p / rho -
+//!    b` the momentum residual (PSPG, explicit: it damps the P1/P1 pressure checkerboard and
+//!    vanishes at hydrostatic rest).
+//!
+//! The step is stable for `dt <= 0.5 h_min / (c + |v|)` with `c = sqrt(K / rho)` and for the
+//! viscous limit `dt <= h_min^2 / (2 N nu)`; [`limit`] gives both.
+
+use crate::element::{self, ElementInput};
+use pfem_core::math::Dim;
+use rayon::prelude::*;
+
+/// The explicit state of the meshed nodes (positions, velocities, pressures per particle).
+pub struct Explicit<'a, D: Dim> {
+    /// Elements of the mesh.
+    pub elements: &'a [D::Simplex],
+    /// Velocity prescribed (wall particles).
+    pub fixed: &'a [bool],
+    /// Whether each particle belongs to the mesh.
+    pub meshed: &'a [bool],
+    /// Linear artificial bulk viscosity coefficient `c_L` (`zeta = c_L rho c h`).
+    pub bulk_viscosity: f64,
+}
+
+/// Largest stable step over the elements (`props(e)` gives the element's material).
+pub fn limit<D: Dim, F>(elements: &[D::Simplex], x: &[[f64; 3]], vmax: f64, props: F) -> f64
+where
+    F: Fn(usize) -> ElementInput + Sync,
+{
+    elements
+        .par_iter()
+        .enumerate()
+        .map(|(e, ids)| {
+            let xe = gather::<D>(ids.as_ref(), x);
+            let h = element::min_height::<D>(&xe[..D::V]);
+            let inp = props(e);
+            let c = if inp.inv_bulk > 0.0 { (1.0 / (inp.rho * inp.inv_bulk)).sqrt() } else { f64::INFINITY };
+            let acoustic = 0.5 * h / (c + vmax);
+            let nu = inp.mu / inp.rho;
+            let viscous = if nu > 0.0 { h * h / (2.0 * D::N as f64 * nu) } else { f64::INFINITY };
+            acoustic.min(viscous)
+        })
+        .reduce(|| f64::INFINITY, f64::min)
+}
+
+/// Positions of an element's nodes.
+pub fn gather<D: Dim>(ids: &[u32], x: &[[f64; 3]]) -> [[f64; 3]; 4] {
+    let mut xe = [[0.0; 3]; 4];
+    for a in 0..D::V {
+        xe[a] = x[ids[a] as usize];
+    }
+    xe
+}
+
+impl<D: Dim> Explicit<'_, D> {
+    /// One step of `dt`: the new `(x, v, p)`, or the first element whose measure is not
+    /// positive. `props(e, geometry, velocities)` gives the element's input.
+    #[allow(clippy::type_complexity)] // the three new nodal arrays
+    pub fn step<F>(
+        &self,
+        x: &[[f64; 3]],
+        v: &[[f64; 3]],
+        p: &[f64],
+        dt: f64,
+        props: F,
+    ) -> Result<(Vec<[f64; 3]>, Vec<[f64; 3]>, Vec<f64>), usize>
+    where
+        F: Fn(usize, &element::Geometry, &[[f64; 3]]) -> ElementInput + Sync,
+    {
+        let (n, nv) = (D::N, D::V);
+        // 1. Forces and lumped masses.
+        let per: Vec<Result<([[f64; 3]; 4], f64, ElementInput), usize>> = self
+            .elements
+            .par_iter()
+            .enumerate()
+            .map(|(e, ids)| {
+                let ids = ids.as_ref();
+                let g = element::geometry::<D>(&gather::<D>(ids, x)[..nv]);
+                if g.measure.is_nan() || g.measure <= 0.0 {
+                    return Err(e);
+                }
+                let mut ve = [[0.0; 3]; 4];
+                let mut pm = 0.0;
+                for a in 0..nv {
+                    ve[a] = v[ids[a] as usize];
+                    pm += p[ids[a] as usize] / nv as f64;
+                }
+                let inp = props(e, &g, &ve[..nv]);
+                let mut sv = viscous_stress::<D>(&g, &ve[..nv], inp.mu);
+                if inp.inv_bulk > 0.0 && self.bulk_viscosity > 0.0 {
+                    // Linear artificial bulk viscosity (Landshoff; LS-DYNA's linear term):
+                    // zeta = c_L rho c h damps the acoustic ringing symplectic Euler keeps.
+                    let c = (1.0 / (inp.rho * inp.inv_bulk)).sqrt();
+                    let h = element::min_height::<D>(&gather::<D>(ids, x)[..nv]);
+                    let zeta = self.bulk_viscosity * inp.rho * c * h;
+                    let div: f64 = (0..nv).map(|a| (0..n).map(|i| ve[a][i] * g.grad[a][i]).sum::<f64>()).sum();
+                    for i in 0..n {
+                        sv[i][i] += zeta * div;
+                    }
+                }
+                let vol = g.measure;
+                let mut f = [[0.0; 3]; 4];
+                for a in 0..nv {
+                    for i in 0..n {
+                        let mut s = pm * g.grad[a][i];
+                        for j in 0..n {
+                            s -= sv[i][j] * g.grad[a][j];
+                        }
+                        f[a][i] = vol * s + inp.rho * vol / nv as f64 * inp.body[i];
+                    }
+                }
+                Ok((f, inp.rho * vol / nv as f64, inp))
+            })
+            .collect();
+        let np = x.len();
+        let mut force = vec![[0.0; 3]; np];
+        let mut mass = vec![0.0; np];
+        for (e, r) in per.iter().enumerate() {
+            let (f, m, _) = r.as_ref().map_err(|&e| e)?;
+            for (a, &u) in self.elements[e].as_ref().iter().enumerate() {
+                for i in 0..n {
+                    force[u as usize][i] += f[a][i];
+                }
+                mass[u as usize] += m;
+            }
+        }
+        let (mut x1, mut v1) = (x.to_vec(), v.to_vec());
+        for u in 0..np {
+            if self.meshed[u] && !self.fixed[u] {
+                for i in 0..n {
+                    v1[u][i] = v[u][i] + dt * force[u][i] / mass[u];
+                    x1[u][i] = x[u][i] + dt * v1[u][i];
+                }
+            }
+        }
+        // 3. Pressure from the mid-step divergence and the PSPG residual.
+        let q: Vec<([f64; 4], [f64; 4])> = self
+            .elements
+            .par_iter()
+            .enumerate()
+            .map(|(e, ids)| {
+                let ids = ids.as_ref();
+                let (xe, xe1) = (gather::<D>(ids, x), gather::<D>(ids, &x1));
+                let mut xm = [[0.0; 3]; 4];
+                for a in 0..nv {
+                    for k in 0..3 {
+                        xm[a][k] = 0.5 * (xe[a][k] + xe1[a][k]);
+                    }
+                }
+                let g = element::geometry::<D>(&xe[..nv]);
+                let mid = element::geometry::<D>(&xm[..nv]);
+                let inp = per[e].as_ref().expect("checked").2;
+                let vol = g.measure;
+                let h = element::size::<D>(vol);
+                let tau = element::tau_pspg(dt, inp.mu / inp.rho, h, inp.stab);
+                let (mut div, mut r) = (0.0, [0.0; 3]);
+                for a in 0..nv {
+                    let (u, g_a) = (ids[a] as usize, &g.grad[a]);
+                    for i in 0..n {
+                        div += v1[u][i] * mid.grad[a][i];
+                        r[i] += (v1[u][i] - v[u][i]) / (dt * nv as f64) + p[u] * g_a[i] / inp.rho;
+                    }
+                }
+                for i in 0..n {
+                    r[i] -= inp.body[i];
+                }
+                let (mut rate, mut compliance) = ([0.0; 4], [0.0; 4]);
+                for a in 0..nv {
+                    let stab: f64 = (0..n).map(|i| g.grad[a][i] * r[i]).sum();
+                    rate[a] = mid.measure / nv as f64 * div + tau * vol * stab;
+                    compliance[a] = vol / nv as f64 * inp.inv_bulk;
+                }
+                (rate, compliance)
+            })
+            .collect();
+        let (mut rate, mut compliance) = (vec![0.0; np], vec![0.0; np]);
+        for (e, (r, c)) in q.iter().enumerate() {
+            for (a, &u) in self.elements[e].as_ref().iter().enumerate() {
+                rate[u as usize] += r[a];
+                compliance[u as usize] += c[a];
+            }
+        }
+        let p1 = (0..np)
+            .map(|u| if self.meshed[u] && compliance[u] > 0.0 { p[u] - dt * rate[u] / compliance[u] } else { p[u] })
+            .collect();
+        Ok((x1, v1, p1))
+    }
+}
+
+/// `2 mu dev(sym grad v)` of an element.
+fn viscous_stress<D: Dim>(g: &element::Geometry, v: &[[f64; 3]], mu: f64) -> [[f64; 3]; 3] {
+    let n = D::N;
+    let mut l = [[0.0; 3]; 3];
+    for (a, va) in v.iter().enumerate() {
+        for i in 0..n {
+            for j in 0..n {
+                l[i][j] += va[i] * g.grad[a][j];
+            }
+        }
+    }
+    let div: f64 = (0..n).map(|i| l[i][i]).sum();
+    let mut s = [[0.0; 3]; 3];
+    for i in 0..n {
+        for j in 0..n {
+            s[i][j] = mu * (l[i][j] + l[j][i]);
+        }
+        s[i][i] -= 2.0 / 3.0 * mu * div;
+    }
+    s
+}
