@@ -311,3 +311,37 @@ fn off_hydrostatic(sim: &pfem::core::simulation::Simulation<D2>, depth: f64) -> 
     let worst = fluid.iter().map(|&i| (pr[i] - rho_g * (ys - x[i].y)).abs() / (rho_g * depth)).fold(0.0, f64::max);
     (worst, fluid.iter().map(|&i| v[i].norm()).fold(0.0, f64::max))
 }
+
+/// Velocities of a sloshing tank after `end` seconds at step `dt`, on the initial mesh (no
+/// remeshing: the error is then the time integration's alone).
+fn sloshing_velocities(extra: &str, dt: f64, end: f64) -> Vec<[f64; 2]> {
+    let text = tank(0.2, 0.1, 0.01, extra)
+        .replace("end = 2.0", &format!("end = {end}"))
+        .replace("dt = 0.01", &format!("dt = {dt}"))
+        .replace("every = 1", "every = 1000000")
+        + "[[regions]]\nbox = { min = [0.0, 0.0], max = [0.1, 0.1] }\nvelocity = [0.0, 0.02]\n";
+    let b = settle(&text);
+    let p = &b.sim.world.particles;
+    let v = p.get(&Attr::<<D2 as pfem::core::math::Dim>::Point>::new("velocity")).unwrap();
+    v.iter().map(|q| [q.x, q.y]).collect()
+}
+
+#[test]
+fn bdf2_converges_at_second_order_in_time_and_backward_euler_at_first() {
+    // Self-convergence on a fixed mesh: e(dt) = |v(dt) - v(dt/2)| over all particles at
+    // t = 0.2 s, order log2(e(dt) / e(dt/2)), dt = 4, 2, 1 ms. The PSPG time scale is held at
+    // 10 ms so that the discrete operator is the same for every dt (with tau ~ dt the
+    // stabilisation error mixes in). Measured: backward Euler 0.91, BDF2 1.87 (the impulsive
+    // start keeps both slightly below their asymptotic orders).
+    let diff = |a: &[[f64; 2]], b: &[[f64; 2]]| {
+        a.iter().zip(b).map(|(x, y)| (x[0] - y[0]).powi(2) + (x[1] - y[1]).powi(2)).sum::<f64>().sqrt()
+    };
+    for (extra, lo, hi) in [("tau_time = 0.01", 0.8, 1.3), ("tau_time = 0.01\ntime_integration = \"bdf2\"", 1.7, 2.4)] {
+        let v: Vec<Vec<[f64; 2]>> =
+            [0.004, 0.002, 0.001].iter().map(|&dt| sloshing_velocities(extra, dt, 0.2)).collect();
+        let (e1, e2) = (diff(&v[0], &v[1]), diff(&v[1], &v[2]));
+        let order = (e1 / e2).log2();
+        println!("{extra:?}: e(dt) = {e1:.3e}, e(dt/2) = {e2:.3e}, order {order:.2}");
+        assert!((lo..=hi).contains(&order), "{extra}: order {order}");
+    }
+}

@@ -71,6 +71,11 @@ pub struct FluidConfig {
     /// Scale of the PSPG stabilisation parameter (1: Tezduyar's value).
     #[serde(default = "one")]
     pub stabilisation: f64,
+    /// Time scale in s of the PSPG parameter (default: the step, Tezduyar's choice). Fixing it
+    /// keeps the discrete operator the same for every dt, which is what a study of the time
+    /// integration error needs; with the default, the stabilisation shrinks with dt.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tau_time: Option<f64>,
     /// Keep isolated particles from passing through walls: a particle in free flight that
     /// would come closer than `wall_contact * h` to a wall particle stops there and loses its
     /// velocity towards the wall (0 turns it off).
@@ -243,6 +248,11 @@ impl FluidConfig {
         }
         if !positive(self.stabilisation) {
             return Err(ConfigError::new("stabilisation", format!("{}: must be positive", self.stabilisation)));
+        }
+        if let Some(t) = self.tau_time {
+            if !positive(t) {
+                return Err(ConfigError::new("tau_time", format!("{t}: must be positive")));
+            }
         }
         if !(self.wall_contact.is_finite() && (0.0..1.0).contains(&self.wall_contact)) {
             return Err(ConfigError::new("wall_contact", format!("{}: must lie in [0, 1)", self.wall_contact)));

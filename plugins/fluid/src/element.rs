@@ -37,11 +37,17 @@ pub struct ElementInput {
     pub body: [f64; 3],
     /// Scale of tau.
     pub stab: f64,
+    /// Time scale of tau (normally `dt`).
+    pub tau_time: f64,
     /// Per node: the history part of the velocity time derivative, `dv/dt = (a0 v - hist) / dt`
     /// (for backward Euler `hist = v_n`).
     pub v_hist: [[f64; 3]; 4],
     /// Per node: the same for the pressure (quasi-incompressible).
     pub p_hist: [f64; 4],
+    /// Per node: the part of the step's displacement rate that is history, `(x - x_n) / dt =
+    /// (v + d_hist) / a0` (zero for backward Euler); the continuity constrains the divergence
+    /// of the whole rate.
+    pub d_hist: [[f64; 3]; 4],
 }
 
 /// Element geometry: shape-function gradients and measure.
@@ -174,7 +180,7 @@ pub fn picard<D: Dim>(g: &Geometry, mid: &Geometry, inp: &ElementInput, k: &mut 
     let share_mid = mid.measure.abs() / nv as f64;
     let (dt, a0) = (inp.dt, inp.a0);
     let h = size::<D>(vol);
-    let tau = tau_pspg(dt, inp.mu / inp.rho, h, inp.stab);
+    let tau = tau_pspg(inp.tau_time, inp.mu / inp.rho, h, inp.stab);
     let row = |a: usize, c: usize| a * (n + 1) + c;
     let dot = |x: &[f64; 3], y: &[f64; 3]| x[0] * y[0] + x[1] * y[1] + x[2] * y[2];
     // Sum of the velocity histories (for the PSPG acceleration term).
@@ -218,6 +224,11 @@ pub fn picard<D: Dim>(g: &Geometry, mid: &Geometry, inp: &ElementInput, k: &mut 
             rhs += ga[i] * (hist_sum[i] / (nv as f64 * dt) + inp.body[i]);
         }
         f[r] += tau * vol * rhs;
+        for b in 0..nv {
+            for kk in 0..n {
+                f[r] -= share_mid * mid.grad[b][kk] * inp.d_hist[b][kk];
+            }
+        }
         if inp.inv_bulk > 0.0 {
             k[r * s + r] += share * inp.inv_bulk * a0 / dt;
             f[r] += share * inp.inv_bulk * inp.p_hist[a] / dt;

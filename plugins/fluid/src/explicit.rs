@@ -135,12 +135,13 @@ impl<D: Dim> Explicit<'_, D> {
             }
         }
         let (mut x1, mut v1) = (x.to_vec(), v.to_vec());
-        for u in 0..np {
-            if self.meshed[u] && !self.fixed[u] {
-                for i in 0..n {
+        for u in (0..np).filter(|&u| self.meshed[u]) {
+            for i in 0..n {
+                if !self.fixed[u] {
                     v1[u][i] = v[u][i] + dt * force[u][i] / mass[u];
-                    x1[u][i] = x[u][i] + dt * v1[u][i];
                 }
+                // Walls move with their prescribed velocity.
+                x1[u][i] = x[u][i] + dt * v1[u][i];
             }
         }
         // 3. Pressure from the mid-step divergence and the PSPG residual.
@@ -162,7 +163,7 @@ impl<D: Dim> Explicit<'_, D> {
                 let inp = per[e].as_ref().expect("checked").2;
                 let vol = g.measure;
                 let h = element::size::<D>(vol);
-                let tau = element::tau_pspg(dt, inp.mu / inp.rho, h, inp.stab);
+                let tau = element::tau_pspg(inp.tau_time, inp.mu / inp.rho, h, inp.stab);
                 let (mut div, mut r) = (0.0, [0.0; 3]);
                 for a in 0..nv {
                     let (u, g_a) = (ids[a] as usize, &g.grad[a]);

@@ -2,7 +2,7 @@
 //! of isolated particles, and the volume bookkeeping.
 
 use crate::config::FluidConfig;
-use crate::config::Scheme;
+use crate::config::{Scheme, TimeIntegration};
 use crate::element::{self, ElementInput};
 use crate::fractional::Fractional;
 use crate::graph::Graph;
@@ -19,6 +19,18 @@ use std::time::Instant;
 pub const VELOCITY: &str = "velocity";
 /// Attribute: pressure in Pa.
 pub const PRESSURE: Attr<f64> = Attr::new("pressure");
+
+/// BDF2 history attributes: the velocity and pressure at the start of the previous step and
+/// the displacement over it.
+struct VectorAttr(&'static str);
+impl VectorAttr {
+    fn with<D: Dim>(&self) -> Attr<D::Point> {
+        Attr::new(self.0)
+    }
+}
+const VELOCITY_PREVIOUS: VectorAttr = VectorAttr("velocity_previous");
+const DISPLACEMENT_PREVIOUS: VectorAttr = VectorAttr("displacement_previous");
+const PRESSURE_PREVIOUS: Attr<f64> = Attr::new("pressure_previous");
 
 /// Why one attempt at a step failed (it is then retried as two half steps).
 #[derive(Debug)]
@@ -53,10 +65,47 @@ struct Cache {
 }
 
 /// The state of one attempt.
+#[derive(Clone)]
 struct State {
     x: Vec<[f64; 3]>,
     v: Vec<[f64; 3]>,
     p: Vec<f64>,
+    /// The step before (BDF2 only).
+    history: Option<History>,
+}
+
+/// What BDF2 needs of the step before: its size, the velocity and pressure at its start and the
+/// displacement over it.
+#[derive(Clone)]
+struct History {
+    dt: f64,
+    v: Vec<[f64; 3]>,
+    p: Vec<f64>,
+    d: Vec<[f64; 3]>,
+}
+
+/// Variable-step BDF2 (or backward Euler without history): `dv/dt ~ (a0 v - hist) / dt` with
+/// `hist = (1 + w) v_n - c v_(n-1)`, `w = dt / dt_prev`, `a0 = (1 + 2w) / (1 + w)`,
+/// `c = w^2 / (1 + w)`; positions `a0 (x - x_n) = dt v + c (x_n - x_(n-1))`.
+#[derive(Clone, Copy)]
+struct Bdf {
+    a0: f64,
+    /// Weight of the current value in `hist` (`1 + w`).
+    now: f64,
+    /// Weight `c` of the previous value and of the previous displacement.
+    c: f64,
+}
+
+impl Bdf {
+    fn new(dt: f64, history: Option<&History>) -> Self {
+        match history {
+            Some(h) if h.dt > 0.0 => {
+                let w = dt / h.dt;
+                Self { a0: (1.0 + 2.0 * w) / (1.0 + w), now: 1.0 + w, c: w * w / (1.0 + w) }
+            }
+            _ => Self { a0: 1.0, now: 1.0, c: 0.0 },
+        }
+    }
 }
 
 /// The fluid field.
@@ -81,6 +130,8 @@ pub struct Fluid<D: Dim> {
     iterations: u64,
     cuts: u64,
     solver_volume_change: f64,
+    /// Size of the last step (BDF2).
+    dt_prev: f64,
     _d: std::marker::PhantomData<D>,
 }
 
@@ -105,6 +156,7 @@ impl<D: Dim> Fluid<D> {
             iterations: 0,
             cuts: 0,
             solver_volume_change: 0.0,
+            dt_prev: 0.0,
             _d: std::marker::PhantomData,
         }
     }
@@ -115,6 +167,34 @@ impl<D: Dim> Fluid<D> {
 
     fn velocity_attr() -> Attr<D::Point> {
         Attr::new(VELOCITY)
+    }
+
+    /// Stores the step's history in the particle attributes (isolated particles: their own
+    /// flight), for the next BDF2 step.
+    fn keep_history(&mut self, world: &mut World<D>, s0: &State, h: Option<&History>, meshed: &[bool], dt: f64) {
+        let p = &mut world.particles;
+        let n = p.len();
+        let x1: Vec<D::Point> = p.positions().to_vec();
+        let point = |a: &[f64; 3]| {
+            let mut q = D::Point::zero();
+            for k in 0..D::N {
+                q[k] = a[k];
+            }
+            q
+        };
+        let pick = |i: usize| h.filter(|_| meshed[i]);
+        let v: Vec<D::Point> = (0..n).map(|i| point(pick(i).map_or(&s0.v[i], |h| &h.v[i]))).collect();
+        let d: Vec<D::Point> = (0..n)
+            .map(|i| match pick(i) {
+                Some(h) => point(&h.d[i]),
+                None => x1[i] - point(&s0.x[i]),
+            })
+            .collect();
+        let pr: Vec<f64> = (0..n).map(|i| pick(i).map_or(s0.p[i], |h| h.p[i])).collect();
+        p.get_mut(&VELOCITY_PREVIOUS.with::<D>()).expect("registered").copy_from_slice(&v);
+        p.get_mut(&DISPLACEMENT_PREVIOUS.with::<D>()).expect("registered").copy_from_slice(&d);
+        p.get_mut(&PRESSURE_PREVIOUS).expect("registered").copy_from_slice(&pr);
+        self.dt_prev = h.map_or(dt, |h| h.dt);
     }
 
     /// The nodal viscosity another field writes, when configured.
@@ -157,14 +237,17 @@ impl<D: Dim> Fluid<D> {
         let (dofs, local) = (&cache.dofs, &mut cache.local);
         let mut assemble_seconds = 0.0;
         let n = p.len();
-        let mut s = State { x: s0.x.clone(), v: s0.v.clone(), p: s0.p.clone() };
-        let moving: Vec<bool> = (0..n).map(|i| !fixed[i] && dofs.index[i][D::N] != NONE).collect();
-        move_nodes::<D>(&mut s, s0, &moving, dt);
+        let mut s = s0.clone();
+        let meshed: Vec<bool> = (0..n).map(|i| dofs.index[i][D::N] != NONE).collect();
+        let bdf = Bdf::new(dt, s0.history.as_ref());
+        let hist = s0.history.as_ref();
+        move_nodes::<D>(&mut s, s0, &meshed, &fixed, dt, bdf);
         let mut x = vec![0.0; dofs.count];
         let cg_tolerance = 1e-2 * self.c.tolerance;
         let nvel = dofs.velocity.len().max(1) as f64;
         let mut last = f64::INFINITY;
         let (body, stab) = (self.body, self.c.stabilisation);
+        let tau_time = self.c.tau_time.unwrap_or(dt);
         let (laws, inv_bulk) = (&self.laws, &self.inv_bulk);
         for it in 1..=self.c.max_iterations {
             let props = |e: usize, g: &element::Geometry| -> ElementInput {
@@ -174,16 +257,25 @@ impl<D: Dim> Fluid<D> {
                 let mut p_hist = [0.0; 4];
                 let mut vk = [[0.0; 3]; 4];
                 let mut pm = 0.0;
+                let mut d_hist = [[0.0; 3]; 4];
                 for (a, &v) in ids.iter().enumerate() {
-                    v_hist[a] = s0.v[v as usize];
-                    p_hist[a] = s0.p[v as usize];
-                    vk[a] = s.v[v as usize];
-                    pm += s.p[v as usize] / D::V as f64;
+                    let v = v as usize;
+                    v_hist[a] = s0.v[v];
+                    p_hist[a] = s0.p[v];
+                    if let Some(h) = hist {
+                        for k in 0..3 {
+                            v_hist[a][k] = bdf.now * s0.v[v][k] - bdf.c * h.v[v][k];
+                            d_hist[a][k] = bdf.c * h.d[v][k] / dt;
+                        }
+                        p_hist[a] = bdf.now * s0.p[v] - bdf.c * h.p[v];
+                    }
+                    vk[a] = s.v[v];
+                    pm += s.p[v] / D::V as f64;
                 }
                 let e_norm = element::strain_rate_norm::<D>(g, &vk[..D::V]);
                 let mu = laws.get(m).map_or(mu0, |l| l.apparent(mu0, e_norm, pm));
                 let inv_bulk = inv_bulk.get(m).copied().unwrap_or(0.0);
-                ElementInput { dt, a0: 1.0, rho, mu, inv_bulk, body, stab, v_hist, p_hist }
+                ElementInput { dt, a0: bdf.a0, rho, mu, inv_bulk, body, stab, tau_time, v_hist, p_hist, d_hist }
             };
             let ta = Instant::now();
             local.assemble::<D, _>(elements, &s.x, &s0.x, dofs, &s0.v, props).map_err(Failure::Inverted)?;
@@ -216,7 +308,7 @@ impl<D: Dim> Fluid<D> {
                 }
                 s.p[i] = x[idx[D::N] as usize];
             }
-            move_nodes::<D>(&mut s, s0, &moving, dt);
+            move_nodes::<D>(&mut s, s0, &meshed, &fixed, dt, bdf);
             let scale = v2.sqrt().max(self.velocity_scale * nvel.sqrt());
             last = dv2.sqrt() / scale;
             if last <= self.c.tolerance {
@@ -225,11 +317,22 @@ impl<D: Dim> Fluid<D> {
                     return Err(Failure::Inverted(e));
                 }
                 self.assemble_seconds += assemble_seconds;
+                s.history = self.remember(s0, &s, dt);
                 return Ok((s, it));
             }
         }
         self.assemble_seconds += assemble_seconds;
         Err(Failure::NotConverged(last))
+    }
+
+    /// The history the next step needs, when integrating with BDF2.
+    fn remember(&self, s0: &State, s: &State, dt: f64) -> Option<History> {
+        (self.c.time_integration == TimeIntegration::Bdf2).then(|| History {
+            dt,
+            v: s0.v.clone(),
+            p: s0.p.clone(),
+            d: s.x.iter().zip(&s0.x).map(|(a, b)| [a[0] - b[0], a[1] - b[1], a[2] - b[2]]).collect(),
+        })
     }
 
     /// The input of element `e` for the explicit scheme (velocities `ve` for the rheology).
@@ -258,8 +361,10 @@ impl<D: Dim> Fluid<D> {
             inv_bulk,
             body: self.body,
             stab: self.c.stabilisation,
+            tau_time: self.c.tau_time.unwrap_or(dt),
             v_hist: [[0.0; 3]; 4],
             p_hist: [0.0; 4],
+            d_hist: [[0.0; 3]; 4],
         }
     }
 
@@ -272,7 +377,7 @@ impl<D: Dim> Fluid<D> {
         let elements = &world.mesh.elements;
         let bulk_viscosity = self.c.bulk_viscosity;
         let stepper = crate::explicit::Explicit::<D> { elements, fixed: &fixed, meshed: &meshed, bulk_viscosity };
-        let mut s = State { x: s0.x.clone(), v: s0.v.clone(), p: s0.p.clone() };
+        let mut s = s0.clone();
         let visc = self.viscosity(world);
         let visc = visc.as_deref();
         let vmax = s0.v.iter().map(|v| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()).fold(0.0, f64::max);
@@ -297,7 +402,7 @@ impl<D: Dim> Fluid<D> {
             if v1.iter().any(|v| !v.iter().all(|c| c.is_finite())) || p1.iter().any(|p| !p.is_finite()) {
                 return Err(Failure::NotConverged(f64::NAN));
             }
-            s = State { x: x1, v: v1, p: p1 };
+            s = State { x: x1, v: v1, p: p1, history: None };
         }
         Ok((s, count))
     }
@@ -378,11 +483,17 @@ fn gather_unknowns<D: Dim>(dofs: &Dofs, s: &State, x: &mut [f64]) {
     }
 }
 
-/// Backward-Euler positions of the moving (meshed, non-wall) nodes: `x = x_n + dt v`.
-fn move_nodes<D: Dim>(s: &mut State, s0: &State, moving: &[bool], dt: f64) {
-    for (i, _) in moving.iter().enumerate().filter(|(_, m)| **m) {
+/// Positions at the end of the step: meshed fluid nodes by the time integration (`bdf`),
+/// wall nodes with their prescribed velocity (`s0` holds them at the start of the step).
+fn move_nodes<D: Dim>(s: &mut State, s0: &State, meshed: &[bool], fixed: &[bool], dt: f64, bdf: Bdf) {
+    for i in (0..meshed.len()).filter(|&i| meshed[i]) {
         for k in 0..D::N {
-            s.x[i][k] = s0.x[i][k] + dt * s.v[i][k];
+            s.x[i][k] = if fixed[i] {
+                s0.x[i][k] + dt * s0.v[i][k]
+            } else {
+                let d = s0.history.as_ref().map_or(0.0, |h| bdf.c * h.d[i][k]);
+                s0.x[i][k] + (dt * s.v[i][k] + d) / bdf.a0
+            };
         }
     }
 }
@@ -415,13 +526,26 @@ impl<D: Dim> Field<D> for Fluid<D> {
         if let Some(a) = &self.c.viscosity_attribute {
             reads.push(Attr::<f64>::named(a.clone()).id());
         }
-        Access::new(reads, [position(), Self::velocity_attr().id(), PRESSURE.id()])
+        let mut writes = vec![position(), Self::velocity_attr().id(), PRESSURE.id()];
+        if self.c.time_integration == TimeIntegration::Bdf2 {
+            writes.extend([
+                VELOCITY_PREVIOUS.with::<D>().id(),
+                DISPLACEMENT_PREVIOUS.with::<D>().id(),
+                PRESSURE_PREVIOUS.id(),
+            ]);
+        }
+        Access::new(reads, writes)
     }
 
     fn setup(&mut self, world: &mut World<D>) -> Result<(), FieldError> {
         let p = &mut world.particles;
         p.register(&Self::velocity_attr()).map_err(|e| self.setup_err(e.to_string()))?;
         p.register(&PRESSURE).map_err(|e| self.setup_err(e.to_string()))?;
+        if self.c.time_integration == TimeIntegration::Bdf2 {
+            p.register(&VELOCITY_PREVIOUS.with::<D>()).map_err(|e| self.setup_err(e.to_string()))?;
+            p.register(&DISPLACEMENT_PREVIOUS.with::<D>()).map_err(|e| self.setup_err(e.to_string()))?;
+            p.register(&PRESSURE_PREVIOUS).map_err(|e| self.setup_err(e.to_string()))?;
+        }
         if let Some(a) = &self.c.viscosity_attribute {
             if !p.has(a) {
                 return Err(self.setup_err(format!(
@@ -493,11 +617,28 @@ impl<D: Dim> Field<D> for Fluid<D> {
             a[..D::N].copy_from_slice(q.coords());
             a
         };
-        let s0 = State {
+        let mut s0 = State {
             x: p.positions().iter().map(arr).collect(),
             v: p.get(&Self::velocity_attr()).expect("registered").iter().map(arr).collect(),
             p: p.get(&PRESSURE).expect("registered").to_vec(),
+            history: None,
         };
+        // Moving walls are already at the end of the step: start them where they were.
+        for (i, f) in p.flags().iter().enumerate() {
+            if f.contains(Flags::WALL) {
+                for k in 0..D::N {
+                    s0.x[i][k] -= ctx.dt * s0.v[i][k];
+                }
+            }
+        }
+        if self.c.time_integration == TimeIntegration::Bdf2 && self.dt_prev > 0.0 {
+            s0.history = Some(History {
+                dt: self.dt_prev,
+                v: p.get(&VELOCITY_PREVIOUS.with::<D>()).expect("registered").iter().map(arr).collect(),
+                p: p.get(&PRESSURE_PREVIOUS).expect("registered").to_vec(),
+                d: p.get(&DISPLACEMENT_PREVIOUS.with::<D>()).expect("registered").iter().map(arr).collect(),
+            });
+        }
         let v_before = world.mesh.total_measure(p.positions());
         let asm0 = self.assemble_seconds;
         let (s, iterations) =
@@ -562,6 +703,9 @@ impl<D: Dim> Field<D> for Fluid<D> {
             }
         }
         world.particles.get_mut(&Self::velocity_attr()).expect("registered").copy_from_slice(&vel);
+        if self.c.time_integration == TimeIntegration::Bdf2 {
+            self.keep_history(world, &s0, s.history.as_ref(), &meshed, ctx.dt);
+        }
         self.solver_volume_change += world.mesh.total_measure(world.particles.positions()) - v_before;
         let assemble_seconds = self.assemble_seconds - asm0;
         let solve_seconds = t0.elapsed().as_secs_f64() - assemble_seconds;
@@ -594,15 +738,16 @@ impl<D: Dim> Field<D> for Fluid<D> {
     }
 
     fn save_state(&self) -> Vec<f64> {
-        vec![self.steps as f64, self.iterations as f64, self.cuts as f64, self.solver_volume_change]
+        vec![self.steps as f64, self.iterations as f64, self.cuts as f64, self.solver_volume_change, self.dt_prev]
     }
 
     fn load_state(&mut self, s: &[f64]) -> Result<(), FieldError> {
-        if let [a, b, c, d] = s {
+        if let [a, b, c, d, e] = s {
             self.steps = *a as u64;
             self.iterations = *b as u64;
             self.cuts = *c as u64;
             self.solver_volume_change = *d;
+            self.dt_prev = *e;
         }
         Ok(())
     }

@@ -27,7 +27,7 @@ pub mod rheology;
 pub use config::FluidConfig;
 pub use field::Fluid;
 
-use config::{Nonlinear, TimeIntegration};
+use config::Nonlinear;
 use pfem_core::field::Field;
 use pfem_core::math::Dim;
 use pfem_core::scene::{BuildCtx, ConfigError, FieldSpec};
@@ -40,9 +40,6 @@ impl FieldSpec for FluidConfig {
             |key: &str, what: &str| Err(ConfigError::new(key, format!("{what} is not available yet in this build")));
         if self.nonlinear != Nonlinear::Picard {
             return missing("nonlinear", "`newton`");
-        }
-        if self.time_integration != TimeIntegration::BackwardEuler {
-            return missing("time_integration", "`bdf2`");
         }
         if !self.symmetry.is_empty() {
             return missing("symmetry", "symmetry planes");
