@@ -36,6 +36,32 @@ pub struct AlphaParams<'a> {
     /// Drop wall tips: simplices whose nodes are all wall particles but one, with a free
     /// facet through that one (see [`alpha_shape`]).
     pub trim_wall_tips: bool,
+    /// Threshold for bridging simplices: new (not in last step's mesh) and made only of last
+    /// step's boundary and wall particles. Such a simplex closes a gap between two surfaces
+    /// (or a surface and a wall) and adds volume that no fluid carried.
+    pub alpha_bridge: Option<Bridge<'a>>,
+}
+
+/// What the bridging test needs: the threshold, the particles' ids and last step's simplices
+/// as sorted id tuples.
+#[derive(Debug, Clone, Copy)]
+pub struct Bridge<'a> {
+    /// Threshold.
+    pub alpha: f64,
+    /// Particle ids.
+    pub ids: &'a [u64],
+    /// Last step's simplices (sorted ids, padded with `u64::MAX`).
+    pub previous: &'a std::collections::HashSet<[u64; 4]>,
+}
+
+/// The sorted id tuple of a simplex (padded with `u64::MAX`).
+pub fn id_key(ids: &[u64], s: &[u32]) -> [u64; 4] {
+    let mut k = [u64::MAX; 4];
+    for (a, &v) in s.iter().enumerate() {
+        k[a] = ids[v as usize];
+    }
+    k.sort_unstable();
+    k
 }
 
 /// Keeps the simplices that pass the alpha criterion and builds the mesh with its adjacency and
@@ -121,11 +147,20 @@ fn keeps<D: Dim>(s: &D::Simplex, pts: &[D::Point], flags: &[Flags], p: &AlphaPar
         Spacing::PerNode(h) => ids.iter().map(|&v| h[v as usize]).sum::<f64>() / D::V as f64,
     };
     let on_boundary = ids.iter().any(|&v| flags[v as usize].contains(Flags::BOUNDARY));
-    let alpha = match (p.alpha_boundary, on_boundary, p.alpha_per_node) {
+    let mut alpha = match (p.alpha_boundary, on_boundary, p.alpha_per_node) {
         (Some(ab), true, _) => ab,
         (_, _, Some(a)) => ids.iter().map(|&v| a[v as usize]).sum::<f64>() / D::V as f64,
         _ => p.alpha,
     };
+    if let Some(b) = &p.alpha_bridge {
+        if b.alpha < alpha
+            && ids.iter().all(|&v| flags[v as usize].intersects(Flags::BOUNDARY | Flags::WALL | Flags::ISOLATED))
+            && ids.iter().filter(|&&v| !flags[v as usize].contains(Flags::WALL)).count() >= 2
+            && !b.previous.contains(&id_key(b.ids, ids))
+        {
+            alpha = b.alpha;
+        }
+    }
     radius <= alpha * h
 }
 
@@ -176,6 +211,7 @@ mod tests {
                 alpha_per_node: None,
                 spacing: Spacing::Global(h),
                 trim_wall_tips: false,
+                alpha_bridge: None,
             },
         )
     }
@@ -284,6 +320,7 @@ mod tests {
             alpha_per_node: None,
             spacing: Spacing::Global(h),
             trim_wall_tips: false,
+            alpha_bridge: None,
         };
         pts.push(D2::point(&[0.5, 1.5]));
         let t = Delaunay::<D2>::new(&pts).unwrap();
@@ -316,6 +353,7 @@ mod tests {
                 alpha_per_node: None,
                 spacing: Spacing::Global(h),
                 trim_wall_tips: false,
+                alpha_bridge: None,
             },
         );
         assert!(m.elements.iter().all(|s| s.iter().any(|&v| !flags[v as usize].contains(Flags::WALL))));

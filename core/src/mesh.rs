@@ -102,24 +102,7 @@ impl<D: Dim> Mesh<D> {
     /// Elements around each node as compressed rows: `(offsets, elements)` with the elements of
     /// node `i` in `elements[offsets[i]..offsets[i + 1]]`.
     pub fn node_elements(&self, nodes: usize) -> (Vec<u32>, Vec<u32>) {
-        let mut count = vec![0u32; nodes + 1];
-        for s in &self.elements {
-            for &v in s.as_ref() {
-                count[v as usize + 1] += 1;
-            }
-        }
-        for i in 0..nodes {
-            count[i + 1] += count[i];
-        }
-        let mut fill = count.clone();
-        let mut list = vec![0u32; count[nodes] as usize];
-        for (e, s) in self.elements.iter().enumerate() {
-            for &v in s.as_ref() {
-                list[fill[v as usize] as usize] = e as u32;
-                fill[v as usize] += 1;
-            }
-        }
-        (count, list)
+        node_elements::<D>(&self.elements, nodes)
     }
 
     /// Marks boundary, free-surface, isolated and interface particles (clearing old marks).
@@ -164,6 +147,28 @@ impl<D: Dim> Mesh<D> {
             }
         }
     }
+}
+
+/// Elements around each node of `elements` as compressed rows (see [`Mesh::node_elements`]).
+pub fn node_elements<D: Dim>(elements: &[D::Simplex], nodes: usize) -> (Vec<u32>, Vec<u32>) {
+    let mut count = vec![0u32; nodes + 1];
+    for s in elements {
+        for &v in s.as_ref() {
+            count[v as usize + 1] += 1;
+        }
+    }
+    for i in 0..nodes {
+        count[i + 1] += count[i];
+    }
+    let mut fill = count.clone();
+    let mut list = vec![0u32; count[nodes] as usize];
+    for (e, s) in elements.iter().enumerate() {
+        for &v in s.as_ref() {
+            list[fill[v as usize] as usize] = e as u32;
+            fill[v as usize] += 1;
+        }
+    }
+    (count, list)
 }
 
 /// Signed measure of a simplex of particle indices.

@@ -124,6 +124,23 @@ pub fn min_height<D: Dim>(x: &[[f64; 3]]) -> f64 {
     D::N as f64 * m / facet
 }
 
+/// Shape quality of the simplex `ids` at positions `x`: smallest height over longest edge
+/// (0 for a flat simplex, 0.87 for an equilateral triangle).
+pub fn quality<D: Dim>(ids: &[u32], x: &[[f64; 3]]) -> f64 {
+    let mut xe = [[0.0; 3]; 4];
+    for (a, &v) in ids.iter().enumerate() {
+        xe[a] = x[v as usize];
+    }
+    let mut longest: f64 = 0.0;
+    for a in 0..D::V {
+        for b in a + 1..D::V {
+            let d: f64 = (0..3).map(|k| (xe[a][k] - xe[b][k]).powi(2)).sum();
+            longest = longest.max(d.sqrt());
+        }
+    }
+    if longest == 0.0 { 0.0 } else { min_height::<D>(&xe[..D::V]) / longest }
+}
+
 /// Element size for tau: the diameter of the disc (2D) or ball (3D) of the element's measure.
 pub fn size<D: Dim>(measure: f64) -> f64 {
     let m = measure.abs();

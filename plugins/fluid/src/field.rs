@@ -130,6 +130,8 @@ pub struct Fluid<D: Dim> {
     iterations: u64,
     cuts: u64,
     solver_volume_change: f64,
+    /// Elements left out of a step because they collapsed.
+    collapsed: u64,
     /// Size of the last step (BDF2).
     dt_prev: f64,
     _d: std::marker::PhantomData<D>,
@@ -156,6 +158,7 @@ impl<D: Dim> Fluid<D> {
             iterations: 0,
             cuts: 0,
             solver_volume_change: 0.0,
+            collapsed: 0,
             dt_prev: 0.0,
             _d: std::marker::PhantomData,
         }
@@ -204,22 +207,28 @@ impl<D: Dim> Fluid<D> {
     }
 
     /// One attempt at a step of `dt` from `s0` over the current mesh.
-    fn attempt(&mut self, world: &World<D>, s0: &State, dt: f64) -> Result<(State, usize), Failure> {
+    fn attempt(
+        &mut self,
+        world: &World<D>,
+        elements: &[D::Simplex],
+        s0: &State,
+        dt: f64,
+    ) -> Result<(State, usize), Failure> {
         let p = &world.particles;
         let (flags, mats) = (p.flags(), p.materials());
         let fixed: Vec<bool> = flags.iter().map(|f| f.contains(Flags::WALL)).collect();
-        let elements = &world.mesh.elements;
-        if self.system.as_ref().is_none_or(|c| c.mesh_version != world.mesh_version) {
+        let stale = self.elements.len() != elements.len();
+        if stale || self.system.as_ref().is_none_or(|c| c.mesh_version != world.mesh_version) {
             // A remesh that changed nothing (the usual case between flips) keeps the pattern
             // and its symbolic factorisation.
             let dofs = Dofs::new::<D>(elements, &fixed);
             let same = self.system.as_ref().is_some_and(|c| c.dofs.index == dofs.index)
-                && self.elements.as_slice() == elements.as_slice();
+                && self.elements.as_slice() == elements;
             if same {
                 self.system.as_mut().expect("cached").mesh_version = world.mesh_version;
             } else {
                 let solver = |e: pfem_core::sparse::SparseError| Failure::Solver(e.to_string());
-                let graph = Graph::new::<D>(&world.mesh, p.len());
+                let graph = Graph::new::<D>(elements, p.len());
                 let linear = match self.c.scheme {
                     Scheme::FractionalStep => {
                         Linear::Fractional(Box::new(Fractional::new::<D>(elements, &dofs, &graph).map_err(solver)?))
@@ -228,7 +237,7 @@ impl<D: Dim> Fluid<D> {
                 };
                 let local = Local::new::<D>(elements.len(), dofs.count);
                 self.system = Some(Cache { mesh_version: world.mesh_version, dofs, local, linear });
-                self.elements = elements.clone();
+                self.elements = elements.to_vec();
                 self.patterns += 1;
             }
         }
@@ -341,14 +350,13 @@ impl<D: Dim> Fluid<D> {
         &self,
         world: &World<D>,
         visc: Option<&[f64]>,
-        e: usize,
+        ids: &[u32],
         g: &element::Geometry,
         ve: &[[f64; 3]],
         p: &[f64],
         dt: f64,
     ) -> ElementInput {
         let pt = &world.particles;
-        let ids = world.mesh.elements[e].as_ref();
         let (rho, mu0, m) = element_props(&self.laws, ids, pt.flags(), pt.materials(), visc);
         let pm = ids.iter().map(|&v| p[v as usize]).sum::<f64>() / D::V as f64;
         let mu = self.laws.get(m).map_or(mu0, |l| l.apparent(mu0, element::strain_rate_norm::<D>(g, ve), pm));
@@ -370,11 +378,16 @@ impl<D: Dim> Fluid<D> {
 
     /// The explicit scheme over `dt`, in as many equal sub-steps as its stability limit needs
     /// (on the current mesh): the iterations reported are the sub-steps.
-    fn explicit(&mut self, world: &World<D>, s0: &State, dt: f64) -> Result<(State, usize), Failure> {
+    fn explicit(
+        &mut self,
+        world: &World<D>,
+        elements: &[D::Simplex],
+        s0: &State,
+        dt: f64,
+    ) -> Result<(State, usize), Failure> {
         let pt = &world.particles;
         let fixed: Vec<bool> = pt.flags().iter().map(|f| f.contains(Flags::WALL)).collect();
-        let meshed = meshed_nodes::<D>(world);
-        let elements = &world.mesh.elements;
+        let meshed = meshed_nodes::<D>(elements, pt.len());
         let bulk_viscosity = self.c.bulk_viscosity;
         let stepper = crate::explicit::Explicit::<D> { elements, fixed: &fixed, meshed: &meshed, bulk_viscosity };
         let mut s = s0.clone();
@@ -383,7 +396,7 @@ impl<D: Dim> Fluid<D> {
         let vmax = s0.v.iter().map(|v| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()).fold(0.0, f64::max);
         let lim = crate::explicit::limit::<D, _>(elements, &s.x, vmax, |e| {
             let g = element::geometry::<D>(&crate::explicit::gather::<D>(elements[e].as_ref(), &s.x)[..D::V]);
-            self.explicit_input(world, visc, e, &g, &[[0.0; 3]; 4][..D::V], &s.p, dt)
+            self.explicit_input(world, visc, elements[e].as_ref(), &g, &[[0.0; 3]; 4][..D::V], &s.p, dt)
         });
         let count = if lim.is_finite() && lim > 0.0 { (dt / lim).ceil().max(1.0) as usize } else { 1 };
         if count > MAX_SUBSTEPS {
@@ -394,7 +407,9 @@ impl<D: Dim> Fluid<D> {
         let h = dt / count as f64;
         for _ in 0..count {
             let (x1, v1, p1) = stepper
-                .step(&s.x, &s.v, &s.p, h, |e, g, ve| self.explicit_input(world, visc, e, g, ve, &s.p, h))
+                .step(&s.x, &s.v, &s.p, h, |e, g, ve| {
+                    self.explicit_input(world, visc, elements[e].as_ref(), g, ve, &s.p, h)
+                })
                 .map_err(Failure::Inverted)?;
             if let Some(e) = elements.iter().position(|el| element::inverted::<D>(el.as_ref(), &x1)) {
                 return Err(Failure::Inverted(e));
@@ -407,28 +422,44 @@ impl<D: Dim> Fluid<D> {
         Ok((s, count))
     }
 
-    /// A step of `dt`, halved on failure at most `cuts_left` times.
+    /// A step of `dt`, halved on failure at most `cuts_left` times. An element that inverts
+    /// while already flattened at the start of the attempt (a collapse the next remesh would
+    /// flip away) is left out of the rest of the step instead: no step is short enough for it.
     fn advance_from(
         &mut self,
         world: &World<D>,
+        elements: &mut Vec<D::Simplex>,
         s0: &State,
         dt: f64,
         cuts_left: u32,
     ) -> Result<(State, usize), Failure> {
-        let tried =
-            if self.c.scheme == Scheme::Explicit { self.explicit(world, s0, dt) } else { self.attempt(world, s0, dt) };
-        match tried {
-            Ok(r) => Ok(r),
-            Err(e) if cuts_left == 0 => Err(e),
-            Err(_) => {
-                self.cuts += 1;
-                let (mid, i1) = self.advance_from(world, s0, 0.5 * dt, cuts_left - 1)?;
-                let (end, i2) = self.advance_from(world, &mid, 0.5 * dt, cuts_left - 1)?;
-                Ok((end, i1 + i2))
-            }
+        loop {
+            let tried = if self.c.scheme == Scheme::Explicit {
+                self.explicit(world, elements, s0, dt)
+            } else {
+                self.attempt(world, elements, s0, dt)
+            };
+            return match tried {
+                Ok(r) => Ok(r),
+                Err(Failure::Inverted(e)) if element::quality::<D>(elements[e].as_ref(), &s0.x) < COLLAPSED => {
+                    elements.remove(e);
+                    self.collapsed += 1;
+                    continue;
+                }
+                Err(e) if cuts_left == 0 => Err(e),
+                Err(_) => {
+                    self.cuts += 1;
+                    let (mid, i1) = self.advance_from(world, elements, s0, 0.5 * dt, cuts_left - 1)?;
+                    let (end, i2) = self.advance_from(world, elements, &mid, 0.5 * dt, cuts_left - 1)?;
+                    Ok((end, i1 + i2))
+                }
+            };
         }
     }
 }
+
+/// Quality (smallest height over longest edge) below which an element counts as collapsed.
+const COLLAPSED: f64 = 0.05;
 
 /// The unit normal (from the wall particle towards the path) of the first wall particle that
 /// the straight path `a -> b` passes within `reach` of, if any. Isolated particles are few, so
@@ -457,10 +488,28 @@ fn wall_contact<D: Dim>(walls: &[D::Point], a: &D::Point, b: &D::Point, reach: f
 /// Most explicit sub-steps per step before the step is refused.
 const MAX_SUBSTEPS: usize = 10_000;
 
+/// The nodes of element `e` for a diagnostic: particle id, kind, position and velocity at the
+/// start of the step.
+fn describe_element<D: Dim>(world: &World<D>, elements: &[D::Simplex], s0: &State, e: usize) -> String {
+    let Some(el) = elements.get(e) else { return String::new() };
+    let p = &world.particles;
+    let nodes: Vec<String> = el
+        .as_ref()
+        .iter()
+        .map(|&v| {
+            let v = v as usize;
+            let kind = if p.flags()[v].contains(Flags::WALL) { "wall" } else { "fluid" };
+            let (x, u) = (&s0.x[v][..D::N], &s0.v[v][..D::N]);
+            format!("particle {} ({kind}) at {x:.4?} m moving {u:.3?} m/s", p.ids()[v])
+        })
+        .collect();
+    format!("; its nodes: {}", nodes.join(", "))
+}
+
 /// Whether each particle is a node of the mesh.
-fn meshed_nodes<D: Dim>(world: &World<D>) -> Vec<bool> {
-    let mut m = vec![false; world.particles.len()];
-    for el in &world.mesh.elements {
+fn meshed_nodes<D: Dim>(elements: &[D::Simplex], n: usize) -> Vec<bool> {
+    let mut m = vec![false; n];
+    for el in elements {
         for &v in el.as_ref() {
             m[v as usize] = true;
         }
@@ -604,7 +653,7 @@ impl<D: Dim> Field<D> for Fluid<D> {
         let elements = &world.mesh.elements;
         let lim = crate::explicit::limit::<D, _>(elements, &x, vmax, |e| {
             let g = element::geometry::<D>(&crate::explicit::gather::<D>(elements[e].as_ref(), &x)[..D::V]);
-            self.explicit_input(world, visc.as_deref(), e, &g, &[[0.0; 3]; 4][..D::V], p, 1.0)
+            self.explicit_input(world, visc.as_deref(), elements[e].as_ref(), &g, &[[0.0; 3]; 4][..D::V], p, 1.0)
         });
         Some(transport.map_or(lim, |t| t.min(lim)))
     }
@@ -640,17 +689,26 @@ impl<D: Dim> Field<D> for Fluid<D> {
             });
         }
         let v_before = world.mesh.total_measure(p.positions());
+        let mut active = world.mesh.elements.clone();
         let asm0 = self.assemble_seconds;
         let (s, iterations) =
-            self.advance_from(world, &s0, ctx.dt, self.c.max_cuts).map_err(|f| FieldError::Diverged {
+            self.advance_from(world, &mut active, &s0, ctx.dt, self.c.max_cuts).map_err(|f| FieldError::Diverged {
                 field: self.name.clone(),
                 step: ctx.step,
                 time: ctx.time,
-                reason: format!("{f} after {} halvings of dt = {:.3e} s", self.c.max_cuts, ctx.dt),
+                reason: format!(
+                    "{f} after {} halvings of dt = {:.3e} s{}",
+                    self.c.max_cuts,
+                    ctx.dt,
+                    match f {
+                        Failure::Inverted(e) => describe_element::<D>(world, &active, &s0, e),
+                        _ => String::new(),
+                    }
+                ),
             })?;
         self.iterations += iterations as u64;
         self.steps += 1;
-        let meshed = meshed_nodes::<D>(world);
+        let meshed = meshed_nodes::<D>(&active, world.particles.len());
         let flags = world.particles.flags().to_vec();
         let body = self.body;
         // Write back; isolated particles fly ballistically.
@@ -733,6 +791,7 @@ impl<D: Dim> Field<D> for Fluid<D> {
         }
         m.insert("sparse_patterns".into(), self.patterns as f64);
         m.insert("wall_contacts".into(), self.contacts as f64);
+        m.insert("collapsed_elements".into(), self.collapsed as f64);
         m.insert("solver_volume_change".into(), self.solver_volume_change);
         m
     }

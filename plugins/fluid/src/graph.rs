@@ -4,7 +4,6 @@
 //! that changes every step costs no sort of the assembly triplets.
 
 use pfem_core::math::Dim;
-use pfem_core::mesh::Mesh;
 
 /// Sorted neighbour lists (each node included in its own) and the slots of element node pairs.
 pub struct Graph {
@@ -18,10 +17,10 @@ pub struct Graph {
 }
 
 impl Graph {
-    /// The graph of a mesh over `nodes` particles.
-    pub fn new<D: Dim>(mesh: &Mesh<D>, nodes: usize) -> Self {
-        let (v, elements) = (D::V, &mesh.elements);
-        let (count, of) = mesh.node_elements(nodes);
+    /// The graph of `elements` over `nodes` particles.
+    pub fn new<D: Dim>(elements: &[D::Simplex], nodes: usize) -> Self {
+        let v = D::V;
+        let (count, of) = pfem_core::mesh::node_elements::<D>(elements, nodes);
         let mut ptr = vec![0u32; nodes + 1];
         let mut nbr = Vec::with_capacity(elements.len() * v * 2);
         let mut list = Vec::new();
