@@ -345,3 +345,180 @@ fn bdf2_converges_at_second_order_in_time_and_backward_euler_at_first() {
         assert!((lo..=hi).contains(&order), "{extra}: order {order}");
     }
 }
+
+/// A body of viscoplastic material on a floor, free on its other sides: the largest x and
+/// the largest y of its particles at the start and after `end` seconds.
+fn runout(material: &str, rheology: &str, shape: &str, end: f64) -> ([f64; 2], [f64; 2]) {
+    let text = format!(
+        r#"dim = 2
+h = 0.005
+gravity = [0.0, -9.81]
+[time]
+end = {end}
+adaptive = {{ initial = 1e-3, min = 1e-6, max = 5e-3, safety = 0.5 }}
+[remesh]
+every = 1
+[materials.mud]
+{material}
+[[bodies]]
+kind = "fluid"
+material = "mud"
+{shape}
+[[bodies]]
+kind = "wall"
+box = {{ min = [-0.2, -0.01], max = [0.4, 0.0] }}
+[[fields]]
+type = "fluid"
+rheology = {{ {rheology} }}
+tolerance = 1e-4
+max_iterations = 60
+"#
+    );
+    let mut b = parse(&text).unwrap().build::<D2>(None).unwrap();
+    let front = |sim: &pfem::core::simulation::Simulation<D2>| {
+        let p = &sim.world.particles;
+        let fluid = (0..p.len()).filter(|&i| p.flags()[i].contains(Flags::FLUID));
+        let x = fluid.clone().map(|i| p.positions()[i].x).fold(f64::NEG_INFINITY, f64::max);
+        [x, fluid.map(|i| p.positions()[i].y).fold(f64::NEG_INFINITY, f64::max)]
+    };
+    let x0 = front(&b.sim);
+    while !b.sim.finished() {
+        b.sim.step().unwrap();
+    }
+    (x0, front(&b.sim))
+}
+
+#[test]
+fn a_bingham_block_stands_below_its_critical_height_and_slumps_above() {
+    // Reference: a vertical free face of a cohesive (Tresca) material stands up to the
+    // critical height H_c = 3.83 tau0 / (rho g) (Terzaghi's vertical cut; Bingham's yield
+    // stress plays the cohesion). A block 0.1 m wide and 0.05 m high, rho = 1800 kg/m^3:
+    // tau0 = 600 Pa gives H_c = 0.13 m (stands), tau0 = 50 Pa gives H_c = 0.011 m (slumps).
+    // Measured over 0.3 s: the face moves 2e-5 m (Papanastasiou creep) and 0.03 m.
+    let shape = "box = { min = [0.0, 0.0025], max = [0.1, 0.0525] }";
+    for (tau0, stands) in [(600.0, true), (50.0, false)] {
+        let material = format!("density = 1800.0\nviscosity = 1.0\nyield_stress = {tau0}");
+        let (start, end) = runout(&material, "model = \"bingham\"", shape, 0.3);
+        let (x0, x1) = (start[0], end[0]);
+        println!("bingham tau0 = {tau0} Pa: face moved {:.3e} m", x1 - x0);
+        if stands {
+            assert!(x1 - x0 < 0.1 * 0.005, "tau0 = {tau0}: the block should stand, moved {}", x1 - x0);
+        } else {
+            assert!(x1 - x0 > 2.0 * 0.005, "tau0 = {tau0}: the block should slump, moved {}", x1 - x0);
+        }
+    }
+}
+
+#[test]
+fn a_granular_heap_rests_below_its_friction_angle_and_flows_above() {
+    // Reference: a cohesionless slope is stable when its angle is below the friction angle
+    // (infinite-slope limit, tan(beta) < mu). Heaps 0.15 m wide at the base with slopes of
+    // 10 and 45 degrees, with the frictional law (phi = 25 degrees) and with mu(I) (mu_s =
+    // 0.38, i.e. 20.8 degrees, mu_2 = 0.64, 32.6 degrees); the test watches the summit. The
+    // toe of a resting heap creeps (0.6 h in 0.3 s): its yield stress p tan(phi) vanishes with
+    // the pressure at the free surface, where the regularised law is nearly Newtonian.
+    // Measured: the 10 degree summits drop 2e-7 m, the 45 degree ones 0.03 m.
+    for (model, material) in [
+        ("model = \"frictional\"", "density = 1500.0\nviscosity = 0.01\nfriction_angle = 25.0"),
+        ("model = \"mu-i\"", "density = 1500.0\nviscosity = 0.01"),
+    ] {
+        for (slope, rests) in [(10.0f64, true), (45.0, false)] {
+            let top = 0.075 * slope.to_radians().tan();
+            let shape = format!("polygon = {{ points = [[0.0, 0.0], [0.15, 0.0], [0.075, {top}]] }}");
+            let (start, end) = runout(material, model, &shape, 0.3);
+            let drop = start[1] - end[1];
+            println!("{model}, slope {slope}: summit dropped {drop:.3e} m, toe moved {:.3e} m", end[0] - start[0]);
+            if rests {
+                assert!(drop < 0.1 * 0.005, "{model}, slope {slope}: the heap should rest, summit dropped {drop}");
+            } else {
+                assert!(drop > 2.0 * 0.005, "{model}, slope {slope}: the heap should flow, summit dropped {drop}");
+            }
+        }
+    }
+}
+
+#[test]
+fn extreme_parameters_run_stably_or_stop_with_a_diagnostic_never_writing_nan() {
+    // Issue 4: viscosity 1e-6 to 1e3 Pa s, dt from 1e-6 s to 10 x the CFL limit (here
+    // h / sqrt(2 g H) = 7 ms, so 0.07 s), yield stress 0 to far above rho g H (1e6 Pa vs
+    // 1e3 Pa), density 1 to 13600 kg/m^3, for each scheme; a water column 0.05 x 0.1 m.
+    // Measured: every case runs except three, which stop with a diagnostic that says why:
+    // dt = 10 x CFL for both implicit schemes (particles move 9 h per step and leave the
+    // mesh behind), tau0 = 1e6 Pa with the fractional step (viscous number 5e6) and with the
+    // explicit scheme (a viscous stability limit of 2e-11 s).
+    let column = |scheme: &str, material: &str, rheology: &str, dt: f64, steps: f64| {
+        format!(
+            r#"dim = 2
+h = 0.01
+gravity = [0.0, -9.81]
+[time]
+end = {end}
+dt = {dt}
+[remesh]
+every = 1
+[materials.m]
+{material}
+[[bodies]]
+kind = "fluid"
+material = "m"
+box = {{ min = [0.0, 0.0], max = [0.05, 0.1] }}
+[[bodies]]
+kind = "wall"
+box = {{ min = [-0.02, -0.02], max = [0.0, 0.2] }}
+[[bodies]]
+kind = "wall"
+box = {{ min = [0.0, -0.02], max = [0.3, 0.0] }}
+[[fields]]
+type = "fluid"
+scheme = "{scheme}"
+bulk_modulus = 1e6
+rheology = {{ {rheology} }}
+"#,
+            end = dt * steps
+        )
+    };
+    let water = "density = 998.2\nviscosity = 1.002e-3";
+    let cases: Vec<(String, String, f64, f64)> = vec![
+        ("density = 998.2\nviscosity = 1e-6".into(), String::new(), 1e-3, 40.0),
+        ("density = 998.2\nviscosity = 1e3".into(), String::new(), 1e-3, 40.0),
+        (water.into(), String::new(), 1e-6, 20.0),
+        (water.into(), String::new(), 0.07, 5.0),
+        ("density = 998.2\nviscosity = 1.002e-3\nyield_stress = 0.0".into(), "model = \"bingham\"".into(), 1e-3, 40.0),
+        ("density = 998.2\nviscosity = 1.002e-3\nyield_stress = 1e6".into(), "model = \"bingham\"".into(), 1e-3, 40.0),
+        ("density = 1.0\nviscosity = 1.8e-5".into(), String::new(), 1e-3, 40.0),
+        ("density = 13600.0\nviscosity = 1.5e-3".into(), String::new(), 1e-3, 40.0),
+    ];
+    for scheme in ["monolithic", "fractional-step", "explicit"] {
+        for (material, rheology, dt, steps) in &cases {
+            let text = column(scheme, material, rheology, *dt, *steps);
+            let mut b = parse(&text).unwrap().build::<D2>(None).unwrap();
+            let mut outcome = String::from("completed");
+            while !b.sim.finished() {
+                if let Err(e) = b.sim.step() {
+                    outcome = format!("stopped: {e}");
+                    break;
+                }
+            }
+            let p = &b.sim.world.particles;
+            let v = p.get(&Attr::<<D2 as pfem::core::math::Dim>::Point>::new("velocity")).unwrap();
+            let pr = p.get(&Attr::<f64>::new("pressure")).unwrap();
+            let finite = p.positions().iter().all(|x| x.x.is_finite() && x.y.is_finite())
+                && v.iter().all(|q| q.x.is_finite() && q.y.is_finite())
+                && pr.iter().all(|q| q.is_finite());
+            let vmax = v.iter().map(|q| q.norm()).fold(0.0, f64::max);
+            println!(
+                "{scheme:16} {:40} dt {dt:.0e}: {} (t = {:.2e} s, |v| <= {vmax:.2e} m/s)",
+                material.replace('\n', " "),
+                outcome,
+                b.sim.world.time
+            );
+            assert!(finite, "{scheme}, {material}, dt {dt}: a non-finite value was written");
+            // A run that goes on must stay physical: nothing faster than free fall from the
+            // tank's height allows (sqrt(2 g 0.2) = 2 m/s), with margin.
+            assert!(vmax < 10.0, "{scheme}, {material}, dt {dt}: |v| = {vmax}");
+            if outcome != "completed" {
+                assert!(outcome.contains("fluid"), "the diagnostic names the field: {outcome}");
+            }
+        }
+    }
+}

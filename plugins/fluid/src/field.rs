@@ -38,6 +38,8 @@ enum Failure {
     Inverted(usize),
     NotConverged(f64),
     Solver(String),
+    /// The explicit scheme cannot take the step.
+    Unstable(String),
 }
 
 impl std::fmt::Display for Failure {
@@ -46,6 +48,7 @@ impl std::fmt::Display for Failure {
             Failure::Inverted(e) => write!(f, "element {e} turned inside out"),
             Failure::NotConverged(r) => write!(f, "the nonlinear iterations did not converge (last change {r:.3e})"),
             Failure::Solver(s) => write!(f, "linear solver: {s}"),
+            Failure::Unstable(s) => write!(f, "{s}"),
         }
     }
 }
@@ -319,7 +322,12 @@ impl<D: Dim> Fluid<D> {
             }
             move_nodes::<D>(&mut s, s0, &meshed, &fixed, dt, bdf);
             let scale = v2.sqrt().max(self.velocity_scale * nvel.sqrt());
+            let previous = last;
             last = dv2.sqrt() / scale;
+            if it >= 3 && last > 1.0 && last > previous {
+                // Diverging: no use iterating on.
+                break;
+            }
             if last <= self.c.tolerance {
                 // The geometry the converged velocity gives must be valid too.
                 if let Some(e) = elements.iter().position(|el| element::inverted::<D>(el.as_ref(), &s.x)) {
@@ -332,6 +340,34 @@ impl<D: Dim> Fluid<D> {
         }
         self.assemble_seconds += assemble_seconds;
         Err(Failure::NotConverged(last))
+    }
+
+    /// What a failed step suggests: too long a step for the mesh to follow, or a viscosity the
+    /// fractional step's splitting cannot handle.
+    fn hint(&self, world: &World<D>, s0: &State, dt: f64) -> String {
+        let vmax = s0.v.iter().map(|v| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()).fold(0.0, f64::max);
+        let mut out = String::new();
+        let g = self.body.iter().map(|b| b * b).sum::<f64>().sqrt();
+        let cells = (vmax * dt + 0.5 * g * dt * dt) / world.h;
+        if cells > 0.5 {
+            out += &format!(
+                ". Particles move up to {cells:.1} h per step, more than the mesh (rebuilt once per step) can follow: lower dt or use an adaptive step"
+            );
+        }
+        if self.c.scheme == Scheme::FractionalStep {
+            // Largest viscous number nu dt / h^2, with a Bingham law's plastic viscosity at rest.
+            let worst = self
+                .laws
+                .iter()
+                .map(|l| (l.viscosity + 0.5 * l.yield_stress * l.m) / l.density * dt / (world.h * world.h))
+                .fold(0.0, f64::max);
+            if worst > 1.0 {
+                out += &format!(
+                    ". The viscous number nu dt / h^2 reaches {worst:.1e}: the fractional step's splitting converges poorly when viscosity dominates; scheme = \"monolithic\" has no such limit"
+                );
+            }
+        }
+        out
     }
 
     /// The history the next step needs, when integrating with BDF2.
@@ -400,7 +436,7 @@ impl<D: Dim> Fluid<D> {
         });
         let count = if lim.is_finite() && lim > 0.0 { (dt / lim).ceil().max(1.0) as usize } else { 1 };
         if count > MAX_SUBSTEPS {
-            return Err(Failure::Solver(format!(
+            return Err(Failure::Unstable(format!(
                 "the explicit step {dt:.3e} s needs {count} sub-steps of the stability limit {lim:.3e} s (at most {MAX_SUBSTEPS}); lower dt or the bulk modulus"
             )));
         }
@@ -697,13 +733,14 @@ impl<D: Dim> Field<D> for Fluid<D> {
                 step: ctx.step,
                 time: ctx.time,
                 reason: format!(
-                    "{f} after {} halvings of dt = {:.3e} s{}",
+                    "{f} after {} halvings of dt = {:.3e} s{}{}",
                     self.c.max_cuts,
                     ctx.dt,
                     match f {
                         Failure::Inverted(e) => describe_element::<D>(world, &active, &s0, e),
                         _ => String::new(),
-                    }
+                    },
+                    self.hint(world, &s0, ctx.dt)
                 ),
             })?;
         self.iterations += iterations as u64;
