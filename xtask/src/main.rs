@@ -2,6 +2,7 @@
 
 mod bench_coupling;
 mod bench_remesh;
+mod fluid;
 
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
@@ -20,9 +21,53 @@ enum Task {
         #[command(subcommand)]
         what: Bench,
     },
+    /// Long validations against published data, reported in docs/validation.md.
+    Validate {
+        #[command(subcommand)]
+        what: Validate,
+    },
+    /// Speed/accuracy studies over schemes, resolutions and time steps.
+    Study {
+        #[command(subcommand)]
+        what: Study,
+    },
     /// Renders docs/scene-reference.md from the doc comments of the scene structs and the
     /// registered field and coupler types.
     SceneDocs,
+}
+
+#[derive(Subcommand)]
+enum Validate {
+    /// Dam break against Martin and Moyce at h = L/20 and L/40 (front, convergence, volume);
+    /// writes validation-fluid.json and dam-break-front.png.
+    Fluid {
+        /// Output directory (default: docs/fluid).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Also run the dam break to t = 4 s for the long-time volume.
+        #[arg(long)]
+        long: bool,
+    },
+}
+
+#[derive(Subcommand)]
+enum Study {
+    /// The dam break to T = 2.5 over schemes x h x dt: study.csv and study.png.
+    #[command(name = "dam_break")]
+    DamBreak {
+        /// Output directory (default: docs/fluid).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Schemes.
+        #[arg(long, value_delimiter = ',', default_value = "monolithic,fractional-step,explicit")]
+        schemes: Vec<String>,
+        /// Resolutions n in h = L / n.
+        #[arg(long, value_delimiter = ',', default_value = "10,20,40")]
+        n: Vec<u32>,
+        /// Safety factors of the adaptive step (dt = safety x its stability limit).
+        #[arg(long, value_delimiter = ',', default_value = "0.5,0.25")]
+        safety: Vec<f64>,
+    },
 }
 
 #[derive(Subcommand)]
@@ -54,6 +99,12 @@ fn main() {
             bench_remesh::run(json.as_deref(), quick, repeat)
         }
         Task::Bench { what: Bench::Coupling { json } } => bench_coupling::bench(json.as_deref()),
+        Task::Validate { what: Validate::Fluid { out, long } } => {
+            fluid::validate(&out.unwrap_or_else(fluid::default_out), long)
+        }
+        Task::Study { what: Study::DamBreak { out, schemes, n, safety } } => {
+            fluid::study(&out.unwrap_or_else(fluid::default_out), &schemes, &n, &safety)
+        }
         Task::SceneDocs => scene_docs(),
     };
     if let Err(e) = result {
