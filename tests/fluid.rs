@@ -119,7 +119,7 @@ fn a_fluid_material_without_viscosity_is_named() {
 fn the_dam_break_front_runs_ahead_of_martin_and_moyce_within_the_band() {
     // Reference: ../shared/reference/01b_martin_moyce_n2_2_a2.25in.csv, (T, Z) = (0.832, 1.217)
     // and (1.219, 1.474), T = t sqrt(2 g / L), Z = front / L. Band from issue 4: at most 20 %
-    // ahead, at most 5 % behind. Measured at h = L/20 (this scene): +15.1 % and +15.0 %.
+    // ahead, at most 5 % behind. Measured at h = L/20 (this scene): +15.1 % and +14.3 %.
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/dam_break.toml");
     let text = std::fs::read_to_string(&path).unwrap().replace("end = 0.6 ", "end = 0.11 ");
     pfem::link_plugins();

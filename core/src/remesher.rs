@@ -67,6 +67,35 @@ impl Region {
     }
 }
 
+/// Insertion into elements with a free-surface (or isolated) node. A particle inserted there
+/// makes the next alpha shape accept elements between it and the surface beyond, which adds
+/// volume no fluid carried: on the dam break (h = L/20, to 4 s) the volume grows by 97 % when
+/// inserting everywhere, 17 % with `wall-contact`, 9 % with `never`; `never` lets the thin
+/// front over the floor thin out (the front at L/20 and L/40 then differs by 6 %, 3 % with
+/// `wall-contact`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "kebab-case")]
+pub enum SurfaceInsertion {
+    /// Into any element.
+    Everywhere,
+    /// Into surface elements only where they touch a wall (a front sliding over a floor).
+    WallContact,
+    /// Never into surface elements.
+    Never,
+}
+
+impl SurfaceInsertion {
+    fn allows(self, ids: &[u32], flags: &[Flags]) -> bool {
+        let surface = ids.iter().any(|&v| flags[v as usize].intersects(Flags::FREE_SURFACE | Flags::ISOLATED));
+        let wall = ids.iter().any(|&v| flags[v as usize].contains(Flags::WALL));
+        match self {
+            SurfaceInsertion::Everywhere => true,
+            SurfaceInsertion::WallContact => !surface || wall,
+            SurfaceInsertion::Never => !surface,
+        }
+    }
+}
+
 /// A zone with its own spacing or alpha (seed section 2.2.5).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
@@ -98,8 +127,8 @@ pub struct RemeshConfig {
     /// between two free surfaces (a cavity, a splash landing, a drop reaching a pool) and add
     /// volume no fluid carried; a stricter threshold lets a gap close only when it is
     /// narrower (`None` or a value of `alpha` or more: off). Measured on the dam break
-    /// (h = L/20, fractional step): the volume gained by t = 0.25 s falls from 4.3 % to
-    /// 2.0 % with 1.0, and the front is unchanged.
+    /// (h = L/20, fractional step, inserting everywhere): the volume gained by t = 0.25 s
+    /// falls from 4.3 % to 2.0 % with 1.0, and the front is unchanged.
     pub alpha_bridge: Option<f64>,
     /// Remove a particle closer than `remove_distance * h` to another particle (0 disables).
     pub remove_distance: f64,
@@ -111,6 +140,8 @@ pub struct RemeshConfig {
     pub insert_size: f64,
     /// Where inserted particles go.
     pub insert_at: InsertAt,
+    /// Which elements at the free surface may receive a particle.
+    pub surface_insertion: SurfaceInsertion,
     /// Insert no more particles than were removed in the same remesh.
     pub constant_count: bool,
     /// Repair last step's tessellation instead of rebuilding it.
@@ -135,6 +166,7 @@ impl Default for RemeshConfig {
             remove_wall_distance: 0.3,
             insert_size: 1.6,
             insert_at: InsertAt::Centroid,
+            surface_insertion: SurfaceInsertion::WallContact,
             constant_count: false,
             repair: true,
             zones: Vec::new(),
@@ -455,7 +487,15 @@ impl<D: Dim> Remesher<D> {
                         (true, false) if d < gamma_wall * h_at(j) => j,
                         (false, true) if d < gamma_wall * h_at(i) => i,
                         (false, false) if d < gamma * h_at(i).min(h_at(j)) => {
-                            if particles.ids()[i] > particles.ids()[j] { i } else { j }
+                            // Removing a free-surface particle takes the surface's elements
+                            // with it; an interior one leaves no gap.
+                            let surface = |k: usize| flags[k].intersects(Flags::FREE_SURFACE | Flags::ISOLATED);
+                            match (surface(i), surface(j)) {
+                                (true, false) => j,
+                                (false, true) => i,
+                                _ if particles.ids()[i] > particles.ids()[j] => i,
+                                _ => j,
+                            }
                         }
                         _ => continue,
                     };
@@ -499,6 +539,9 @@ impl<D: Dim> Remesher<D> {
         for (e, s) in mesh.elements.iter().enumerate() {
             let ids = s.as_ref();
             if ids.iter().all(|&v| flags[v as usize].contains(Flags::WALL)) {
+                continue;
+            }
+            if !self.config.surface_insertion.allows(ids, flags) {
                 continue;
             }
             let h = hs.map_or(self.h, |h| ids.iter().map(|&v| h[v as usize]).sum::<f64>() / D::V as f64);
@@ -637,6 +680,34 @@ mod tests {
             let after = r.remesh(&mut p).unwrap().report.volume_after;
             let gained = after - apart;
             assert_eq!(gained > 0.5 * 10.0 * 2.1 * h * h, closes, "{bridge:?}: gained {gained}");
+        }
+    }
+
+    #[test]
+    fn surface_elements_get_particles_only_where_surface_insertion_allows() {
+        // A lattice whose top row has a gap of three particles at the middle: the large
+        // elements bridging it have free-surface nodes and no wall node.
+        let h = 0.1;
+        let build = || -> Particles<D2> {
+            let mut p = Particles::<D2>::new();
+            for j in 0..5 {
+                for i in 0..11 {
+                    if j == 4 && (4..=6).contains(&i) {
+                        continue;
+                    }
+                    p.add(D2::point(&[i as f64 * h, j as f64 * h]), Flags::FLUID, 0);
+                }
+            }
+            p
+        };
+        for (mode, inserts) in [(SurfaceInsertion::Everywhere, true), (SurfaceInsertion::Never, false)] {
+            let mut p = build();
+            // A first remesh without insertion flags the surface.
+            let flagging = RemeshConfig { insert_size: 0.0, alpha: 3.0, ..RemeshConfig::default() };
+            Remesher::<D2>::new(flagging, h).unwrap().remesh(&mut p).unwrap();
+            let cfg = RemeshConfig { surface_insertion: mode, alpha: 3.0, ..RemeshConfig::default() };
+            let out = Remesher::<D2>::new(cfg, h).unwrap().remesh(&mut p).unwrap();
+            assert_eq!(out.report.inserted > 0, inserts, "{mode:?}: {:?}", out.report);
         }
     }
 

@@ -149,7 +149,10 @@ pub fn martin_moyce() -> Result<Vec<(f64, f64)>, String> {
 
 /// Signed deviations `Z_sim / Z_exp - 1` at the experimental times in `[0.5, 2.5]`.
 fn deviations(run: &Run, mm: &[(f64, f64)]) -> Vec<(f64, f64)> {
-    mm.iter().filter(|(t, _)| (0.5..=2.5).contains(t)).filter_map(|&(t, z)| run.z_at(t).map(|zs| (t, zs / z - 1.0))).collect()
+    mm.iter()
+        .filter(|(t, _)| (0.5..=2.5).contains(t))
+        .filter_map(|&(t, z)| run.z_at(t).map(|zs| (t, zs / z - 1.0)))
+        .collect()
 }
 
 /// Loads DejaVu Sans for the plots' text (plotters draws text with ab_glyph from font bytes).
@@ -159,9 +162,11 @@ fn register_font() -> Result<(), String> {
         "/usr/share/fonts/TTF/DejaVuSans.ttf",
         "/usr/share/fonts/dejavu/DejaVuSans.ttf",
     ];
-    let path = candidates.iter().find(|p| Path::new(p).exists()).ok_or("no DejaVuSans.ttf found for the plot labels")?;
+    let path =
+        candidates.iter().find(|p| Path::new(p).exists()).ok_or("no DejaVuSans.ttf found for the plot labels")?;
     let bytes: &'static [u8] = Box::leak(std::fs::read(path).map_err(|e| format!("{path}: {e}"))?.into_boxed_slice());
-    plotters::style::register_font("sans-serif", FontStyle::Normal, bytes).map_err(|_| "the font could not be read".to_string())
+    plotters::style::register_font("sans-serif", FontStyle::Normal, bytes)
+        .map_err(|_| "the font could not be read".to_string())
 }
 
 /// Plots Z(T) of the runs against the experiment.
