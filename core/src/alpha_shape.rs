@@ -5,6 +5,8 @@
 //! touching last step's boundary may use their own, usually smaller, alpha (seed: "a lower value
 //! for the elements whose nodes belonged to the boundaries in the previous time step"), and
 //! simplices made only of wall particles are dropped: walls are not part of the domain.
+//! Bridging simplices (new since last step and made only of its boundary particles) may use a
+//! stricter alpha: they close gaps between surfaces, which adds volume no fluid carried.
 //! Boundary facets are the facets between a kept simplex and a dropped one (or the hull).
 
 use crate::delaunay::Delaunay;

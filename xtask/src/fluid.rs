@@ -356,6 +356,26 @@ pub fn study(out: &Path, schemes: &[String], resolutions: &[u32], safeties: &[f6
     Ok(())
 }
 
+/// Redraws study.png from an existing study.csv.
+pub fn replot(out: &Path) -> Result<(), String> {
+    let path = out.join("study.csv");
+    let text = std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let mut points = Vec::new();
+    for line in text.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        if f.len() < 10 || f[9] != "completed" {
+            continue;
+        }
+        if let (Ok(t), Ok(e)) = (f[5].parse::<f64>(), f[7].parse::<f64>()) {
+            points.push((f[0].to_string(), t, e.max(1e-4)));
+        }
+    }
+    let png = out.join("study.png");
+    plot_study(&png, &points)?;
+    println!("wrote {}", png.display());
+    Ok(())
+}
+
 /// Error against the finest run vs wall time, one colour per scheme, log-log.
 fn plot_study(path: &Path, points: &[(String, f64, f64)]) -> Result<(), String> {
     register_font()?;
@@ -374,7 +394,7 @@ fn plot_study(path: &Path, points: &[(String, f64, f64)]) -> Result<(), String> 
         .map_err(|e| e.to_string())?;
     chart
         .configure_mesh()
-        .x_desc("wall time [s], one thread of 2")
+        .x_desc("wall time [s], 2 threads")
         .y_desc("max |Z - Z_finest| / Z_finest")
         .label_style(("sans-serif", 16))
         .draw()

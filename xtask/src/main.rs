@@ -67,6 +67,9 @@ enum Study {
         /// Safety factors of the adaptive step (dt = safety x its stability limit).
         #[arg(long, value_delimiter = ',', default_value = "0.5,0.25")]
         safety: Vec<f64>,
+        /// Only redraw study.png from the study.csv in the output directory.
+        #[arg(long)]
+        replot: bool,
     },
 }
 
@@ -102,8 +105,9 @@ fn main() {
         Task::Validate { what: Validate::Fluid { out, long } } => {
             fluid::validate(&out.unwrap_or_else(fluid::default_out), long)
         }
-        Task::Study { what: Study::DamBreak { out, schemes, n, safety } } => {
-            fluid::study(&out.unwrap_or_else(fluid::default_out), &schemes, &n, &safety)
+        Task::Study { what: Study::DamBreak { out, schemes, n, safety, replot } } => {
+            let out = out.unwrap_or_else(fluid::default_out);
+            if replot { fluid::replot(&out) } else { fluid::study(&out, &schemes, &n, &safety) }
         }
         Task::SceneDocs => scene_docs(),
     };
