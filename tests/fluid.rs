@@ -1,8 +1,8 @@
 //! The fluid field: hydrostatics, the dam break's first instants and the checks of its table.
 
-use pfem::core::D2;
 use pfem::core::particles::{Attr, Flags};
 use pfem::core::scene::Scene;
+use pfem::core::{D2, D3};
 use std::path::Path;
 
 fn parse(text: &str) -> Result<Scene, String> {
@@ -520,5 +520,74 @@ rheology = {{ {rheology} }}
                 assert!(outcome.contains("fluid"), "the diagnostic names the field: {outcome}");
             }
         }
+    }
+}
+
+#[test]
+#[ignore = "fails: the 3D fluid is not right yet (0.08 rho g H off and 0.19 m/s after 4 steps, \
+            the mesh gains elements every remesh; suspected: flat tetrahedra of the cubic \
+            lattice dropped by the alpha shape leave interior holes); 3 minutes"]
+fn a_3d_tank_at_rest_keeps_hydrostatic_pressure_with_both_implicit_schemes() {
+    // The 3D path end to end (tetrahedra, 4 unknowns per node, the same remeshing rules): a
+    // 0.1 x 0.1 x 0.05 m water tank, h = 0.01 m, two wall layers on the floor and the four
+    // sides, 0.5 s at dt = 0.01 s. Reference: p = rho g (z_s - z), v = 0, as in 2D.
+    let text = |scheme: &str| {
+        format!(
+            r#"dim = 3
+h = 0.01
+gravity = [0.0, 0.0, -9.81]
+[time]
+end = 0.5
+dt = 0.01
+[remesh]
+every = 1
+[materials.water]
+density = 998.2
+viscosity = 1.002e-3
+[[bodies]]
+kind = "fluid"
+material = "water"
+box = {{ min = [0.0, 0.0, 0.0], max = [0.1, 0.1, 0.05] }}
+[[bodies]]
+kind = "wall"
+box = {{ min = [-0.02, -0.02, -0.02], max = [0.12, 0.12, 0.0] }}
+[[bodies]]
+kind = "wall"
+box = {{ min = [-0.02, -0.02, 0.0], max = [0.0, 0.12, 0.09] }}
+[[bodies]]
+kind = "wall"
+box = {{ min = [0.1, -0.02, 0.0], max = [0.12, 0.12, 0.09] }}
+[[bodies]]
+kind = "wall"
+box = {{ min = [0.0, -0.02, 0.0], max = [0.1, 0.0, 0.09] }}
+[[bodies]]
+kind = "wall"
+box = {{ min = [0.0, 0.1, 0.0], max = [0.1, 0.12, 0.09] }}
+[[fields]]
+type = "fluid"
+scheme = "{scheme}"
+"#
+        )
+    };
+    for scheme in ["monolithic", "fractional-step"] {
+        let mut b = parse(&text(scheme)).unwrap().build::<D3>(None).unwrap();
+        while !b.sim.finished() {
+            b.sim.step().unwrap();
+        }
+        let p = &b.sim.world.particles;
+        let pr = p.get(&Attr::<f64>::new("pressure")).unwrap();
+        let v = p.get(&Attr::<<D3 as pfem::core::math::Dim>::Point>::new("velocity")).unwrap();
+        let x = p.positions();
+        let fluid: Vec<usize> = (0..p.len()).filter(|&i| p.flags()[i].contains(Flags::FLUID)).collect();
+        let zs = fluid.iter().map(|&i| x[i].z).fold(f64::NEG_INFINITY, f64::max);
+        let rho_g = 998.2 * 9.81;
+        let worst = fluid.iter().map(|&i| (pr[i] - rho_g * (zs - x[i].z)).abs() / (rho_g * 0.05)).fold(0.0, f64::max);
+        let speed = fluid.iter().map(|&i| v[i].norm()).fold(0.0, f64::max);
+        println!(
+            "3D tank, {scheme}: pressure off by {worst:.2e} of rho g H, speed {speed:.2e} m/s, {} particles",
+            p.len()
+        );
+        assert!(worst < 0.01, "{scheme}: pressure error {worst}");
+        assert!(speed < 1e-3, "{scheme}: speed {speed}");
     }
 }
