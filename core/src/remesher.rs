@@ -514,7 +514,12 @@ impl<D: Dim> Remesher<D> {
                     let facet: Vec<&D::Point> =
                         ids.iter().filter(|&&w| w as usize != v).map(|&w| &pts[w as usize]).collect();
                     let area = D::facet_measure(&facet);
-                    if area > 0.0 && D::N as f64 * vol / area < gamma_wall * h_at(v) {
+                    // Only when the particle faces the facet itself: its foot on the facet's
+                    // plane lies inside the facet. A facet slanted across two wall layers or a
+                    // corner passes near particles that are far from every wall particle (in 3D
+                    // this removed a lattice fill's particles along the walls).
+                    let faces = foot_inside::<D>(&pts[v], &facet);
+                    if faces && area > 0.0 && D::N as f64 * vol / area < gamma_wall * h_at(v) {
                         remove[v] = true;
                     }
                 }
@@ -593,6 +598,31 @@ impl<D: Dim> Remesher<D> {
             added.push(k);
         }
         Ok(added)
+    }
+}
+
+/// Whether the orthogonal projection of `p` on the plane of the triangle `facet` lies inside
+/// it. In 2D (a wall edge) it answers yes: the plain height test is kept there, the measured
+/// dam-break figures were taken with it.
+fn foot_inside<D: Dim>(p: &D::Point, facet: &[&D::Point]) -> bool {
+    if facet.len() == 2 {
+        return true;
+    }
+    let a = *facet[0];
+    let d = *p - a;
+    match facet.len() {
+        3 => {
+            let (e1, e2) = (*facet[1] - a, *facet[2] - a);
+            let (g11, g12, g22) = (e1.norm_sq(), e1.dot_with(&e2), e2.norm_sq());
+            let (b1, b2) = (d.dot_with(&e1), d.dot_with(&e2));
+            let det = g11 * g22 - g12 * g12;
+            if det <= 0.0 {
+                return false;
+            }
+            let (c1, c2) = ((b1 * g22 - b2 * g12) / det, (b2 * g11 - b1 * g12) / det);
+            c1 >= 0.0 && c2 >= 0.0 && c1 + c2 <= 1.0
+        }
+        _ => true,
     }
 }
 
@@ -709,6 +739,34 @@ mod tests {
             let out = Remesher::<D2>::new(cfg, h).unwrap().remesh(&mut p).unwrap();
             assert_eq!(out.report.inserted > 0, inserts, "{mode:?}: {:?}", out.report);
         }
+    }
+
+    #[test]
+    fn a_3d_lattice_in_a_walled_tank_loses_no_particle_to_slanted_wall_facets() {
+        // Fluid cells 5 x 5 x 3 at spacing h, walls two layers thick on the floor and the four
+        // sides rising above the water, all on one lattice: every fluid particle is at least h
+        // from every wall particle, so none is too close to a wall. Tetrahedra of three wall
+        // particles from two layers have slanted facets whose planes pass near fluid
+        // particles; measuring the height over such a plane removed one here (and 20 of 75 in
+        // the 3D tank of tests/fluid.rs).
+        let h = 0.1;
+        let mut p = Particles::<D3>::new();
+        for k in -2..7i32 {
+            for j in -2..7i32 {
+                for i in -2..7i32 {
+                    let inside = (0..5).contains(&i) && (0..5).contains(&j) && (0..3).contains(&k);
+                    let x = D3::point(&[(i as f64 + 0.5) * h, (j as f64 + 0.5) * h, (k as f64 + 0.5) * h]);
+                    if inside {
+                        p.add(x, Flags::FLUID, 0);
+                    } else if k < 0 || !(0..5).contains(&i) || !(0..5).contains(&j) {
+                        p.add(x, Flags::WALL, 0);
+                    }
+                }
+            }
+        }
+        let mut r = Remesher::<D3>::new(RemeshConfig { insert_size: 0.0, ..RemeshConfig::default() }, h).unwrap();
+        let out = r.remesh(&mut p).unwrap();
+        assert_eq!(out.report.removed, 0, "{:?}", out.report);
     }
 
     #[test]
