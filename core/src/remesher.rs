@@ -15,6 +15,7 @@ use crate::mesh::{Mesh, total_measure};
 use crate::particles::{Flags, ParticleId, Particles, Renumbering};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
+use std::collections::HashSet;
 
 /// Where a new particle goes in an element that is too large.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, JsonSchema)]
@@ -403,7 +404,8 @@ impl<D: Dim> Remesher<D> {
         }
         // 3. Alpha shape.
         let (hs, alphas) = self.local_fields(particles.positions());
-        let mut mesh = self.shape(&tess, particles, hs.as_deref(), alphas.as_deref());
+        let previous = self.previous_keys();
+        let mut mesh = self.shape(&tess, particles, hs.as_deref(), alphas.as_deref(), previous.as_ref());
         // 4. Insert particles into large elements, then recover the shape again.
         if self.config.insert_size > 0.0 {
             let limit = if self.config.constant_count { report.removed } else { usize::MAX };
@@ -412,7 +414,7 @@ impl<D: Dim> Remesher<D> {
                 report.inserted = added.len();
                 change.added = added;
                 let (hs, alphas) = self.local_fields(particles.positions());
-                mesh = self.shape(&tess, particles, hs.as_deref(), alphas.as_deref());
+                mesh = self.shape(&tess, particles, hs.as_deref(), alphas.as_deref(), previous.as_ref());
             }
         }
         // 5. Flags and diagnostics.
@@ -429,22 +431,24 @@ impl<D: Dim> Remesher<D> {
         Ok(Remeshed { mesh, report, change })
     }
 
+    /// Last step's simplices as id tuples, when the bridging test needs them (not on the first
+    /// remesh, which has no last step).
+    fn previous_keys(&self) -> Option<HashSet<[u64; 4]>> {
+        self.config.alpha_bridge.filter(|_| !self.ids.is_empty())?;
+        Some(self.previous.iter().map(|s| crate::alpha_shape::id_key(&self.ids, s.as_ref())).collect())
+    }
+
     fn shape(
         &self,
         tess: &Delaunay<D>,
         particles: &Particles<D>,
         hs: Option<&[f64]>,
         alphas: Option<&[f64]>,
+        previous: Option<&HashSet<[u64; 4]>>,
     ) -> Mesh<D> {
         let spacing = match hs {
             Some(h) => Spacing::PerNode(h),
             None => Spacing::Global(self.h),
-        };
-        let previous: std::collections::HashSet<[u64; 4]> = match self.config.alpha_bridge {
-            Some(_) if !self.ids.is_empty() => {
-                self.previous.iter().map(|s| crate::alpha_shape::id_key(&self.ids, s.as_ref())).collect()
-            }
-            _ => Default::default(),
         };
         let params = AlphaParams {
             alpha: self.config.alpha,
@@ -452,17 +456,18 @@ impl<D: Dim> Remesher<D> {
             trim_wall_tips: self.config.trim_wall_tips,
             alpha_per_node: alphas,
             spacing,
-            alpha_bridge: self.config.alpha_bridge.filter(|_| !self.ids.is_empty()).map(|alpha| Bridge {
+            alpha_bridge: self.config.alpha_bridge.zip(previous).map(|(alpha, previous)| Bridge {
                 alpha,
                 ids: particles.ids(),
-                previous: &previous,
+                previous,
             }),
         };
         alpha_shape::<D>(tess, particles.positions(), particles.flags(), &params)
     }
 
-    /// Marks particles closer than `remove_distance * h` to another particle (the younger of
-    /// the two goes) or closer than `remove_wall_distance * h` to a wall particle or facet.
+    /// Marks particles closer than `remove_distance * h` to another particle (the interior one
+    /// of the two goes, else the younger) or closer than `remove_wall_distance * h` to a wall
+    /// particle or a wall facet it faces.
     /// Wall particles are never removed. Nearest neighbours are always Delaunay edges, so the
     /// tessellation's edges are the only pairs to test.
     fn mark_removals(&self, tess: &Delaunay<D>, particles: &Particles<D>, hs: Option<&[f64]>, remove: &mut [bool]) {
