@@ -1,7 +1,9 @@
 //! The fluid field: hydrostatics, the dam break's first instants and the checks of its table.
 
+use pfem::core::math::{Dim, Vector};
 use pfem::core::particles::{Attr, Flags};
 use pfem::core::scene::Scene;
+use pfem::core::scene::registry::FromAny;
 use pfem::core::{D2, D3};
 use std::path::Path;
 
@@ -67,29 +69,13 @@ fn hydrostatic_tank(extra: &str) {
     let (w, depth, h) = (0.2, 0.1, 0.01);
     let s = parse(&tank(w, depth, h, extra)).unwrap();
     let mut b = s.build::<D2>(None).unwrap();
-    let rho_g = 998.2 * 9.81;
     let mut worst_p: f64 = 0.0;
     let mut worst_v: f64 = 0.0;
     while !b.sim.finished() {
         b.sim.step().unwrap();
-        let p = &b.sim.world.particles;
-        let pr = p.get(&Attr::<f64>::new("pressure")).unwrap();
-        let v = p.get(&Attr::<<D2 as pfem::core::math::Dim>::Point>::new("velocity")).unwrap();
-        let ys = p
-            .positions()
-            .iter()
-            .zip(p.flags())
-            .filter(|(_, f)| f.contains(Flags::FLUID))
-            .map(|(x, _)| x.y)
-            .fold(f64::NEG_INFINITY, f64::max);
-        for i in 0..p.len() {
-            if !p.flags()[i].contains(Flags::FLUID) {
-                continue;
-            }
-            let exact = rho_g * (ys - p.positions()[i].y);
-            worst_p = worst_p.max((pr[i] - exact).abs() / (rho_g * depth));
-            worst_v = worst_v.max(v[i].norm());
-        }
+        let (p, v) = off_hydrostatic(&b.sim, depth);
+        worst_p = worst_p.max(p);
+        worst_v = worst_v.max(v);
     }
     println!(
         "hydrostatic tank ({extra}): worst pressure error {worst_p:.3e} of rho g depth, worst speed {worst_v:.3e} m/s"
@@ -248,7 +234,7 @@ fn a_quasi_incompressible_column_settles_with_the_volume_its_pressure_compresses
     let (w, depth, h) = (0.2, 0.1, 0.01);
     for scheme in ["monolithic", "fractional-step"] {
         let extra = format!("scheme = \"{scheme}\"\nquasi_incompressible = true\nbulk_modulus = 1e5");
-        let b = settle(&tank(w, depth, h, &extra));
+        let b = settle::<D2>(&tank(w, depth, h, &extra));
         let (worst, _) = off_hydrostatic(&b.sim, depth);
         let p = &b.sim.world.particles;
         let (pr, x) = (p.get(&Attr::<f64>::new("pressure")).unwrap(), p.positions());
@@ -278,7 +264,7 @@ fn an_explicit_weakly_compressible_column_settles_to_hydrostatic_pressure() {
     let (w, depth, h) = (0.2, 0.1, 0.01);
     let extra = "scheme = \"explicit\"\nbulk_modulus = 1e5\nbulk_viscosity = 0.3";
     // dt = 0.01 s is about 30 times the acoustic limit: the field sub-cycles on each mesh.
-    let b = settle(&tank(w, depth, h, extra));
+    let b = settle::<D2>(&tank(w, depth, h, extra));
     let (worst, speed) = off_hydrostatic(&b.sim, depth);
     let sub = b.sim.fields[0].figures()["substeps_per_step"];
     println!(
@@ -290,8 +276,8 @@ fn an_explicit_weakly_compressible_column_settles_to_hydrostatic_pressure() {
 }
 
 /// Runs a scene to its end.
-fn settle(text: &str) -> pfem::core::scene::build::Built<D2> {
-    let mut b = parse(text).unwrap().build::<D2>(None).unwrap();
+fn settle<D: Dim + FromAny<D>>(text: &str) -> pfem::core::scene::build::Built<D> {
+    let mut b = parse(text).unwrap().build::<D>(None).unwrap();
     while !b.sim.finished() {
         b.sim.step().unwrap();
     }
@@ -299,17 +285,18 @@ fn settle(text: &str) -> pfem::core::scene::build::Built<D2> {
 }
 
 /// Largest deviation of the fluid pressure from rho g (y_s - y), as a share of rho g `depth`
-/// (y_s the highest fluid particle), and the largest fluid speed.
-fn off_hydrostatic(sim: &pfem::core::simulation::Simulation<D2>, depth: f64) -> (f64, f64) {
+/// (y the vertical coordinate, the last one; y_s the highest fluid particle), and the largest
+/// fluid speed.
+fn off_hydrostatic<D: Dim>(sim: &pfem::core::simulation::Simulation<D>, depth: f64) -> (f64, f64) {
     let p = &sim.world.particles;
     let pr = p.get(&Attr::<f64>::new("pressure")).unwrap();
-    let v = p.get(&Attr::<<D2 as pfem::core::math::Dim>::Point>::new("velocity")).unwrap();
-    let x = p.positions();
+    let v = p.get(&Attr::<D::Point>::new("velocity")).unwrap();
+    let up = |i: usize| p.positions()[i].coords()[D::N - 1];
     let fluid: Vec<usize> = (0..p.len()).filter(|&i| p.flags()[i].contains(Flags::FLUID)).collect();
-    let ys = fluid.iter().map(|&i| x[i].y).fold(f64::NEG_INFINITY, f64::max);
+    let ys = fluid.iter().map(|&i| up(i)).fold(f64::NEG_INFINITY, f64::max);
     let rho_g = 998.2 * 9.81;
-    let worst = fluid.iter().map(|&i| (pr[i] - rho_g * (ys - x[i].y)).abs() / (rho_g * depth)).fold(0.0, f64::max);
-    (worst, fluid.iter().map(|&i| v[i].norm()).fold(0.0, f64::max))
+    let worst = fluid.iter().map(|&i| (pr[i] - rho_g * (ys - up(i))).abs() / (rho_g * depth)).fold(0.0, f64::max);
+    (worst, fluid.iter().map(|&i| v[i].length()).fold(0.0, f64::max))
 }
 
 /// Velocities of a sloshing tank after `end` seconds at step `dt`, on the initial mesh (no
@@ -320,7 +307,7 @@ fn sloshing_velocities(extra: &str, dt: f64, end: f64) -> Vec<[f64; 2]> {
         .replace("dt = 0.01", &format!("dt = {dt}"))
         .replace("every = 1", "every = 1000000")
         + "[[regions]]\nbox = { min = [0.0, 0.0], max = [0.1, 0.1] }\nvelocity = [0.0, 0.02]\n";
-    let b = settle(&text);
+    let b = settle::<D2>(&text);
     let p = &b.sim.world.particles;
     let v = p.get(&Attr::<<D2 as pfem::core::math::Dim>::Point>::new("velocity")).unwrap();
     v.iter().map(|q| [q.x, q.y]).collect()
@@ -570,22 +557,11 @@ scheme = "{scheme}"
         )
     };
     for scheme in ["monolithic", "fractional-step"] {
-        let mut b = parse(&text(scheme)).unwrap().build::<D3>(None).unwrap();
-        while !b.sim.finished() {
-            b.sim.step().unwrap();
-        }
-        let p = &b.sim.world.particles;
-        let pr = p.get(&Attr::<f64>::new("pressure")).unwrap();
-        let v = p.get(&Attr::<<D3 as pfem::core::math::Dim>::Point>::new("velocity")).unwrap();
-        let x = p.positions();
-        let fluid: Vec<usize> = (0..p.len()).filter(|&i| p.flags()[i].contains(Flags::FLUID)).collect();
-        let zs = fluid.iter().map(|&i| x[i].z).fold(f64::NEG_INFINITY, f64::max);
-        let rho_g = 998.2 * 9.81;
-        let worst = fluid.iter().map(|&i| (pr[i] - rho_g * (zs - x[i].z)).abs() / (rho_g * 0.05)).fold(0.0, f64::max);
-        let speed = fluid.iter().map(|&i| v[i].norm()).fold(0.0, f64::max);
+        let b = settle::<D3>(&text(scheme));
+        let (worst, speed) = off_hydrostatic(&b.sim, 0.05);
         println!(
             "3D tank, {scheme}: pressure off by {worst:.2e} of rho g H, speed {speed:.2e} m/s, {} particles",
-            p.len()
+            b.sim.world.particles.len()
         );
         assert!(worst < 0.01, "{scheme}: pressure error {worst}");
         assert!(speed < 1e-3, "{scheme}: speed {speed}");

@@ -93,13 +93,30 @@ pub fn geometry<D: Dim>(x: &[[f64; 3]]) -> Geometry {
     Geometry { grad, measure }
 }
 
-/// Whether the simplex `ids` has a non-positive (or undefined) measure at positions `x`.
-pub fn inverted<D: Dim>(ids: &[u32], x: &[[f64; 3]]) -> bool {
+/// Positions of the nodes `ids` of an element, from the per-particle positions `x`.
+pub fn gather<D: Dim>(ids: &[u32], x: &[[f64; 3]]) -> [[f64; 3]; 4] {
     let mut xe = [[0.0; 3]; 4];
     for (a, &v) in ids.iter().enumerate() {
         xe[a] = x[v as usize];
     }
-    let m = geometry::<D>(&xe[..D::V]).measure;
+    xe
+}
+
+/// Node positions half way between two configurations of an element (the mid-step geometry
+/// of the continuity's Galerkin term).
+pub fn midpoints(a: &[[f64; 3]; 4], b: &[[f64; 3]; 4]) -> [[f64; 3]; 4] {
+    let mut m = [[0.0; 3]; 4];
+    for (node, (p, q)) in m.iter_mut().zip(a.iter().zip(b)) {
+        for k in 0..3 {
+            node[k] = 0.5 * (p[k] + q[k]);
+        }
+    }
+    m
+}
+
+/// Whether the simplex `ids` has a non-positive (or undefined) measure at positions `x`.
+pub fn inverted<D: Dim>(ids: &[u32], x: &[[f64; 3]]) -> bool {
+    let m = geometry::<D>(&gather::<D>(ids, x)[..D::V]).measure;
     m.is_nan() || m <= 0.0
 }
 
@@ -127,10 +144,7 @@ pub fn min_height<D: Dim>(x: &[[f64; 3]]) -> f64 {
 /// Shape quality of the simplex `ids` at positions `x`: smallest height over longest edge
 /// (0 for a flat simplex, 0.87 for an equilateral triangle).
 pub fn quality<D: Dim>(ids: &[u32], x: &[[f64; 3]]) -> f64 {
-    let mut xe = [[0.0; 3]; 4];
-    for (a, &v) in ids.iter().enumerate() {
-        xe[a] = x[v as usize];
-    }
+    let xe = gather::<D>(ids, x);
     let mut longest: f64 = 0.0;
     for a in 0..D::V {
         for b in a + 1..D::V {
@@ -158,18 +172,23 @@ pub fn tau_pspg(dt: f64, nu: f64, h: f64, scale: f64) -> f64 {
     scale / (a * a + 9.0 * b * b).sqrt()
 }
 
-/// Strain-rate norm `sqrt(eps:eps / 2)` of the deviatoric strain rate (seed eqs. 9, 16).
-pub fn strain_rate_norm<D: Dim>(g: &Geometry, v: &[[f64; 3]]) -> f64 {
-    let n = D::N;
+/// Velocity gradient `l[i][j] = d v_i / d x_j` of an element from its nodal velocities.
+pub fn velocity_gradient<D: Dim>(g: &Geometry, v: &[[f64; 3]]) -> [[f64; 3]; 3] {
     let mut l = [[0.0; 3]; 3];
     for (a, va) in v.iter().enumerate().take(D::V) {
-        for i in 0..n {
-            for j in 0..n {
+        for i in 0..D::N {
+            for j in 0..D::N {
                 l[i][j] += va[i] * g.grad[a][j];
             }
         }
     }
-    let div: f64 = (0..n).map(|i| l[i][i]).sum();
+    l
+}
+
+/// Strain-rate norm `sqrt(eps:eps / 2)` of the deviatoric strain rate (seed eqs. 9, 16).
+pub fn strain_rate_norm<D: Dim>(g: &Geometry, v: &[[f64; 3]]) -> f64 {
+    let l = velocity_gradient::<D>(g, v);
+    let div: f64 = (0..D::N).map(|i| l[i][i]).sum();
     let mut s = 0.0;
     for i in 0..3 {
         for j in 0..3 {

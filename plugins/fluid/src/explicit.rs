@@ -41,7 +41,7 @@ where
         .par_iter()
         .enumerate()
         .map(|(e, ids)| {
-            let xe = gather::<D>(ids.as_ref(), x);
+            let xe = element::gather::<D>(ids.as_ref(), x);
             let h = element::min_height::<D>(&xe[..D::V]);
             let inp = props(e);
             let c = if inp.inv_bulk > 0.0 { (1.0 / (inp.rho * inp.inv_bulk)).sqrt() } else { f64::INFINITY };
@@ -51,15 +51,6 @@ where
             acoustic.min(viscous)
         })
         .reduce(|| f64::INFINITY, f64::min)
-}
-
-/// Positions of an element's nodes.
-pub fn gather<D: Dim>(ids: &[u32], x: &[[f64; 3]]) -> [[f64; 3]; 4] {
-    let mut xe = [[0.0; 3]; 4];
-    for a in 0..D::V {
-        xe[a] = x[ids[a] as usize];
-    }
-    xe
 }
 
 impl<D: Dim> Explicit<'_, D> {
@@ -85,7 +76,8 @@ impl<D: Dim> Explicit<'_, D> {
             .enumerate()
             .map(|(e, ids)| {
                 let ids = ids.as_ref();
-                let g = element::geometry::<D>(&gather::<D>(ids, x)[..nv]);
+                let xe = element::gather::<D>(ids, x);
+                let g = element::geometry::<D>(&xe[..nv]);
                 if g.measure.is_nan() || g.measure <= 0.0 {
                     return Err(e);
                 }
@@ -96,18 +88,15 @@ impl<D: Dim> Explicit<'_, D> {
                     pm += p[ids[a] as usize] / nv as f64;
                 }
                 let inp = props(e, &g, &ve[..nv]);
-                let mut sv = viscous_stress::<D>(&g, &ve[..nv], inp.mu);
-                if inp.inv_bulk > 0.0 && self.bulk_viscosity > 0.0 {
-                    // Linear artificial bulk viscosity (Landshoff; LS-DYNA's linear term):
-                    // zeta = c_L rho c h damps the acoustic ringing symplectic Euler keeps.
+                // Linear artificial bulk viscosity (Landshoff; LS-DYNA's linear term):
+                // zeta = c_L rho c h damps the acoustic ringing symplectic Euler keeps.
+                let zeta = if inp.inv_bulk > 0.0 && self.bulk_viscosity > 0.0 {
                     let c = (1.0 / (inp.rho * inp.inv_bulk)).sqrt();
-                    let h = element::min_height::<D>(&gather::<D>(ids, x)[..nv]);
-                    let zeta = self.bulk_viscosity * inp.rho * c * h;
-                    let div: f64 = (0..nv).map(|a| (0..n).map(|i| ve[a][i] * g.grad[a][i]).sum::<f64>()).sum();
-                    for i in 0..n {
-                        sv[i][i] += zeta * div;
-                    }
-                }
+                    self.bulk_viscosity * inp.rho * c * element::min_height::<D>(&xe[..nv])
+                } else {
+                    0.0
+                };
+                let sv = viscous_stress::<D>(&g, &ve[..nv], inp.mu, zeta);
                 let vol = g.measure;
                 let mut f = [[0.0; 3]; 4];
                 for a in 0..nv {
@@ -151,13 +140,8 @@ impl<D: Dim> Explicit<'_, D> {
             .enumerate()
             .map(|(e, ids)| {
                 let ids = ids.as_ref();
-                let (xe, xe1) = (gather::<D>(ids, x), gather::<D>(ids, &x1));
-                let mut xm = [[0.0; 3]; 4];
-                for a in 0..nv {
-                    for k in 0..3 {
-                        xm[a][k] = 0.5 * (xe[a][k] + xe1[a][k]);
-                    }
-                }
+                let (xe, xe1) = (element::gather::<D>(ids, x), element::gather::<D>(ids, &x1));
+                let xm = element::midpoints(&xe, &xe1);
                 let g = element::geometry::<D>(&xe[..nv]);
                 let mid = element::geometry::<D>(&xm[..nv]);
                 let inp = per[e].as_ref().expect("checked").2;
@@ -198,17 +182,10 @@ impl<D: Dim> Explicit<'_, D> {
     }
 }
 
-/// `2 mu dev(sym grad v)` of an element.
-fn viscous_stress<D: Dim>(g: &element::Geometry, v: &[[f64; 3]], mu: f64) -> [[f64; 3]; 3] {
+/// `2 mu dev(sym grad v) + zeta div v I` of an element (`zeta` the bulk viscosity).
+fn viscous_stress<D: Dim>(g: &element::Geometry, v: &[[f64; 3]], mu: f64, zeta: f64) -> [[f64; 3]; 3] {
     let n = D::N;
-    let mut l = [[0.0; 3]; 3];
-    for (a, va) in v.iter().enumerate() {
-        for i in 0..n {
-            for j in 0..n {
-                l[i][j] += va[i] * g.grad[a][j];
-            }
-        }
-    }
+    let l = element::velocity_gradient::<D>(g, v);
     let div: f64 = (0..n).map(|i| l[i][i]).sum();
     let mut s = [[0.0; 3]; 3];
     for i in 0..n {
@@ -216,6 +193,7 @@ fn viscous_stress<D: Dim>(g: &element::Geometry, v: &[[f64; 3]], mu: f64) -> [[f
             s[i][j] = mu * (l[i][j] + l[j][i]);
         }
         s[i][i] -= 2.0 / 3.0 * mu * div;
+        s[i][i] += zeta * div;
     }
     s
 }

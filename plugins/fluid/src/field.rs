@@ -234,7 +234,7 @@ impl<D: Dim> Fluid<D> {
                 let graph = Graph::new::<D>(elements, p.len());
                 let linear = match self.c.scheme {
                     Scheme::FractionalStep => {
-                        Linear::Fractional(Box::new(Fractional::new::<D>(elements, &dofs, &graph).map_err(solver)?))
+                        Linear::Fractional(Box::new(Fractional::new::<D>(elements, &dofs, graph).map_err(solver)?))
                     }
                     _ => Linear::Monolithic(Box::new(System::new::<D>(elements, &dofs, &graph).map_err(solver)?)),
                 };
@@ -264,7 +264,6 @@ impl<D: Dim> Fluid<D> {
         for it in 1..=self.c.max_iterations {
             let props = |e: usize, g: &element::Geometry| -> ElementInput {
                 let ids = elements[e].as_ref();
-                let (rho, mu0, m) = element_props(laws, ids, flags, mats, visc.as_deref());
                 let mut v_hist = [[0.0; 3]; 4];
                 let mut p_hist = [0.0; 4];
                 let mut vk = [[0.0; 3]; 4];
@@ -284,9 +283,8 @@ impl<D: Dim> Fluid<D> {
                     vk[a] = s.v[v];
                     pm += s.p[v] / D::V as f64;
                 }
-                let e_norm = element::strain_rate_norm::<D>(g, &vk[..D::V]);
-                let mu = laws.get(m).map_or(mu0, |l| l.apparent(mu0, e_norm, pm));
-                let inv_bulk = inv_bulk.get(m).copied().unwrap_or(0.0);
+                let (rho, mu, inv_bulk) =
+                    element_material::<D>(laws, inv_bulk, ids, flags, mats, visc.as_deref(), g, &vk[..D::V], pm);
                 ElementInput { dt, a0: bdf.a0, rho, mu, inv_bulk, body, stab, tau_time, v_hist, p_hist, d_hist }
             };
             let ta = Instant::now();
@@ -393,10 +391,9 @@ impl<D: Dim> Fluid<D> {
         dt: f64,
     ) -> ElementInput {
         let pt = &world.particles;
-        let (rho, mu0, m) = element_props(&self.laws, ids, pt.flags(), pt.materials(), visc);
         let pm = ids.iter().map(|&v| p[v as usize]).sum::<f64>() / D::V as f64;
-        let mu = self.laws.get(m).map_or(mu0, |l| l.apparent(mu0, element::strain_rate_norm::<D>(g, ve), pm));
-        let inv_bulk = self.inv_bulk.get(m).copied().unwrap_or(0.0);
+        let (rho, mu, inv_bulk) =
+            element_material::<D>(&self.laws, &self.inv_bulk, ids, pt.flags(), pt.materials(), visc, g, ve, pm);
         ElementInput {
             dt,
             a0: 1.0,
@@ -410,6 +407,26 @@ impl<D: Dim> Fluid<D> {
             p_hist: [0.0; 4],
             d_hist: [[0.0; 3]; 4],
         }
+    }
+
+    /// The explicit scheme's stability limit over `elements` at positions `x` and pressures
+    /// `p` (the rheology taken at rest).
+    #[allow(clippy::too_many_arguments)] // the state the limit depends on, each used once
+    fn explicit_limit(
+        &self,
+        world: &World<D>,
+        elements: &[D::Simplex],
+        x: &[[f64; 3]],
+        p: &[f64],
+        visc: Option<&[f64]>,
+        vmax: f64,
+        dt: f64,
+    ) -> f64 {
+        crate::explicit::limit::<D, _>(elements, x, vmax, |e| {
+            let ids = elements[e].as_ref();
+            let g = element::geometry::<D>(&element::gather::<D>(ids, x)[..D::V]);
+            self.explicit_input(world, visc, ids, &g, &[[0.0; 3]; 4][..D::V], p, dt)
+        })
     }
 
     /// The explicit scheme over `dt`, in as many equal sub-steps as its stability limit needs
@@ -430,10 +447,7 @@ impl<D: Dim> Fluid<D> {
         let visc = self.viscosity(world);
         let visc = visc.as_deref();
         let vmax = s0.v.iter().map(|v| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()).fold(0.0, f64::max);
-        let lim = crate::explicit::limit::<D, _>(elements, &s.x, vmax, |e| {
-            let g = element::geometry::<D>(&crate::explicit::gather::<D>(elements[e].as_ref(), &s.x)[..D::V]);
-            self.explicit_input(world, visc, elements[e].as_ref(), &g, &[[0.0; 3]; 4][..D::V], &s.p, dt)
-        });
+        let lim = self.explicit_limit(world, elements, &s.x, &s.p, visc, vmax, dt);
         let count = if lim.is_finite() && lim > 0.0 { (dt / lim).ceil().max(1.0) as usize } else { 1 };
         if count > MAX_SUBSTEPS {
             return Err(Failure::Unstable(format!(
@@ -542,6 +556,13 @@ fn describe_element<D: Dim>(world: &World<D>, elements: &[D::Simplex], s0: &Stat
     format!("; its nodes: {}", nodes.join(", "))
 }
 
+/// A point as three coordinates (zero beyond the dimension).
+fn to_array<D: Dim>(q: &D::Point) -> [f64; 3] {
+    let mut a = [0.0; 3];
+    a[..D::N].copy_from_slice(q.coords());
+    a
+}
+
 /// Whether each particle is a node of the mesh.
 fn meshed_nodes<D: Dim>(elements: &[D::Simplex], n: usize) -> Vec<bool> {
     let mut m = vec![false; n];
@@ -581,6 +602,25 @@ fn move_nodes<D: Dim>(s: &mut State, s0: &State, meshed: &[bool], fixed: &[bool]
             };
         }
     }
+}
+
+/// Density, apparent viscosity (at nodal velocities `v` and mean pressure `pm`) and inverse
+/// bulk modulus of an element.
+#[allow(clippy::too_many_arguments)] // the element's material inputs, each used once
+fn element_material<D: Dim>(
+    laws: &[Law],
+    inv_bulk: &[f64],
+    ids: &[u32],
+    flags: &[Flags],
+    mats: &[u16],
+    visc: Option<&[f64]>,
+    g: &element::Geometry,
+    v: &[[f64; 3]],
+    pm: f64,
+) -> (f64, f64, f64) {
+    let (rho, mu0, m) = element_props(laws, ids, flags, mats, visc);
+    let mu = laws.get(m).map_or(mu0, |l| l.apparent(mu0, element::strain_rate_norm::<D>(g, v), pm));
+    (rho, mu, inv_bulk.get(m).copied().unwrap_or(0.0))
 }
 
 /// Density, base viscosity and material of an element (means over its non-wall nodes).
@@ -674,37 +714,19 @@ impl<D: Dim> Field<D> for Fluid<D> {
             return transport;
         }
         // The explicit scheme also has its acoustic and viscous limits.
-        let x: Vec<[f64; 3]> = world
-            .particles
-            .positions()
-            .iter()
-            .map(|q| {
-                let mut a = [0.0; 3];
-                a[..D::N].copy_from_slice(q.coords());
-                a
-            })
-            .collect();
+        let x: Vec<[f64; 3]> = world.particles.positions().iter().map(to_array::<D>).collect();
         let p = world.particles.get(&PRESSURE).ok()?;
         let visc = self.viscosity(world);
-        let elements = &world.mesh.elements;
-        let lim = crate::explicit::limit::<D, _>(elements, &x, vmax, |e| {
-            let g = element::geometry::<D>(&crate::explicit::gather::<D>(elements[e].as_ref(), &x)[..D::V]);
-            self.explicit_input(world, visc.as_deref(), elements[e].as_ref(), &g, &[[0.0; 3]; 4][..D::V], p, 1.0)
-        });
+        let lim = self.explicit_limit(world, &world.mesh.elements, &x, p, visc.as_deref(), vmax, 1.0);
         Some(transport.map_or(lim, |t| t.min(lim)))
     }
 
     fn advance(&mut self, ctx: &StepCtx, world: &mut World<D>) -> Result<StepInfo, FieldError> {
         let t0 = Instant::now();
         let p = &world.particles;
-        let arr = |q: &D::Point| {
-            let mut a = [0.0; 3];
-            a[..D::N].copy_from_slice(q.coords());
-            a
-        };
         let mut s0 = State {
-            x: p.positions().iter().map(arr).collect(),
-            v: p.get(&Self::velocity_attr()).expect("registered").iter().map(arr).collect(),
+            x: p.positions().iter().map(to_array::<D>).collect(),
+            v: p.get(&Self::velocity_attr()).expect("registered").iter().map(to_array::<D>).collect(),
             p: p.get(&PRESSURE).expect("registered").to_vec(),
             history: None,
         };
@@ -719,9 +741,9 @@ impl<D: Dim> Field<D> for Fluid<D> {
         if self.c.time_integration == TimeIntegration::Bdf2 && self.dt_prev > 0.0 {
             s0.history = Some(History {
                 dt: self.dt_prev,
-                v: p.get(&VELOCITY_PREVIOUS.with::<D>()).expect("registered").iter().map(arr).collect(),
+                v: p.get(&VELOCITY_PREVIOUS.with::<D>()).expect("registered").iter().map(to_array::<D>).collect(),
                 p: p.get(&PRESSURE_PREVIOUS).expect("registered").to_vec(),
-                d: p.get(&DISPLACEMENT_PREVIOUS.with::<D>()).expect("registered").iter().map(arr).collect(),
+                d: p.get(&DISPLACEMENT_PREVIOUS.with::<D>()).expect("registered").iter().map(to_array::<D>).collect(),
             });
         }
         let v_before = world.mesh.total_measure(p.positions());

@@ -91,10 +91,10 @@ pub struct Fractional {
     diag_at: Vec<u32>,
     /// First velocity unknown of each node (`u32::MAX`: none).
     vel_of: Vec<u32>,
-    /// The nodes of the pressure unknowns, and the graph (`C` has its layout).
+    /// The nodes of the pressure unknowns.
     p_node: Vec<u32>,
-    graph_ptr: Vec<u32>,
-    graph_nbr: Vec<u32>,
+    /// The node graph, without its element slots (`C` has its layout).
+    graph: Graph,
     /// For each graph entry `u -> w`, the index of `w -> u`.
     transpose: Vec<u32>,
     /// `S` by columns (stored as the rows of its transpose), with the node of each row.
@@ -115,7 +115,7 @@ pub struct Fractional {
 
 impl Fractional {
     /// The blocks and the pattern of `S` for elements and a numbering.
-    pub fn new<D: Dim>(elements: &[D::Simplex], dofs: &Dofs, graph: &Graph) -> Result<Self, SparseError> {
+    pub fn new<D: Dim>(elements: &[D::Simplex], dofs: &Dofs, mut graph: Graph) -> Result<Self, SparseError> {
         let (n, v) = (D::N, D::V);
         let s = (n + 1) * v;
         let nodes = dofs.index.len();
@@ -262,6 +262,12 @@ impl Fractional {
             let val = vec![0.0; col.len()];
             Csr { row_ptr, col, val }
         };
+        let transpose = (0..nodes)
+            .flat_map(|u| graph.neighbours(u).iter().map(move |&w| (u, w)))
+            .map(|(u, w)| graph.find(w as usize, u as u32) as u32)
+            .collect();
+        // The element slots are only needed to lay the blocks out.
+        graph.slot = Vec::new();
         Ok(Self {
             block,
             is_pressure,
@@ -270,14 +276,11 @@ impl Fractional {
             g: csr(g_ptr, g_col),
             c: csr(c_ptr, c_col),
             scatter,
-            transpose: (0..nodes)
-                .flat_map(|u| graph.neighbours(u).iter().map(move |&w| graph.find(w as usize, u as u32) as u32))
-                .collect(),
+            transpose,
             diag_at,
             vel_of,
             p_node,
-            graph_ptr: graph.ptr.clone(),
-            graph_nbr: graph.nbr.clone(),
+            graph,
             s_lower_values: vec![0.0; s_lower.len()],
             s: sp,
             s_full,
@@ -287,10 +290,6 @@ impl Fractional {
             cg_iterations: 0,
             pressure_iterations: 0,
         })
-    }
-
-    fn neighbours(&self, u: usize) -> &[u32] {
-        &self.graph_nbr[self.graph_ptr[u] as usize..self.graph_ptr[u + 1] as usize]
     }
 
     /// Adds the element entries into the blocks.
@@ -310,8 +309,8 @@ impl Fractional {
         let mut work = vec![0.0; nodes];
         for pc in 0..self.p_node.len() {
             let c = self.p_node[pc] as usize;
-            let lo = self.graph_ptr[c] as usize;
-            let nb_c = self.neighbours(c);
+            let lo = self.graph.ptr[c] as usize;
+            let nb_c = self.graph.neighbours(c);
             for (t, &b) in nb_c.iter().enumerate() {
                 work[b as usize] += self.c.val[self.transpose[lo + t] as usize];
             }
@@ -320,8 +319,8 @@ impl Fractional {
                 if va == u32::MAX {
                     continue;
                 }
-                let nb_a = self.neighbours(a as usize);
-                let tc = self.transpose[lo + t] as usize - self.graph_ptr[a as usize] as usize;
+                let nb_a = self.graph.neighbours(a as usize);
+                let tc = self.transpose[lo + t] as usize - self.graph.ptr[a as usize] as usize;
                 for i in 0..n {
                     let j = va as usize + i;
                     let gi = self.g.row_ptr[j] as usize;

@@ -102,14 +102,8 @@ impl Local {
         let bad = std::sync::atomic::AtomicUsize::new(usize::MAX);
         self.k.par_chunks_mut(s * s).zip(self.f.par_chunks_mut(s)).enumerate().for_each(|(e, (k, f))| {
             let ids = elements[e].as_ref();
-            let mut xe = [[0.0; 3]; 4];
-            let mut xm = [[0.0; 3]; 4];
-            for (a, &v) in ids.iter().enumerate() {
-                xe[a] = x[v as usize];
-                for k in 0..3 {
-                    xm[a][k] = 0.5 * (x[v as usize][k] + x0[v as usize][k]);
-                }
-            }
+            let xe = element::gather::<D>(ids, x);
+            let xm = element::midpoints(&xe, &element::gather::<D>(ids, x0));
             let g = element::geometry::<D>(&xe[..D::V]);
             let mid = element::geometry::<D>(&xm[..D::V]);
             if g.measure.is_nan() || g.measure <= 0.0 {
