@@ -113,15 +113,9 @@ fn the_dam_break_front_runs_ahead_of_martin_and_moyce_within_the_band() {
     let mut b = s.build::<D2>(None).unwrap();
     let (l, g): (f64, f64) = (0.146, 9.81);
     let scale = (2.0 * g / l).sqrt();
-    let front = |sim: &pfem::core::simulation::Simulation<D2>| {
-        let p = &sim.world.particles;
-        p.positions()
-            .iter()
-            .zip(p.flags())
-            .filter(|(_, f)| f.contains(Flags::FLUID) && !f.contains(Flags::ISOLATED))
-            .map(|(x, _)| x.x)
-            .fold(f64::NEG_INFINITY, f64::max)
-    };
+    // The issue's front: the largest x of fluid in the bulk (the largest meshed component), as
+    // the scene's `front` probe reports it.
+    let front = |sim: &pfem::core::simulation::Simulation<D2>| pfem::core::probes::front(&sim.world, 0, None);
     let mut checks = vec![(0.832, 1.217), (1.219, 1.474)];
     let v0 = b.sim.volume();
     let mut prev = (0.0, front(&b.sim) / l);
@@ -511,9 +505,11 @@ rheology = {{ {rheology} }}
 }
 
 #[test]
-#[ignore = "fails: the 3D fluid is not right yet (0.08 rho g H off and 0.19 m/s after 4 steps, \
-            the mesh gains elements every remesh; suspected: flat tetrahedra of the cubic \
-            lattice dropped by the alpha shape leave interior holes); 3 minutes"]
+#[ignore = "fails: the 3D fluid is not right yet. Diagnosed (2026-12-15): on a fixed mesh the \
+            tank moves at 0.018 m/s after one step; the cause is wall-contact tetrahedra climbing \
+            the side walls above the free surface (one fluid particle and three wall particles, \
+            shielded by each other, so the 2D one-pass tip rule leaves them): their sloped free \
+            facets carry hydrostatic pressure that the zero-traction condition drops. 3 minutes"]
 fn a_3d_tank_at_rest_keeps_hydrostatic_pressure_with_both_implicit_schemes() {
     // The 3D path end to end (tetrahedra, 4 unknowns per node, the same remeshing rules): a
     // 0.1 x 0.1 x 0.05 m water tank, h = 0.01 m, two wall layers on the floor and the four

@@ -4,7 +4,6 @@
 //! aspect ratio), with the figures written as JSON, CSV and PNG.
 
 use pfem::core::D2;
-use pfem::core::particles::Flags;
 use pfem::core::scene::Scene;
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
@@ -105,15 +104,9 @@ pub fn run_scene(text: &str) -> Result<Run, String> {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let scene = Scene::parse(&root.join("scenarios/dam_break.toml"), text).map_err(|e| format!("{e:?}"))?;
     let mut b = scene.build::<D2>(None).map_err(|e| format!("{e:?}"))?;
-    let front = |sim: &pfem::core::simulation::Simulation<D2>| {
-        let p = &sim.world.particles;
-        p.positions()
-            .iter()
-            .zip(p.flags())
-            .filter(|(_, f)| f.contains(Flags::FLUID) && !f.contains(Flags::ISOLATED))
-            .map(|(x, _)| x.x)
-            .fold(f64::NEG_INFINITY, f64::max)
-    };
+    // The front: the largest x of fluid in the bulk (the largest meshed component), as
+    // the scene's `front` probe reports it.
+    let front = |sim: &pfem::core::simulation::Simulation<D2>| pfem::core::probes::front(&sim.world, 0, None);
     let mut series = vec![(0.0, front(&b.sim) / L, b.sim.volume())];
     let t0 = Instant::now();
     let mut status = "completed".to_string();

@@ -114,10 +114,23 @@ pub fn fill<D: Dim>(g: &Geometry, h: f64) -> Vec<D::Point> {
     if total == 0 {
         return out;
     }
+    // A box edge on the global grid (a multiple of h) puts its points at (n + 1/2) h with n an
+    // integer: one rounding, so bodies that meet share bit-identical lattice lines. Computed as
+    // lo + (i + 1/2) h, lattices of a fluid and a wall differed in the last bit, and in 3D the
+    // exact Delaunay then made flat tetrahedra of nearly coplanar cube faces.
+    let origin: Vec<Option<f64>> = (0..D::N)
+        .map(|k| {
+            let g = lo[k] / h;
+            ((g - g.round()).abs() < 1e-9).then(|| g.round())
+        })
+        .collect();
     loop {
         let mut p = D::Point::zero();
         for k in 0..D::N {
-            p[k] = lo[k] + (idx[k] as f64 + 0.5) * h;
+            p[k] = match origin[k] {
+                Some(n) => (n + idx[k] as f64 + 0.5) * h,
+                None => lo[k] + (idx[k] as f64 + 0.5) * h,
+            };
         }
         if g.contains(p.coords()) {
             out.push(p);
@@ -158,5 +171,25 @@ mod tests {
         let expect = 4.0 / 3.0 * std::f64::consts::PI / 1e-3;
         assert!((n3 - expect).abs() / expect < 0.02, "{n3} vs {expect}");
         assert!(fill::<D2>(&Geometry::Box { min: vec![0.0, 0.0], max: vec![0.5, 0.001] }, 0.01).is_empty());
+    }
+
+    #[test]
+    fn boxes_that_meet_share_bit_identical_lattice_lines() {
+        // A wall box below and beside a fluid box: every coordinate of one lattice is, to the
+        // bit, a coordinate of the other (with lo + (i + 1/2) h they differed in the last bit,
+        // which made flat tetrahedra of the cubic lattice in 3D).
+        let h = 0.02;
+        let fluid = fill::<D3>(&Geometry::Box { min: vec![0.0, 0.0, 0.0], max: vec![0.1, 0.1, 0.06] }, h);
+        let wall = fill::<D3>(&Geometry::Box { min: vec![-0.04, -0.04, -0.04], max: vec![0.14, 0.14, 0.0] }, h);
+        let lines = |pts: &[nalgebra::Vector3<f64>], k: usize| {
+            let mut v: Vec<u64> = pts.iter().map(|p| p[k].to_bits()).collect();
+            v.sort_unstable();
+            v.dedup();
+            v
+        };
+        for k in 0..2 {
+            let (f, w) = (lines(&fluid, k), lines(&wall, k));
+            assert!(f.iter().all(|x| w.contains(x)), "axis {k}: {f:?} not in {w:?}");
+        }
     }
 }
