@@ -4,7 +4,12 @@ use clap::{Parser, Subcommand};
 use pfem::core::coupling::graph::Schedule;
 use pfem::core::run::{RunOptions, Status, run_scene};
 use pfem::core::scene::{Scene, registry};
+use pfem::core::stream::FrameSink;
+use pfem::core::stream::mcap::Recorder;
+use pfem::core::stream::shm::Publisher;
 use std::path::{Path, PathBuf};
+
+mod monitor;
 use std::process::ExitCode;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -37,6 +42,47 @@ enum Command {
         /// No progress bar.
         #[arg(short, long)]
         quiet: bool,
+        /// Record the run's frames to this MCAP file.
+        #[arg(long, value_name = "FILE.mcap")]
+        record: Option<PathBuf>,
+        /// Do not publish frames over shared memory.
+        #[arg(long)]
+        no_stream: bool,
+    },
+    /// Watches a running run live (from another terminal): lists the runs when none is given
+    /// and several stream, attaches to the only one, or waits for one to start.
+    Monitor {
+        /// Run id (printed by `pfem run` at start).
+        run: Option<String>,
+        /// List the streaming runs and exit.
+        #[arg(long)]
+        list: bool,
+        /// Record what arrives to this MCAP file.
+        #[arg(long, value_name = "FILE.mcap")]
+        record: Option<PathBuf>,
+        /// One line per step instead of the terminal view (also when not in a terminal).
+        #[arg(long)]
+        lines: bool,
+        /// Attribute that colours the particles.
+        #[arg(long, default_value = "pressure")]
+        color: String,
+        /// Seconds to wait for the run to start.
+        #[arg(long, default_value_t = 3600.0)]
+        wait: f64,
+    },
+    /// Plays a recording in the monitor.
+    Replay {
+        /// MCAP file written by `pfem run --record` or `pfem monitor --record`.
+        file: PathBuf,
+        /// Times faster than the run went (0: at once).
+        #[arg(long, default_value_t = 1.0)]
+        speed: f64,
+        /// One line per step instead of the terminal view.
+        #[arg(long)]
+        lines: bool,
+        /// Attribute that colours the particles.
+        #[arg(long, default_value = "pressure")]
+        color: String,
     },
     /// Checks a scene and prints it with every default filled in.
     Check {
@@ -79,8 +125,24 @@ fn main() -> ExitCode {
 
 fn dispatch(cmd: Command) -> miette::Result<ExitCode> {
     match cmd {
-        Command::Run { scene, out, resume, max_steps, shuffle, quiet } => {
-            run(scene.as_deref(), out, resume, max_steps, shuffle, quiet)
+        Command::Run { scene, out, resume, max_steps, shuffle, quiet, record, no_stream } => {
+            run(scene.as_deref(), out, resume, max_steps, shuffle, quiet, record, !no_stream)
+        }
+        Command::Monitor { run, list, record, lines, color, wait } => {
+            if list {
+                for r in monitor::list().map_err(|e| miette::miette!("{e}"))? {
+                    println!("{r}");
+                }
+                return Ok(ExitCode::SUCCESS);
+            }
+            let view = view(lines, color, record.as_deref())?;
+            monitor::monitor(run, std::time::Duration::from_secs_f64(wait.max(0.0)), view)
+                .map_err(|e| miette::miette!("{e}"))?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Replay { file, speed, lines, color } => {
+            monitor::replay(&file, speed, view(lines, color, None)?).map_err(|e| miette::miette!("{e}"))?;
+            Ok(ExitCode::SUCCESS)
         }
         Command::Check { scene } => {
             let s = load(Some(&scene))?;
@@ -103,6 +165,14 @@ fn dispatch(cmd: Command) -> miette::Result<ExitCode> {
     }
 }
 
+fn view(lines: bool, color: String, record: Option<&Path>) -> miette::Result<monitor::View> {
+    let record = match record {
+        Some(p) => Some(Recorder::create(p).map_err(|e| miette::miette!("{e}"))?),
+        None => None,
+    };
+    Ok(monitor::View { lines, color, record })
+}
+
 fn comment(s: &str) -> String {
     s.lines().map(|l| format!("# {l}\n")).collect()
 }
@@ -115,6 +185,7 @@ fn schedule(s: &Scene) -> miette::Result<Schedule> {
     r.map_err(miette::Report::new)
 }
 
+#[allow(clippy::too_many_arguments)] // one per `pfem run` flag
 fn run(
     scene: Option<&Path>,
     out: Option<PathBuf>,
@@ -122,6 +193,8 @@ fn run(
     max_steps: Option<u64>,
     shuffle: Option<u64>,
     quiet: bool,
+    record: Option<PathBuf>,
+    stream: bool,
 ) -> miette::Result<ExitCode> {
     let s = load(scene)?;
     let stem = s
@@ -143,6 +216,21 @@ fn run(
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     println!("pfem: {} -> {}", s.file.display(), out.display());
+    let run_id = pfem::core::stream::run_id(&stem);
+    let mut sinks: Vec<Box<dyn FrameSink>> = Vec::new();
+    if stream {
+        // Streaming is best effort: without shared memory the run goes on.
+        match Publisher::new(&run_id) {
+            Ok(p) => {
+                println!("run id      {run_id} (watch with `pfem monitor {run_id}`)");
+                sinks.push(Box::new(p));
+            }
+            Err(e) => eprintln!("warning: no live stream: {e}"),
+        }
+    }
+    if let Some(path) = &record {
+        sinks.push(Box::new(Recorder::create(path).map_err(|e| miette::miette!("{e}"))?));
+    }
     let mut last_step = 0u64;
     let mut last_wall = 0.0f64;
     let mut rate = 0.0f64;
@@ -164,6 +252,8 @@ fn run(
     opts.stop = stop;
     opts.shuffle = shuffle;
     opts.progress = Some(&mut progress);
+    opts.run_id = run_id;
+    opts.sinks = sinks;
     let result = run_scene(&s, opts).map_err(miette::Report::new)?;
     bar.finish_and_clear();
     let sm = &result.summary;

@@ -21,6 +21,7 @@ pub mod scene;
 pub mod simulation;
 pub mod sparse;
 pub mod spatial_sort;
+pub mod stream;
 pub mod world;
 
 pub use math::{D2, D3, Dim};

@@ -10,6 +10,7 @@ use crate::probes::Probe;
 use crate::scene::registry::FromAny;
 use crate::scene::{Scene, SceneError};
 use crate::simulation::Simulation;
+use crate::stream::{Frame, FrameSink, Header};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -70,6 +71,11 @@ pub struct RunOptions<'a> {
     pub shuffle: Option<u64>,
     /// Called after each step.
     pub progress: Option<&'a mut dyn FnMut(&Progress)>,
+    /// Run id, in every streamed frame.
+    pub run_id: String,
+    /// Where frames go: diagnostics every step, particles at output times (shared memory,
+    /// recordings). Empty: nothing is built.
+    pub sinks: Vec<Box<dyn FrameSink + 'a>>,
 }
 
 impl<'a> RunOptions<'a> {
@@ -82,6 +88,8 @@ impl<'a> RunOptions<'a> {
             stop: Arc::new(AtomicBool::new(false)),
             shuffle: None,
             progress: None,
+            run_id: String::new(),
+            sinks: Vec::new(),
         }
     }
 }
@@ -163,6 +171,7 @@ impl<'s, 'a, D: Dim + FromAny<D>> Runner<'s, 'a, D> {
         } else {
             self.record_probes();
             self.write_frame()?;
+            self.stream(true, Instant::now());
             if self.scene.spec.output.checkpoint_every.is_some() {
                 // A first good state to fall back on.
                 self.write_checkpoint(Instant::now())?;
@@ -185,9 +194,11 @@ impl<'s, 'a, D: Dim + FromAny<D>> Runner<'s, 'a, D> {
             if t >= self.out.next_probe * (1.0 - 1e-12) || ends {
                 self.record_probes();
             }
-            if t >= self.out.next_frame * (1.0 - 1e-12) && !ends {
+            let frame_due = t >= self.out.next_frame * (1.0 - 1e-12) && !ends;
+            if frame_due {
                 self.write_frame()?;
             }
+            self.stream(frame_due || ends, t0);
             if t >= self.out.next_checkpoint * (1.0 - 1e-12) && !ends {
                 self.write_checkpoint(t0)?;
             }
@@ -215,11 +226,33 @@ impl<'s, 'a, D: Dim + FromAny<D>> Runner<'s, 'a, D> {
             self.write_checkpoint(t0)?;
         }
         self.write_probes()?;
+        for s in self.opts.sinks.iter_mut() {
+            if let Err(e) = s.finish() {
+                eprintln!("warning: stream: {e}");
+            }
+        }
         let summary = self.summary(&status, t0);
         let text = serde_json::to_string_pretty(&summary).expect("summary serialises");
         write_atomic(&self.opts.out.join("summary.json"), text.as_bytes())
             .map_err(|e| io(&self.opts.out.join("summary.json"), e))?;
         Ok(RunResult { status, summary })
+    }
+
+    /// Sends this step's diagnostics (and the particles when `particles`) to the sinks. A sink
+    /// that fails is reported once and dropped: streaming never stops the run.
+    fn stream(&mut self, particles: bool, t0: Instant) {
+        if self.opts.sinks.is_empty() {
+            return;
+        }
+        let t = Instant::now();
+        let wall = self.out.wall_seconds + t0.elapsed().as_secs_f64();
+        let header = Header::of(&self.sim, &self.opts.run_id, &self.scene.file.display().to_string(), wall);
+        let frame = if particles { Frame::particles(&self.sim, header) } else { Frame::diagnostics(header) };
+        self.opts.sinks.retain_mut(|s| {
+            let r = if particles { s.particles(&frame) } else { s.diagnostics(&frame) };
+            r.map_err(|e| eprintln!("warning: stream stopped: {e}")).is_ok()
+        });
+        self.sim.times.output += t.elapsed().as_secs_f64();
     }
 
     /// Sets the next output times past the current time.
