@@ -114,13 +114,17 @@ pub fn monitor(run: Option<String>, wait: Duration, mut view: View) -> Result<()
 pub fn replay(path: &Path, speed: f64, mut view: View) -> Result<(), String> {
     let rec: Recording = pfem::core::stream::mcap::read(path)?;
     view.lines |= !std::io::stdout().is_terminal();
+    // Merge by step: a step with a particle frame shows the frame instead of its diagnostics.
     let mut items: Vec<Received> = Vec::new();
     let mut frames = rec.frames.into_iter().peekable();
+    let mut framed_step = None;
     for h in rec.diagnostics {
         while frames.peek().is_some_and(|f| f.header.step <= h.step) {
-            items.push(Received::Particles(frames.next().expect("peeked")));
+            let f = frames.next().expect("peeked");
+            framed_step = Some(f.header.step);
+            items.push(Received::Particles(f));
         }
-        if !items.iter().any(|r| matches!(r, Received::Particles(f) if f.header.step == h.step)) {
+        if framed_step != Some(h.step) {
             items.push(Received::Diagnostics(h));
         }
     }

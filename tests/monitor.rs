@@ -17,14 +17,12 @@ fn run_dam_break(out: &Path, steps: u32, extra: &[&str]) -> std::process::Output
     o
 }
 
-/// The probes table as numbers (header dropped).
-fn probes(dir: &Path) -> Vec<Vec<f64>> {
-    std::fs::read_to_string(dir.join("probes.csv"))
-        .unwrap()
-        .lines()
-        .skip(1)
-        .map(|l| l.split(',').map(|x| x.parse().unwrap()).collect())
-        .collect()
+/// The probes table: column names and rows of numbers.
+fn probes(dir: &Path) -> (Vec<String>, Vec<Vec<f64>>) {
+    let text = std::fs::read_to_string(dir.join("probes.csv")).unwrap();
+    let mut lines = text.lines();
+    let names = lines.next().unwrap().split(',').map(String::from).collect();
+    (names, lines.map(|l| l.split(',').map(|x| x.parse().unwrap()).collect()).collect())
 }
 
 #[test]
@@ -46,15 +44,7 @@ fn a_recording_has_every_step_and_the_frames_the_run_wrote() {
     let last = rec.frames.last().unwrap();
     assert_eq!(last.header.particles as u64, summary["particles"]["final"].as_u64().unwrap());
     assert_eq!(last.header.step, 30);
-    let table = probes(&dir.join("out"));
-    let names: Vec<String> = std::fs::read_to_string(dir.join("out/probes.csv"))
-        .unwrap()
-        .lines()
-        .next()
-        .unwrap()
-        .split(',')
-        .map(String::from)
-        .collect();
+    let (names, table) = probes(&dir.join("out"));
     let vcol = names.iter().position(|n| n == "volume").unwrap();
     let row = table.last().unwrap();
     assert_eq!(row[0], last.header.time);

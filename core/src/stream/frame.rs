@@ -7,8 +7,8 @@
 //! them in place.
 
 use crate::math::{Dim, Vector};
-use crate::mesh::element_measure;
 use crate::particles::AttrKind;
+use crate::probes::lumped_mass;
 use crate::simulation::Simulation;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -41,7 +41,7 @@ pub struct Header {
     pub volume: f64,
     /// Relative volume change since the start.
     pub volume_drift: f64,
-    /// Kinetic energy, sum of 1/2 rho V_i |v_i|^2 over nodal volumes V_i (J, J/m in 2D); 0
+    /// Kinetic energy, sum of 1/2 m_i |v_i|^2 over lumped nodal masses (J, J/m in 2D); 0
     /// without a velocity attribute.
     pub kinetic_energy: f64,
     /// Wall seconds since the run started.
@@ -131,27 +131,11 @@ impl Header {
     }
 }
 
-/// 1/2 sum rho_i V_i |v_i|^2 with lumped nodal volumes (each element gives 1/(N+1) of its
-/// measure to each node) and the density of each particle's material (1 when it has none).
+/// 1/2 sum m_i |v_i|^2 with the lumped nodal masses of [`lumped_mass`].
 fn kinetic_energy<D: Dim>(sim: &Simulation<D>) -> f64 {
-    let w = &sim.world;
-    let Some(v) = w.particles.values_f64("velocity") else { return 0.0 };
-    let pts = w.particles.positions();
-    let mut vol = vec![0.0; pts.len()];
-    for s in &w.mesh.elements {
-        let share = element_measure::<D>(pts, s).abs() / D::V as f64;
-        for &n in s.as_ref() {
-            vol[n as usize] += share;
-        }
-    }
-    let mats = w.particles.materials();
-    (0..pts.len())
-        .map(|i| {
-            let rho = w.materials.get(mats[i] as usize).and_then(|m| m.density).unwrap_or(1.0);
-            let v2: f64 = v[i * D::N..(i + 1) * D::N].iter().map(|x| x * x).sum();
-            0.5 * rho * vol[i] * v2
-        })
-        .sum()
+    let Some(v) = sim.world.particles.values_f64("velocity") else { return 0.0 };
+    let m = lumped_mass(&sim.world);
+    m.iter().zip(v.chunks_exact(D::N)).map(|(m, v)| 0.5 * m * v.iter().map(|x| x * x).sum::<f64>()).sum()
 }
 
 impl Frame {
@@ -194,29 +178,18 @@ impl Frame {
         Some((&self.arrays[k], self.header.arrays[k].components))
     }
 
-    /// The header as JSON.
-    fn header_json(&self) -> Vec<u8> {
-        serde_json::to_vec(&self.header).expect("a frame header serialises")
-    }
-
-    /// Encoded size in bytes.
-    pub fn encoded_len(&self) -> usize {
-        encoded_len(self.header_json().len(), self.arrays.iter().map(Vec::len).sum())
+    /// The frame ready to be written: the header serialised once, its encoded size known
+    /// before the buffer (a loaned shared-memory sample) is taken.
+    pub fn encoding(&self) -> Encoding<'_> {
+        Encoding { json: serde_json::to_vec(&self.header).expect("a frame header serialises"), arrays: &self.arrays }
     }
 
     /// Encodes into a new buffer.
     pub fn encode(&self) -> Vec<u8> {
-        let json = self.header_json();
-        let n: usize = self.arrays.iter().map(Vec::len).sum();
-        let mut out = vec![0u8; encoded_len(json.len(), n)];
-        write_into(&json, &self.arrays, &mut out);
+        let e = self.encoding();
+        let mut out = vec![0u8; e.len()];
+        e.write(&mut out);
         out
-    }
-
-    /// Encodes into a buffer of exactly [`encoded_len`](Self::encoded_len) bytes (a loaned
-    /// shared-memory sample: no intermediate copy).
-    pub fn encode_into(&self, out: &mut [u8]) {
-        write_into(&self.header_json(), &self.arrays, out);
     }
 
     /// Decodes a frame.
@@ -260,22 +233,38 @@ fn data_start(json_len: usize) -> usize {
     (12 + json_len).div_ceil(8) * 8
 }
 
-fn encoded_len(json_len: usize, values: usize) -> usize {
-    data_start(json_len) + 8 * values
+/// A frame with its header serialised (see [`Frame::encoding`]).
+pub struct Encoding<'a> {
+    json: Vec<u8>,
+    arrays: &'a [Vec<f64>],
 }
 
-fn write_into(json: &[u8], arrays: &[Vec<f64>], out: &mut [u8]) {
-    out[..4].copy_from_slice(MAGIC);
-    out[4..8].copy_from_slice(&VERSION.to_le_bytes());
-    out[8..12].copy_from_slice(&(json.len() as u32).to_le_bytes());
-    out[12..12 + json.len()].copy_from_slice(json);
-    let start = data_start(json.len());
-    out[12 + json.len()..start].fill(0);
-    let mut at = start;
-    for v in arrays {
-        for x in v {
-            out[at..at + 8].copy_from_slice(&x.to_le_bytes());
-            at += 8;
+impl Encoding<'_> {
+    /// Encoded size in bytes.
+    pub fn len(&self) -> usize {
+        data_start(self.json.len()) + 8 * self.arrays.iter().map(Vec::len).sum::<usize>()
+    }
+
+    /// Never empty: the magic and the header are always there.
+    pub fn is_empty(&self) -> bool {
+        false
+    }
+
+    /// Writes the frame into `out`, exactly [`len`](Self::len) bytes.
+    pub fn write(&self, out: &mut [u8]) {
+        let json = &self.json;
+        out[..4].copy_from_slice(MAGIC);
+        out[4..8].copy_from_slice(&VERSION.to_le_bytes());
+        out[8..12].copy_from_slice(&(json.len() as u32).to_le_bytes());
+        out[12..12 + json.len()].copy_from_slice(json);
+        let start = data_start(json.len());
+        out[12 + json.len()..start].fill(0);
+        let mut at = start;
+        for v in self.arrays {
+            for x in v {
+                out[at..at + 8].copy_from_slice(&x.to_le_bytes());
+                at += 8;
+            }
         }
     }
 }
@@ -301,7 +290,7 @@ mod tests {
             arrays: vec![vec![0.0, 1.0, 2.0, -3.5], vec![f64::MIN_POSITIVE, 1e300]],
         };
         let bytes = f.encode();
-        assert_eq!(bytes.len(), f.encoded_len());
+        assert_eq!(bytes.len(), f.encoding().len());
         assert_eq!(Frame::decode(&bytes).unwrap(), f);
         assert_eq!(f.array("pressure"), Some((&[f64::MIN_POSITIVE, 1e300][..], 1)));
         assert!(matches!(Frame::decode(b"nope, not a frame"), Err(DecodeError::Magic)));

@@ -54,7 +54,7 @@ fn open_or_create(node: &Node<Bytes>, name: &str) -> Result<PortFactory<Bytes, [
 /// The run's side.
 pub struct Publisher {
     _node: Node<Bytes>,
-    _services: [PortFactory<Bytes, [u8], ()>; 2],
+    services: [PortFactory<Bytes, [u8], ()>; 2],
     diagnostics: iceoryx2::port::publisher::Publisher<Bytes, [u8], ()>,
     particles: iceoryx2::port::publisher::Publisher<Bytes, [u8], ()>,
     /// Frames sent.
@@ -79,18 +79,19 @@ impl Publisher {
         };
         let diagnostics = publisher(&d, 4096)?;
         let particles = publisher(&p, 1 << 16)?;
-        Ok(Publisher { _node: node, _services: [d, p], diagnostics, particles, sent: 0, bytes: 0 })
+        Ok(Publisher { _node: node, services: [d, p], diagnostics, particles, sent: 0, bytes: 0 })
     }
 
     /// Sends a frame on the particles stream when it has arrays, else on the diagnostics one.
     /// Never blocks.
     pub fn send(&mut self, frame: &Frame) -> Result<(), ShmError> {
         let port = if frame.arrays.is_empty() { &self.diagnostics } else { &self.particles };
-        let n = frame.encoded_len();
+        let encoding = frame.encoding();
+        let n = encoding.len();
         let sample = port.loan_slice_uninit(n).map_err(|e| err("loan", e))?;
         // Written straight into the shared segment.
         let mut sample = sample.write_from_fn(|_| 0u8);
-        frame.encode_into(sample.payload_mut());
+        encoding.write(sample.payload_mut());
         sample.send().map_err(|e| err("send", e))?;
         if frame.arrays.is_empty() {
             // Hands the last particle frame (history) to monitors that attached since.
@@ -105,14 +106,14 @@ impl Publisher {
 impl Publisher {
     /// Subscribers attached now.
     pub fn subscribers(&self) -> usize {
-        self._services[0].dynamic_config().number_of_subscribers()
+        self.services[0].dynamic_config().number_of_subscribers()
     }
 }
 
 /// A monitor's side.
 pub struct Subscriber {
     _node: Node<Bytes>,
-    _services: [PortFactory<Bytes, [u8], ()>; 2],
+    services: [PortFactory<Bytes, [u8], ()>; 2],
     diagnostics: iceoryx2::port::subscriber::Subscriber<Bytes, [u8], ()>,
     particles: iceoryx2::port::subscriber::Subscriber<Bytes, [u8], ()>,
 }
@@ -138,7 +139,7 @@ impl Subscriber {
         let p = open("particles")?;
         let diagnostics = d.subscriber_builder().create().map_err(|e| err("subscriber", e))?;
         let particles = p.subscriber_builder().create().map_err(|e| err("subscriber", e))?;
-        Ok(Subscriber { _node: node, _services: [d, p], diagnostics, particles })
+        Ok(Subscriber { _node: node, services: [d, p], diagnostics, particles })
     }
 
     /// Everything that arrived since the last call, diagnostics first (oldest first).
@@ -155,7 +156,7 @@ impl Subscriber {
 
     /// Whether the run's publisher is still there.
     pub fn run_alive(&self) -> bool {
-        self._services[0].dynamic_config().number_of_publishers() > 0
+        self.services[0].dynamic_config().number_of_publishers() > 0
     }
 }
 
