@@ -4,6 +4,8 @@
 
 pub use pfem_core as core;
 
+pub mod plot;
+
 /// The built-in default scene (`pfem run` with no scene).
 pub const DEFAULT_SCENE: (&str, &str) = ("scenarios/dam_break.toml", include_str!("../scenarios/dam_break.toml"));
 

@@ -48,6 +48,10 @@ enum Command {
         /// Do not publish frames over shared memory.
         #[arg(long)]
         no_stream: bool,
+        /// Run id to stream under (default: <scene>-<pid>-<unix time>), so that a monitor can
+        /// wait for a run before it starts.
+        #[arg(long)]
+        run_id: Option<String>,
     },
     /// Watches a running run live (from another terminal): lists the runs when none is given
     /// and several stream, attaches to the only one, or waits for one to start.
@@ -69,6 +73,10 @@ enum Command {
         /// Seconds to wait for the run to start.
         #[arg(long, default_value_t = 3600.0)]
         wait: f64,
+        /// Write a PNG of every particle frame into this directory (particles coloured by
+        /// `--color`, with a colour bar and the time).
+        #[arg(long, value_name = "DIR")]
+        png: Option<PathBuf>,
     },
     /// Plays a recording in the monitor.
     Replay {
@@ -83,6 +91,9 @@ enum Command {
         /// Attribute that colours the particles.
         #[arg(long, default_value = "pressure")]
         color: String,
+        /// Write a PNG of every particle frame into this directory.
+        #[arg(long, value_name = "DIR")]
+        png: Option<PathBuf>,
     },
     /// Checks a scene and prints it with every default filled in.
     Check {
@@ -125,23 +136,31 @@ fn main() -> ExitCode {
 
 fn dispatch(cmd: Command) -> miette::Result<ExitCode> {
     match cmd {
-        Command::Run { scene, out, resume, max_steps, shuffle, quiet, record, no_stream } => {
-            run(scene.as_deref(), out, resume, max_steps, shuffle, quiet, record, !no_stream)
+        Command::Run { scene, out, resume, max_steps, shuffle, quiet, record, no_stream, run_id } => {
+            if let Some(id) = &run_id {
+                if id.is_empty() || !id.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c)) {
+                    miette::bail!(
+                        "--run-id {id:?}: use letters, digits, '-', '_' and '.' only (it names shared-memory services)"
+                    );
+                }
+            }
+            let stream = (!no_stream).then(|| run_id.unwrap_or_default());
+            run(scene.as_deref(), out, resume, max_steps, shuffle, quiet, record, stream)
         }
-        Command::Monitor { run, list, record, lines, color, wait } => {
+        Command::Monitor { run, list, record, lines, color, wait, png } => {
             if list {
                 for r in monitor::list().map_err(|e| miette::miette!("{e}"))? {
                     println!("{r}");
                 }
                 return Ok(ExitCode::SUCCESS);
             }
-            let view = view(lines, color, record.as_deref())?;
+            let view = view(lines, color, record.as_deref(), png)?;
             monitor::monitor(run, std::time::Duration::from_secs_f64(wait.max(0.0)), view)
                 .map_err(|e| miette::miette!("{e}"))?;
             Ok(ExitCode::SUCCESS)
         }
-        Command::Replay { file, speed, lines, color } => {
-            monitor::replay(&file, speed, view(lines, color, None)?).map_err(|e| miette::miette!("{e}"))?;
+        Command::Replay { file, speed, lines, color, png } => {
+            monitor::replay(&file, speed, view(lines, color, None, png)?).map_err(|e| miette::miette!("{e}"))?;
             Ok(ExitCode::SUCCESS)
         }
         Command::Check { scene } => {
@@ -165,12 +184,18 @@ fn dispatch(cmd: Command) -> miette::Result<ExitCode> {
     }
 }
 
-fn view(lines: bool, color: String, record: Option<&Path>) -> miette::Result<monitor::View> {
+fn view(lines: bool, color: String, record: Option<&Path>, png: Option<PathBuf>) -> miette::Result<monitor::View> {
     let record = match record {
         Some(p) => Some(Recorder::create(p).map_err(|e| miette::miette!("{e}"))?),
         None => None,
     };
-    Ok(monitor::View { lines, color, record })
+    if let Some(dir) = &png {
+        std::fs::create_dir_all(dir).map_err(|e| miette::miette!("--png {}: {e}", dir.display()))?;
+        if let Err(e) = pfem::plot::register_font() {
+            eprintln!("warning: the snapshots will have no labels: {e}");
+        }
+    }
+    Ok(monitor::View { lines, color, record, png })
 }
 
 fn comment(s: &str) -> String {
@@ -194,7 +219,7 @@ fn run(
     shuffle: Option<u64>,
     quiet: bool,
     record: Option<PathBuf>,
-    stream: bool,
+    stream: Option<String>,
 ) -> miette::Result<ExitCode> {
     let s = load(scene)?;
     let stem = s
@@ -216,9 +241,12 @@ fn run(
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     println!("pfem: {} -> {}", s.file.display(), out.display());
-    let run_id = pfem::core::stream::run_id(&stem);
+    let run_id = match stream.as_deref() {
+        Some(id) if !id.is_empty() => id.to_string(),
+        _ => pfem::core::stream::run_id(&stem),
+    };
     let mut sinks: Vec<Box<dyn FrameSink>> = Vec::new();
-    if stream {
+    if stream.is_some() {
         // Streaming is best effort: without shared memory the run goes on.
         match Publisher::new(&run_id) {
             Ok(p) => {

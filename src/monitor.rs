@@ -1,6 +1,8 @@
 //! `pfem monitor` and `pfem replay`: watch a run from another process (shared memory) or from
 //! a recording. A terminal view (ratatui) when standing in a terminal, else one line per step
-//! (`--lines`, or when the output is not a terminal).
+//! (`--lines`, or when the output is not a terminal). `--png DIR` writes a picture of every
+//! particle frame. On attach, and when `r` is pressed, the monitor asks the run for a frame of its
+//! latest state.
 
 use pfem::core::stream::mcap::{Recorder, Recording};
 use pfem::core::stream::shm::{self, Received};
@@ -13,7 +15,8 @@ use ratatui::text::Line;
 use ratatui::widgets::canvas::{Canvas, Points};
 use ratatui::widgets::{Block, Gauge, Paragraph, Sparkline};
 use std::io::IsTerminal;
-use std::path::Path;
+use std::path::{Path, PathBuf};
+use std::rc::Rc;
 use std::time::{Duration, Instant};
 
 /// How a monitor shows what it receives.
@@ -24,6 +27,8 @@ pub struct View {
     pub color: String,
     /// Record what arrives.
     pub record: Option<Recorder>,
+    /// Write a PNG of each particle frame here.
+    pub png: Option<PathBuf>,
 }
 
 /// What the monitor knows.
@@ -52,6 +57,9 @@ impl State {
             Received::Particles(f) => {
                 if let Some(rec) = view.record.as_mut() {
                     rec.particles(&f)?;
+                }
+                if let Some(dir) = &view.png {
+                    pfem::plot::snapshot(&dir.join(format!("frame_{:07}.png", f.header.step)), &f, &view.color)?;
                 }
                 if view.lines {
                     println!("{} [frame: {} particles]", line(&f.header), f.header.particles);
@@ -98,12 +106,20 @@ pub fn monitor(run: Option<String>, wait: Duration, mut view: View) -> Result<()
     let sub = shm::wait_for(&run_id, wait.saturating_sub(t0.elapsed())).map_err(|e| format!("run {run_id}: {e}"))?;
     eprintln!("pfem monitor: attached to {run_id}");
     view.lines |= !std::io::stdout().is_terminal();
+    let sub = Rc::new(sub);
+    let ask = sub.clone();
+    let request = move || {
+        if let Err(e) = ask.request_latest() {
+            eprintln!("warning: {e}");
+        }
+    };
+    request();
     let mut state = State::new();
     let mut source = move || -> Result<(Vec<Received>, bool), String> {
         let got = sub.drain().map_err(|e| e.to_string())?;
         Ok((got, sub.run_alive()))
     };
-    show(&run_id, &mut state, &mut view, &mut source)?;
+    show(&run_id, &mut state, &mut view, &mut source, &request)?;
     if let Some(mut r) = view.record.take() {
         r.finish()?;
     }
@@ -149,7 +165,7 @@ pub fn replay(path: &Path, speed: f64, mut view: View) -> Result<(), String> {
             out.push(r);
         }
     };
-    show(&run_id, &mut state, &mut view, &mut source)?;
+    show(&run_id, &mut state, &mut view, &mut source, &|| {})?;
     if let Some(mut r) = view.record.take() {
         r.finish()?;
     }
@@ -161,7 +177,15 @@ type Series<'a> = (&'a str, &'a dyn Fn(&Header, Option<&Header>) -> f64);
 
 type Source<'a> = dyn FnMut() -> Result<(Vec<Received>, bool), String> + 'a;
 
-fn show(run_id: &str, state: &mut State, view: &mut View, source: &mut Source) -> Result<(), String> {
+/// Shows what `source` delivers until it ends (lines) or the user quits; `request` asks for the
+/// latest state.
+fn show(
+    run_id: &str,
+    state: &mut State,
+    view: &mut View,
+    source: &mut Source,
+    request: &dyn Fn(),
+) -> Result<(), String> {
     if view.lines {
         loop {
             let (got, alive) = source()?;
@@ -192,8 +216,10 @@ fn show(run_id: &str, state: &mut State, view: &mut View, source: &mut Source) -
             term.draw(|f| draw(f, run_id, state, view, ended)).map_err(|e| e.to_string())?;
             if event::poll(Duration::from_millis(50)).map_err(|e| e.to_string())? {
                 if let Event::Key(k) = event::read().map_err(|e| e.to_string())? {
-                    if matches!(k.code, KeyCode::Char('q') | KeyCode::Esc) {
-                        return Ok(());
+                    match k.code {
+                        KeyCode::Char('q') | KeyCode::Esc => return Ok(()),
+                        KeyCode::Char('r') => request(),
+                        _ => {}
                     }
                 }
             }
@@ -217,7 +243,7 @@ fn draw(f: &mut ratatui::Frame, run_id: &str, s: &State, view: &View, ended: boo
         }
         _ => (0.0, f64::NAN),
     };
-    let title = format!(" pfem monitor: {run_id}{} (q quits) ", if ended { ", ended" } else { "" });
+    let title = format!(" pfem monitor: {run_id}{} (r: latest state, q: quit) ", if ended { ", ended" } else { "" });
     f.render_widget(
         Gauge::default()
             .block(Block::bordered().title(title))
@@ -279,7 +305,7 @@ fn draw_particles(f: &mut ratatui::Frame, area: ratatui::layout::Rect, s: &State
     };
     let (pos, dim) = fr.array("position").unwrap_or((&[], 2));
     let n = fr.header.particles;
-    let values = colour_values(fr, &view.color);
+    let values = pfem::plot::values(fr, &view.color).unwrap_or_else(|| vec![0.0; n]);
     let (lo, hi) = values.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| (a.min(x), b.max(x)));
     let up = dim - 1;
     let (mut xmin, mut xmax, mut ymin, mut ymax) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
@@ -321,14 +347,4 @@ fn draw_particles(f: &mut ratatui::Frame, area: ratatui::layout::Rect, s: &State
             }),
         area,
     );
-}
-
-/// Per-particle values of `name` (the magnitude for a vector; zeros when absent).
-pub fn colour_values(fr: &Frame, name: &str) -> Vec<f64> {
-    let n = fr.header.particles;
-    match fr.array(name) {
-        Some((v, 1)) => v.to_vec(),
-        Some((v, c)) => (0..n).map(|i| v[i * c..(i + 1) * c].iter().map(|x| x * x).sum::<f64>().sqrt()).collect(),
-        None => vec![0.0; n],
-    }
 }

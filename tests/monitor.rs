@@ -154,3 +154,94 @@ fn killing_a_monitor_mid_run_leaves_the_results_bit_identical() {
         );
     }
 }
+
+/// Times of the frames a run wrote (its PVD collection).
+fn frame_times(out: &Path) -> Vec<f64> {
+    let pvd = std::fs::read_dir(out)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.extension().is_some_and(|x| x == "pvd"))
+        .expect("a .pvd collection");
+    let text = std::fs::read_to_string(pvd).unwrap();
+    text.split("timestep=\"").skip(1).map(|s| s.split('"').next().unwrap().parse().unwrap()).collect()
+}
+
+/// Width and height of a PNG (its IHDR chunk), after checking the signature.
+fn png_size(bytes: &[u8]) -> (u32, u32) {
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "PNG signature");
+    assert_eq!(&bytes[12..16], b"IHDR");
+    let be = |k: usize| u32::from_be_bytes(bytes[k..k + 4].try_into().unwrap());
+    (be(16), be(20))
+}
+
+#[test]
+fn a_monitor_waits_for_a_named_run_asks_for_its_latest_state_and_writes_pngs() {
+    let dir = common::tmp("wait");
+    let id = format!("wait-test-{}", std::process::id());
+    let png = dir.join("png");
+    // The monitor starts first and waits for the run.
+    let monitor = pfem()
+        .args(["monitor", "--lines", "--wait", "60", "--color", "velocity", "--png"])
+        .arg(&png)
+        .arg(&id)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(500));
+    let out = dir.join("out");
+    run_dam_break(&out, 60, &["--run-id", &id]);
+    let o = monitor.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8_lossy(&o.stdout);
+    // Particle frames the monitor received: (step, time).
+    let frames: Vec<(u64, f64)> = text
+        .lines()
+        .filter(|l| l.contains("[frame:"))
+        .map(|l| {
+            let w: Vec<&str> = l.split_whitespace().collect();
+            (w[1].parse().unwrap(), w[3].parse().unwrap())
+        })
+        .collect();
+    assert!(frames.len() >= 2, "{text}");
+    // The answer to the request on attach: a frame at a time the run wrote none.
+    let written = frame_times(&out);
+    let asked: Vec<_> =
+        frames.iter().filter(|(_, t)| written.iter().all(|w| (w - t).abs() > 1e-9 * w.max(1e-3))).collect();
+    assert!(!asked.is_empty(), "no frame between output times; frames {frames:?}, written {written:?}");
+    // One PNG per frame received, named by step, with the colour bar beside the domain.
+    for (step, _) in &frames {
+        let bytes = std::fs::read(png.join(format!("frame_{step:07}.png"))).unwrap();
+        let (w, h) = png_size(&bytes);
+        assert_eq!(w, 1100);
+        assert!((200..2000).contains(&h), "{h}");
+    }
+    let pngs = std::fs::read_dir(&png).unwrap().count();
+    assert_eq!(pngs, frames.iter().map(|f| f.0).collect::<std::collections::BTreeSet<_>>().len());
+}
+
+#[test]
+fn a_run_id_must_be_a_service_name_and_not_taken_by_a_live_run() {
+    let o = pfem().args(["run", "--quiet", "--max-steps", "1", "--no-stream", "--run-id", "a/b"]).output().unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--run-id \"a/b\""), "{}", String::from_utf8_lossy(&o.stderr));
+    let dir = common::tmp("taken");
+    let id = format!("taken-test-{}", std::process::id());
+    let mut first = pfem()
+        .args(["run", "--quiet", "--max-steps", "400", "--run-id", &id, "-o"])
+        .arg(dir.join("first"))
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut out = BufReader::new(first.stdout.take().unwrap());
+    let mut line = String::new();
+    while out.read_line(&mut line).unwrap() > 0 && !line.starts_with("run id") {
+        line.clear();
+    }
+    // The second run goes on without a stream and says why.
+    let second = run_dam_break(&dir.join("second"), 1, &["--run-id", &id]);
+    first.kill().unwrap();
+    first.wait().unwrap();
+    let err = String::from_utf8_lossy(&second.stderr);
+    assert!(err.contains("another run streams under this id"), "{err}");
+}

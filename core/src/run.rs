@@ -226,30 +226,39 @@ impl<'s, 'a, D: Dim + FromAny<D>> Runner<'s, 'a, D> {
             self.write_checkpoint(t0)?;
         }
         self.write_probes()?;
+        let summary = self.summary(&status, t0);
+        let text = serde_json::to_string_pretty(&summary).expect("summary serialises");
+        write_atomic(&self.opts.out.join("summary.json"), text.as_bytes())
+            .map_err(|e| io(&self.opts.out.join("summary.json"), e))?;
+        // After the results (a monitor sees the end once they are on disk) and outside the wall
+        // time: the publisher may linger for its monitors.
         for s in self.opts.sinks.iter_mut() {
             if let Err(e) = s.finish() {
                 eprintln!("warning: stream: {e}");
             }
         }
-        let summary = self.summary(&status, t0);
-        let text = serde_json::to_string_pretty(&summary).expect("summary serialises");
-        write_atomic(&self.opts.out.join("summary.json"), text.as_bytes())
-            .map_err(|e| io(&self.opts.out.join("summary.json"), e))?;
         Ok(RunResult { status, summary })
     }
 
-    /// Sends this step's diagnostics (and the particles when `particles`) to the sinks. A sink
-    /// that fails is reported once and dropped: streaming never stops the run.
+    /// Sends this step's diagnostics to the sinks, and the particles to those for which
+    /// `particles` (output time) or that asked for them. A sink that fails is reported once and
+    /// dropped: streaming never stops the run.
     fn stream(&mut self, particles: bool, t0: Instant) {
         if self.opts.sinks.is_empty() {
             return;
         }
         let t = Instant::now();
+        let wants: Vec<bool> = self.opts.sinks.iter_mut().map(|s| s.wants_particles() || particles).collect();
         let wall = self.out.wall_seconds + t0.elapsed().as_secs_f64();
         let header = Header::of(&self.sim, &self.opts.run_id, &self.scene.file.display().to_string(), wall);
-        let frame = if particles { Frame::particles(&self.sim, header) } else { Frame::diagnostics(header) };
+        let full = wants.iter().any(|&w| w).then(|| Frame::particles(&self.sim, header.clone()));
+        let diagnostics = Frame::diagnostics(header);
+        let mut wants = wants.into_iter();
         self.opts.sinks.retain_mut(|s| {
-            let r = if particles { s.particles(&frame) } else { s.diagnostics(&frame) };
+            let r = match (&full, wants.next() == Some(true)) {
+                (Some(f), true) => s.particles(f),
+                _ => s.diagnostics(&diagnostics),
+            };
             r.map_err(|e| eprintln!("warning: stream stopped: {e}")).is_ok()
         });
         self.sim.times.output += t.elapsed().as_secs_f64();
@@ -370,6 +379,7 @@ impl<'s, 'a, D: Dim + FromAny<D>> Runner<'s, 'a, D> {
         s.remeshes = ck.remeshes;
         s.last_remesh = ck.last_remesh;
         s.initial_volume = ck.initial_volume;
+        s.volume_now = s.volume();
         s.max_volume_change = ck.max_volume_change;
         s.remesh_volume_change = ck.remesh_volume_change;
         s.last_dt = ck.last_dt;

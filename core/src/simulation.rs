@@ -197,6 +197,8 @@ pub struct Simulation<D: Dim> {
     pub last_remesh: Option<RemeshReport>,
     /// Domain measure of the first mesh.
     pub initial_volume: f64,
+    /// Domain measure after the last step (computed once per step; streams and probes read it).
+    pub volume_now: f64,
     /// Largest |V - V0| / V0 seen.
     pub max_volume_change: f64,
     /// Volume created or destroyed by remeshing, summed (signed).
@@ -275,6 +277,7 @@ impl<D: Dim> Simulation<D> {
             remeshes: 0,
             last_remesh: None,
             initial_volume: 0.0,
+            volume_now: 0.0,
             max_volume_change: 0.0,
             remesh_volume_change: 0.0,
             last_dt,
@@ -291,6 +294,7 @@ impl<D: Dim> Simulation<D> {
         }
         self.remesh()?;
         self.initial_volume = self.world.mesh.total_measure(self.world.particles.positions());
+        self.volume_now = self.initial_volume;
         Ok(())
     }
 
@@ -366,6 +370,7 @@ impl<D: Dim> Simulation<D> {
             self.remesh()?;
         }
         let v = self.world.mesh.total_measure(self.world.particles.positions());
+        self.volume_now = v;
         if self.initial_volume > 0.0 {
             self.max_volume_change = self.max_volume_change.max((v - self.initial_volume).abs() / self.initial_volume);
         }

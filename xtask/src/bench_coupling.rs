@@ -46,6 +46,9 @@ fn run(file: &str, edits: &[(String, String)]) -> Result<(f64, usize, Option<Str
     ))
 }
 
+/// A case: label, scene file, text edits, accelerator name, stiffness.
+type Case<'a> = (String, &'a str, Vec<(String, String)>, &'a str, f64);
+
 /// Runs the benchmark.
 pub fn bench(json: Option<&Path>) -> Result<(), String> {
     pfem::link_plugins();
@@ -69,7 +72,7 @@ pub fn bench(json: Option<&Path>) -> Result<(), String> {
     let mut rows = Vec::new();
     println!("1D flexible tube, relative tolerance 1e-5 on area and pressure, 100 cells, 100 steps");
     println!("{:<58} {:<24} {:>6} {:>5}  status", "case", "accelerator", "mean", "max");
-    let mut cases: Vec<(String, &str, Vec<(String, String)>, &str, f64)> = Vec::new();
+    let mut cases: Vec<Case> = Vec::new();
     for (label, e) in [
         ("E = 1e4 (c = 94 m/s, as the reference lists)", "10000.0"),
         ("E = 1e5", "1e5"),

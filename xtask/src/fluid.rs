@@ -148,23 +148,9 @@ fn deviations(run: &Run, mm: &[(f64, f64)]) -> Vec<(f64, f64)> {
         .collect()
 }
 
-/// Loads DejaVu Sans for the plots' text (plotters draws text with ab_glyph from font bytes).
-fn register_font() -> Result<(), String> {
-    let candidates = [
-        "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
-        "/usr/share/fonts/TTF/DejaVuSans.ttf",
-        "/usr/share/fonts/dejavu/DejaVuSans.ttf",
-    ];
-    let path =
-        candidates.iter().find(|p| Path::new(p).exists()).ok_or("no DejaVuSans.ttf found for the plot labels")?;
-    let bytes: &'static [u8] = Box::leak(std::fs::read(path).map_err(|e| format!("{path}: {e}"))?.into_boxed_slice());
-    plotters::style::register_font("sans-serif", FontStyle::Normal, bytes)
-        .map_err(|_| "the font could not be read".to_string())
-}
-
 /// Plots Z(T) of the runs against the experiment.
 fn plot_front(path: &Path, runs: &[(String, &Run)], mm: &[(f64, f64)]) -> Result<(), String> {
-    register_font()?;
+    pfem::plot::register_font()?;
     let root = BitMapBackend::new(path, (900, 600)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| e.to_string())?;
     let mut chart = ChartBuilder::on(&root)
@@ -364,7 +350,7 @@ pub fn replot(out: &Path) -> Result<(), String> {
 
 /// Error against the finest run vs wall time, one colour per scheme, log-log.
 fn plot_study(path: &Path, points: &[(String, f64, f64)]) -> Result<(), String> {
-    register_font()?;
+    pfem::plot::register_font()?;
     let root = BitMapBackend::new(path, (900, 600)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| e.to_string())?;
     let tmax = points.iter().map(|p| p.1).fold(1.0, f64::max) * 2.0;

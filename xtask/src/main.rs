@@ -2,6 +2,7 @@
 
 mod bench_coupling;
 mod bench_remesh;
+mod bench_stream;
 mod fluid;
 
 use clap::{Parser, Subcommand};
@@ -93,6 +94,22 @@ enum Bench {
         #[arg(long)]
         json: Option<PathBuf>,
     },
+    /// Streaming: frames/s and GB/s through shared memory to another process, MCAP cost per
+    /// frame, and the solver's step time without streaming, unwatched and monitored.
+    Stream {
+        /// Also write the results as JSON.
+        #[arg(long)]
+        json: Option<PathBuf>,
+        /// Particle counts of the frames.
+        #[arg(long, value_delimiter = ',', default_value = "100000,1000000")]
+        particles: Vec<usize>,
+        /// Alternated runs of each solver variant (0: skip the solver part).
+        #[arg(long, default_value_t = 3)]
+        solver_repeat: usize,
+        /// Internal: be the subscriber process of run RUN.
+        #[arg(long, hide = true, value_name = "RUN")]
+        subscriber: Option<String>,
+    },
 }
 
 fn main() {
@@ -102,6 +119,10 @@ fn main() {
             bench_remesh::run(json.as_deref(), quick, repeat)
         }
         Task::Bench { what: Bench::Coupling { json } } => bench_coupling::bench(json.as_deref()),
+        Task::Bench { what: Bench::Stream { subscriber: Some(run), .. } } => bench_stream::subscriber(&run),
+        Task::Bench { what: Bench::Stream { json, particles, solver_repeat, subscriber: None } } => {
+            bench_stream::bench(json.as_deref(), &particles, solver_repeat)
+        }
         Task::Validate { what: Validate::Fluid { out, long } } => {
             fluid::validate(&out.unwrap_or_else(fluid::default_out), long)
         }

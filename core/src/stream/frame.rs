@@ -92,7 +92,7 @@ impl Header {
     /// The diagnostics of the simulation's current state.
     pub fn of<D: Dim>(sim: &Simulation<D>, run_id: &str, scene: &str, wall: f64) -> Header {
         let w = &sim.world;
-        let volume = sim.volume();
+        let volume = sim.volume_now;
         let t = &sim.times;
         let phases = [
             ("remesh", t.remesh),

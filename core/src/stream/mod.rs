@@ -14,6 +14,11 @@ pub trait FrameSink {
     fn diagnostics(&mut self, frame: &Frame) -> Result<(), String>;
     /// A particle frame (at output times).
     fn particles(&mut self, frame: &Frame) -> Result<(), String>;
+    /// Whether this sink asks for a particle frame of the current state now (besides the ones
+    /// at output times).
+    fn wants_particles(&mut self) -> bool {
+        false
+    }
     /// The run ended: flush and close.
     fn finish(&mut self) -> Result<(), String> {
         Ok(())
@@ -26,6 +31,10 @@ impl FrameSink for shm::Publisher {
     }
     fn particles(&mut self, frame: &Frame) -> Result<(), String> {
         self.send(frame).map_err(|e| e.to_string())
+    }
+    fn wants_particles(&mut self) -> bool {
+        // A failing request channel only loses requests; the frames still go out.
+        self.requested().unwrap_or(false)
     }
     /// The run is over and its results written: when monitors are attached, the services stay
     /// up for a moment so that they receive the last frames (samples go with their publisher).

@@ -6,6 +6,11 @@
 //! dead or slow monitor cannot stall the solver (iceoryx2's blocking mode would hang in `send`
 //! when a subscriber dies). A history of one sample gives a monitor that attaches late the
 //! latest state at once. Subscribers read the samples in place in shared memory.
+//!
+//! A third service, `pfem/<run id>/requests`, goes the other way: a monitor asks for the latest
+//! state (on attach, or when the user presses `r`) and the run sends a particle frame at the end
+//! of its current step, whatever its output interval. The run only polls it: a request never
+//! makes the solver wait.
 
 use super::frame::{DecodeError, Frame, Header};
 use iceoryx2::port::update_connections::UpdateConnections;
@@ -39,6 +44,9 @@ fn node() -> Result<Node<Bytes>, ShmError> {
     NodeBuilder::new().create::<Bytes>().map_err(|e| err("node", e))
 }
 
+/// Monitors that can watch one run at once.
+const MAX_MONITORS: usize = 16;
+
 fn open_or_create(node: &Node<Bytes>, name: &str) -> Result<PortFactory<Bytes, [u8], ()>, ShmError> {
     let sn: ServiceName = name.try_into().map_err(|e| err(name, e))?;
     node.service_builder(&sn)
@@ -46,17 +54,34 @@ fn open_or_create(node: &Node<Bytes>, name: &str) -> Result<PortFactory<Bytes, [
         .enable_safe_overflow(true)
         .history_size(1)
         .subscriber_max_buffer_size(4)
-        .max_subscribers(16)
+        .max_subscribers(MAX_MONITORS)
         .open_or_create()
         .map_err(|e| err(name, e))
+}
+
+/// The requests service: many monitors publish, the run subscribes; no history (a request is
+/// about now).
+fn requests_service(node: &Node<Bytes>, run_id: &str) -> Result<PortFactory<Bytes, [u8], ()>, ShmError> {
+    let name = service_name(run_id, "requests");
+    let sn: ServiceName = name.as_str().try_into().map_err(|e| err(&name, e))?;
+    node.service_builder(&sn)
+        .publish_subscribe::<[u8]>()
+        .enable_safe_overflow(true)
+        .history_size(0)
+        .subscriber_max_buffer_size(4)
+        .max_publishers(MAX_MONITORS)
+        .max_subscribers(1)
+        .open_or_create()
+        .map_err(|e| err(&name, e))
 }
 
 /// The run's side.
 pub struct Publisher {
     _node: Node<Bytes>,
-    services: [PortFactory<Bytes, [u8], ()>; 2],
+    services: [PortFactory<Bytes, [u8], ()>; 3],
     diagnostics: iceoryx2::port::publisher::Publisher<Bytes, [u8], ()>,
     particles: iceoryx2::port::publisher::Publisher<Bytes, [u8], ()>,
+    requests: iceoryx2::port::subscriber::Subscriber<Bytes, [u8], ()>,
     /// Frames sent.
     pub sent: u64,
     /// Bytes sent.
@@ -69,6 +94,12 @@ impl Publisher {
         let node = node()?;
         let d = open_or_create(&node, &service_name(run_id, "diagnostics"))?;
         let p = open_or_create(&node, &service_name(run_id, "particles"))?;
+        if d.dynamic_config().number_of_publishers() > 0 {
+            return Err(ShmError {
+                what: service_name(run_id, "diagnostics"),
+                reason: "another run streams under this id".into(),
+            });
+        }
         let publisher = |f: &PortFactory<Bytes, [u8], ()>, initial: usize| {
             f.publisher_builder()
                 .initial_max_slice_len(initial)
@@ -79,7 +110,18 @@ impl Publisher {
         };
         let diagnostics = publisher(&d, 4096)?;
         let particles = publisher(&p, 1 << 16)?;
-        Ok(Publisher { _node: node, services: [d, p], diagnostics, particles, sent: 0, bytes: 0 })
+        let r = requests_service(&node, run_id)?;
+        let requests = r.subscriber_builder().create().map_err(|e| err("requests", e))?;
+        Ok(Publisher { _node: node, services: [d, p, r], diagnostics, particles, requests, sent: 0, bytes: 0 })
+    }
+
+    /// Whether a monitor asked for the latest state since the last call (drains the requests).
+    pub fn requested(&self) -> Result<bool, ShmError> {
+        let mut any = false;
+        while self.requests.receive().map_err(|e| err("requests", e))?.is_some() {
+            any = true;
+        }
+        Ok(any)
     }
 
     /// Sends a frame on the particles stream when it has arrays, else on the diagnostics one.
@@ -116,6 +158,7 @@ pub struct Subscriber {
     services: [PortFactory<Bytes, [u8], ()>; 2],
     diagnostics: iceoryx2::port::subscriber::Subscriber<Bytes, [u8], ()>,
     particles: iceoryx2::port::subscriber::Subscriber<Bytes, [u8], ()>,
+    request: iceoryx2::port::publisher::Publisher<Bytes, [u8], ()>,
 }
 
 /// What a subscriber received.
@@ -139,7 +182,20 @@ impl Subscriber {
         let p = open("particles")?;
         let diagnostics = d.subscriber_builder().create().map_err(|e| err("subscriber", e))?;
         let particles = p.subscriber_builder().create().map_err(|e| err("subscriber", e))?;
-        Ok(Subscriber { _node: node, services: [d, p], diagnostics, particles })
+        let request = requests_service(&node, run_id)?
+            .publisher_builder()
+            .initial_max_slice_len(1)
+            .create()
+            .map_err(|e| err("requests", e))?;
+        Ok(Subscriber { _node: node, services: [d, p], diagnostics, particles, request })
+    }
+
+    /// Asks the run for a particle frame of its latest state (sent at the end of its current
+    /// step).
+    pub fn request_latest(&self) -> Result<(), ShmError> {
+        let sample = self.request.loan_slice_uninit(1).map_err(|e| err("request", e))?;
+        sample.write_from_fn(|_| 1u8).send().map_err(|e| err("request", e))?;
+        Ok(())
     }
 
     /// Everything that arrived since the last call, diagnostics first (oldest first).

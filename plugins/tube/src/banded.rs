@@ -69,6 +69,7 @@ mod tests {
     use super::*;
 
     #[test]
+    #[allow(clippy::needless_range_loop)] // the dense reference is indexed like the matrix
     fn solves_a_system_that_needs_pivoting() {
         // Tridiagonal-ish with a zero on the diagonal.
         let n = 6;
