@@ -232,7 +232,13 @@ fn show(
 fn draw(f: &mut ratatui::Frame, run_id: &str, s: &State, view: &View, ended: bool) {
     let rows = Layout::default()
         .direction(Direction::Vertical)
-        .constraints([Constraint::Length(3), Constraint::Length(7), Constraint::Length(9), Constraint::Min(8)])
+        .constraints([
+            Constraint::Length(3),
+            Constraint::Length(7),
+            Constraint::Length(7),
+            Constraint::Length(7),
+            Constraint::Min(8),
+        ])
         .split(f.area());
     let last = s.history.last();
     let (progress, eta) = match last {
@@ -273,9 +279,7 @@ fn draw(f: &mut ratatui::Frame, run_id: &str, s: &State, view: &View, ended: boo
         text.push(Line::from("waiting for the first frame..."));
     }
     f.render_widget(Paragraph::new(text).block(Block::bordered().title(" state ")), rows[1]);
-    let series =
-        Layout::default().direction(Direction::Horizontal).constraints([Constraint::Ratio(1, 4); 4]).split(rows[2]);
-    let width = series[0].width.saturating_sub(2) as usize;
+    let width = (rows[2].width / 5).saturating_sub(2) as usize;
     let tail: Vec<&Header> = s.history.iter().rev().take(width.max(1)).rev().collect();
     let spark = |name: &str, get: &dyn Fn(&Header, Option<&Header>) -> f64| {
         let v: Vec<f64> =
@@ -285,17 +289,47 @@ fn draw(f: &mut ratatui::Frame, run_id: &str, s: &State, view: &View, ended: boo
         let data: Vec<u64> = v.iter().map(|x| (1.0 + 99.0 * (x - lo) / span) as u64).collect();
         (format!(" {name} [{lo:.2e}, {hi:.2e}] "), data)
     };
-    let charts: [Series; 4] = [
-        ("dt", &|h, _| h.dt),
-        ("volume drift", &|h, _| h.volume_drift),
-        ("kinetic energy", &|h, _| h.kinetic_energy),
-        ("wall s/step", &|h, p| p.map_or(0.0, |p| (h.wall - p.wall) / (h.step.saturating_sub(p.step)).max(1) as f64)),
+    // Per step between two headers (the cumulative values are differenced).
+    let steps = |h: &Header, p: &Header| h.step.saturating_sub(p.step).max(1) as f64;
+    let phase = |name: &'static str| {
+        move |h: &Header, p: Option<&Header>| {
+            p.map_or(0.0, |p| (h.phases.get(name).unwrap_or(&0.0) - p.phases.get(name).unwrap_or(&0.0)) / steps(h, p))
+        }
+    };
+    let figures = |suffix: &'static str| {
+        move |h: &Header, _: Option<&Header>| {
+            h.figures.iter().filter(|(k, _)| k.ends_with(suffix)).map(|(_, v)| v).sum()
+        }
+    };
+    let (remesh, assemble, solve, output) = (phase("remesh"), phase("assemble"), phase("solve"), phase("output"));
+    let (solver, coupling) = (figures(".iterations_last_step"), figures(".coupling_iterations_last_step"));
+    let charts: [[Series; 5]; 2] = [
+        [
+            ("dt", &|h, _| h.dt),
+            ("volume drift", &|h, _| h.volume_drift),
+            ("kinetic energy", &|h, _| h.kinetic_energy),
+            ("solver iterations", &solver),
+            ("coupling iterations", &coupling),
+        ],
+        [
+            ("wall s/step", &|h, p| p.map_or(0.0, |p| (h.wall - p.wall) / steps(h, p))),
+            ("remesh s/step", &remesh),
+            ("assemble s/step", &assemble),
+            ("solve s/step", &solve),
+            ("output s/step", &output),
+        ],
     ];
-    for (k, (name, get)) in charts.iter().enumerate() {
-        let (title, data) = spark(name, *get);
-        f.render_widget(Sparkline::default().block(Block::bordered().title(title)).data(&data), series[k]);
+    for (row, charts) in charts.iter().enumerate() {
+        let cells = Layout::default()
+            .direction(Direction::Horizontal)
+            .constraints([Constraint::Ratio(1, 5); 5])
+            .split(rows[2 + row]);
+        for (k, (name, get)) in charts.iter().enumerate() {
+            let (title, data) = spark(name, *get);
+            f.render_widget(Sparkline::default().block(Block::bordered().title(title)).data(&data), cells[k]);
+        }
     }
-    draw_particles(f, rows[3], s, view);
+    draw_particles(f, rows[4], s, view);
 }
 
 fn draw_particles(f: &mut ratatui::Frame, area: ratatui::layout::Rect, s: &State, view: &View) {

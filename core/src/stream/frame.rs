@@ -109,6 +109,7 @@ impl Header {
         }
         for c in &sim.coupling {
             figures.insert(format!("{}.iterations", c.name), c.mean());
+            figures.insert(format!("{}.coupling_iterations_last_step", c.name), c.last as f64);
         }
         Header {
             run_id: run_id.to_string(),

@@ -131,6 +131,8 @@ pub struct Fluid<D: Dim> {
     /// Counters.
     steps: u64,
     iterations: u64,
+    /// Iterations (or substeps) of the last step, for the monitor's time series.
+    last_iterations: usize,
     cuts: u64,
     solver_volume_change: f64,
     /// Elements left out of a step because they collapsed.
@@ -159,6 +161,7 @@ impl<D: Dim> Fluid<D> {
             contacts: 0,
             steps: 0,
             iterations: 0,
+            last_iterations: 0,
             cuts: 0,
             solver_volume_change: 0.0,
             collapsed: 0,
@@ -766,6 +769,7 @@ impl<D: Dim> Field<D> for Fluid<D> {
                 ),
             })?;
         self.iterations += iterations as u64;
+        self.last_iterations = iterations;
         self.steps += 1;
         let meshed = meshed_nodes::<D>(&active, world.particles.len());
         let flags = world.particles.flags().to_vec();
@@ -842,6 +846,7 @@ impl<D: Dim> Field<D> for Fluid<D> {
         } else {
             m.insert("nonlinear_iterations_per_step".into(), per_step);
         }
+        m.insert("iterations_last_step".into(), self.last_iterations as f64);
         m.insert("step_halvings".into(), self.cuts as f64);
         if self.c.scheme == Scheme::FractionalStep {
             let per = |x: u64| x as f64 / self.iterations.max(1) as f64;
