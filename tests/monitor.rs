@@ -175,7 +175,7 @@ fn png_size(bytes: &[u8]) -> (u32, u32) {
 }
 
 #[test]
-fn a_monitor_waits_for_a_named_run_asks_for_its_latest_state_and_writes_pngs() {
+fn monitors_wait_for_a_named_run_ask_for_its_latest_state_and_write_pngs() {
     let dir = common::tmp("wait");
     let id = format!("wait-test-{}", std::process::id());
     let png = dir.join("png");
@@ -188,9 +188,14 @@ fn a_monitor_waits_for_a_named_run_asks_for_its_latest_state_and_writes_pngs() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
+    // A second monitor watches the same run.
+    let second = pfem().args(["monitor", "--lines", "--wait", "60", &id]).stdout(Stdio::piped()).spawn().unwrap();
     std::thread::sleep(std::time::Duration::from_millis(500));
     let out = dir.join("out");
     run_dam_break(&out, 60, &["--run-id", &id]);
+    let o2 = second.wait_with_output().unwrap();
+    assert!(o2.status.success());
+    assert!(String::from_utf8_lossy(&o2.stdout).lines().any(|l| l.starts_with("step     60 ")), "the last step");
     let o = monitor.wait_with_output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let text = String::from_utf8_lossy(&o.stdout);
