@@ -4,7 +4,9 @@
 
 pub use pfem_core as core;
 
+pub mod cases;
 pub mod plot;
+pub mod tables;
 
 /// The built-in default scene (`pfem run` with no scene).
 pub const DEFAULT_SCENE: (&str, &str) = ("scenarios/dam_break.toml", include_str!("../scenarios/dam_break.toml"));
@@ -14,4 +16,5 @@ pub fn link_plugins() {
     pfem_tracer::link();
     pfem_tube::link();
     pfem_fluid::link();
+    pfem_thermal::link();
 }

@@ -113,13 +113,17 @@ enum Command {
 }
 
 fn load(path: Option<&Path>) -> miette::Result<Scene> {
-    match path {
-        Some(p) => Scene::load(p).map_err(miette::Report::new),
+    let s = match path {
+        Some(p) => Scene::load(p).map_err(miette::Report::new)?,
         None => {
             let (name, text) = pfem::DEFAULT_SCENE;
-            Scene::parse(Path::new(name), text).map_err(miette::Report::new)
+            Scene::parse(Path::new(name), text).map_err(miette::Report::new)?
         }
+    };
+    for w in &s.warnings {
+        eprintln!("warning: {w}");
     }
+    Ok(s)
 }
 
 fn main() -> ExitCode {

@@ -35,6 +35,12 @@ pub struct Material {
     pub poisson_ratio: Option<f64>,
     /// Reference temperature in K.
     pub temperature: Option<f64>,
+    /// A CoolProp fluid (`Water`, `Air`, ...: the committed tables, `core/tables/`): the
+    /// constants this material does not give are read from its table at `temperature` (K,
+    /// required) and 1 atm. Constants given anyway are kept, with a warning when they differ
+    /// from the table by more than 2 %.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fluid: Option<String>,
 }
 
 /// Particles, mesh and global state of a simulation.

@@ -32,6 +32,13 @@ enum Task {
         #[command(subcommand)]
         what: Study,
     },
+    /// Regenerates the CoolProp property tables (core/tables/, Python `coolprop` 8.0.0) for
+    /// Water, Air and every fluid a scene names; `--check` only reports stale ones.
+    CoolpropTables {
+        /// Compare with the committed tables instead of writing them.
+        #[arg(long)]
+        check: bool,
+    },
     /// Renders docs/scene-reference.md from the doc comments of the scene structs and the
     /// registered field and coupler types.
     SceneDocs,
@@ -131,11 +138,33 @@ fn main() {
             if replot { fluid::replot(&out) } else { fluid::study(&out, &schemes, &n, &safety) }
         }
         Task::SceneDocs => scene_docs(),
+        Task::CoolpropTables { check } => coolprop_tables(check),
     };
     if let Err(e) = result {
         eprintln!("error: {e}");
         std::process::exit(1);
     }
+}
+
+fn coolprop_tables(check: bool) -> Result<(), String> {
+    let mut stale = Vec::new();
+    for (path, text) in pfem::tables::expected()? {
+        let same = std::fs::read_to_string(&path).is_ok_and(|t| t == text);
+        if same {
+            continue;
+        }
+        if check {
+            stale.push(path.display().to_string());
+        } else {
+            pfem_core::output::write_atomic(&path, text.as_bytes()).map_err(|e| format!("{}: {e}", path.display()))?;
+            println!("wrote {}", path.display());
+        }
+    }
+    if !stale.is_empty() {
+        return Err(format!("stale (run `cargo xtask coolprop-tables`): {}", stale.join(", ")));
+    }
+    println!("the CoolProp tables are up to date");
+    Ok(())
 }
 
 fn scene_docs() -> Result<(), String> {

@@ -51,6 +51,8 @@ pub struct Scene {
     pub couplers: Vec<NamedCoupler>,
     /// Key path -> (key span, value span).
     spans: BTreeMap<String, (Range<usize>, Range<usize>)>,
+    /// What is suspicious but allowed (`file:line: key ...`), for `pfem check` and `pfem run`.
+    pub warnings: Vec<String>,
 }
 
 /// Walks the spanned document, recording the span of every key path.
@@ -108,6 +110,7 @@ impl Scene {
             fields: Vec::new(),
             couplers: Vec::new(),
             spans,
+            warnings: Vec::new(),
         };
         let mut table = doc.into_inner();
         let fields = table.remove("fields");
@@ -115,6 +118,7 @@ impl Scene {
         // The core keys.
         let root = Spanned::new(0..text.len(), DeValue::Table(table));
         scene.spec = SceneSpec::deserialize(root.into_deserializer()).map_err(|e| scene.serde_error(&e, ""))?;
+        scene.resolve_fluids()?;
         // Plugins.
         let mut names = BTreeMap::new();
         for (kind, list, key) in [(ConfigKind::Field, fields, "fields"), (ConfigKind::Coupler, couplers, "couplers")] {
@@ -271,6 +275,20 @@ impl Scene {
             }
         };
         self.error_span(span, path, reason)
+    }
+
+    /// The line (1-based) of the value at `path`, or of its nearest existing parent.
+    pub fn line_of(&self, path: &str) -> usize {
+        let mut p = path.to_string();
+        loop {
+            if let Some(s) = self.spans.get(&p) {
+                return self.text[..s.1.start.min(self.text.len())].matches('\n').count() + 1;
+            }
+            match p.rfind(['.', '[']) {
+                Some(i) => p.truncate(i),
+                None => return 1,
+            }
+        }
     }
 
     /// Directory relative paths in the scene refer to.

@@ -10,6 +10,7 @@ pub mod build;
 mod check;
 pub mod docs;
 pub mod errors;
+mod fluids;
 pub mod geometry;
 pub mod gmsh;
 pub mod load;

@@ -61,6 +61,11 @@ pub struct FluidConfig {
     /// damps it; 0 turns it off.
     #[serde(default = "default_bulk_viscosity")]
     pub bulk_viscosity: f64,
+    /// Add the body force per unit mass (m/s^2) in this vector particle attribute, written by
+    /// another field or coupler (for instance Boussinesq buoyancy from the temperature), to
+    /// gravity; an element takes the mean over its non-wall nodes.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub body_force_attribute: Option<String>,
     /// Body force per unit mass in m/s^2 added to gravity, one value per axis.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub body_force: Option<Vec<f64>>,

@@ -5,11 +5,11 @@ use crate::config::FluidConfig;
 use crate::config::{Scheme, TimeIntegration};
 use crate::element::{self, ElementInput};
 use crate::fractional::Fractional;
-use crate::graph::Graph;
 use crate::monolithic::{Dofs, FIXED, Local, NONE, System};
 use crate::rheology::Law;
 use pfem_core::field::{Access, Field, FieldError, StepCtx, StepInfo, position};
 use pfem_core::math::{Dim, Vector};
+use pfem_core::node_graph::Graph;
 use pfem_core::particles::{Attr, Flags};
 use pfem_core::world::World;
 use std::collections::BTreeMap;
@@ -119,6 +119,8 @@ pub struct Fluid<D: Dim> {
     /// Per material: `1 / K` when quasi-incompressible (or explicit), else 0.
     inv_bulk: Vec<f64>,
     body: [f64; 3],
+    /// The nodal body force of `body_force_attribute` this step (added to `body`).
+    nodal_body: Option<Vec<[f64; 3]>>,
     velocity_scale: f64,
     system: Option<Cache>,
     elements: Vec<D::Simplex>,
@@ -151,6 +153,7 @@ impl<D: Dim> Fluid<D> {
             laws: Vec::new(),
             inv_bulk: Vec::new(),
             body: [0.0; 3],
+            nodal_body: None,
             velocity_scale: 1e-3,
             system: None,
             elements: Vec::new(),
@@ -263,7 +266,7 @@ impl<D: Dim> Fluid<D> {
         let mut last = f64::INFINITY;
         let (body, stab) = (self.body, self.c.stabilisation);
         let tau_time = self.c.tau_time.unwrap_or(dt);
-        let (laws, inv_bulk) = (&self.laws, &self.inv_bulk);
+        let (laws, inv_bulk, nodal) = (&self.laws, &self.inv_bulk, self.nodal_body.as_deref());
         for it in 1..=self.c.max_iterations {
             let props = |e: usize, g: &element::Geometry| -> ElementInput {
                 let ids = elements[e].as_ref();
@@ -288,6 +291,7 @@ impl<D: Dim> Fluid<D> {
                 }
                 let (rho, mu, inv_bulk) =
                     element_material::<D>(laws, inv_bulk, ids, flags, mats, visc.as_deref(), g, &vk[..D::V], pm);
+                let body = element_body(body, nodal, ids, flags);
                 ElementInput { dt, a0: bdf.a0, rho, mu, inv_bulk, body, stab, tau_time, v_hist, p_hist, d_hist }
             };
             let ta = Instant::now();
@@ -403,7 +407,7 @@ impl<D: Dim> Fluid<D> {
             rho,
             mu,
             inv_bulk,
-            body: self.body,
+            body: element_body(self.body, self.nodal_body.as_deref(), ids, pt.flags()),
             stab: self.c.stabilisation,
             tau_time: self.c.tau_time.unwrap_or(dt),
             v_hist: [[0.0; 3]; 4],
@@ -626,6 +630,20 @@ fn element_material<D: Dim>(
     (rho, mu, inv_bulk.get(m).copied().unwrap_or(0.0))
 }
 
+/// The body force of an element: `base` plus the mean nodal body force over its non-wall nodes.
+fn element_body(base: [f64; 3], nodal: Option<&[[f64; 3]]>, ids: &[u32], flags: &[Flags]) -> [f64; 3] {
+    let Some(f) = nodal else { return base };
+    let (mut sum, mut k) = ([0.0; 3], 0usize);
+    for &v in ids.iter().filter(|&&v| !flags[v as usize].contains(Flags::WALL)) {
+        for c in 0..3 {
+            sum[c] += f[v as usize][c];
+        }
+        k += 1;
+    }
+    let k = k.max(1) as f64;
+    [base[0] + sum[0] / k, base[1] + sum[1] / k, base[2] + sum[2] / k]
+}
+
 /// Density, base viscosity and material of an element (means over its non-wall nodes).
 fn element_props(laws: &[Law], ids: &[u32], flags: &[Flags], mats: &[u16], visc: Option<&[f64]>) -> (f64, f64, usize) {
     let (mut rho, mut mu, mut k, mut m0) = (0.0, 0.0, 0usize, 0usize);
@@ -653,6 +671,9 @@ impl<D: Dim> Field<D> for Fluid<D> {
         let mut reads = Vec::new();
         if let Some(a) = &self.c.viscosity_attribute {
             reads.push(Attr::<f64>::named(a.clone()).id());
+        }
+        if let Some(a) = &self.c.body_force_attribute {
+            reads.push(Attr::<D::Point>::named(a.clone()).id());
         }
         let mut writes = vec![position(), Self::velocity_attr().id(), PRESSURE.id()];
         if self.c.time_integration == TimeIntegration::Bdf2 {
@@ -726,6 +747,18 @@ impl<D: Dim> Field<D> for Fluid<D> {
 
     fn advance(&mut self, ctx: &StepCtx, world: &mut World<D>) -> Result<StepInfo, FieldError> {
         let t0 = Instant::now();
+        self.nodal_body = match &self.c.body_force_attribute {
+            Some(a) => Some(
+                world
+                    .particles
+                    .get(&Attr::<D::Point>::named(a.clone()))
+                    .map_err(|e| self.setup_err(format!("`body_force_attribute`: {e}")))?
+                    .iter()
+                    .map(to_array::<D>)
+                    .collect(),
+            ),
+            None => None,
+        };
         let p = &world.particles;
         let mut s0 = State {
             x: p.positions().iter().map(to_array::<D>).collect(),
@@ -808,8 +841,9 @@ impl<D: Dim> Field<D> for Fluid<D> {
                 }
             } else {
                 let start = pos[i];
+                let extra = self.nodal_body.as_ref().map_or([0.0; 3], |f| f[i]);
                 for k in 0..D::N {
-                    vel[i][k] += ctx.dt * body[k];
+                    vel[i][k] += ctx.dt * (body[k] + extra[k]);
                     pos[i][k] += ctx.dt * vel[i][k];
                 }
                 if let Some(n) = wall_contact::<D>(&walls, &start, &pos[i], reach) {

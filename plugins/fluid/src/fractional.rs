@@ -18,9 +18,9 @@
 //! the monolithic one, while each iteration costs a few sparse products, a short CG and the
 //! Cholesky of a pressure-sized matrix instead of an LU three (four) times that size.
 
-use crate::graph::Graph;
 use crate::monolithic::{Dofs, FIXED, Local};
 use pfem_core::math::Dim;
+use pfem_core::node_graph::Graph;
 use pfem_core::sparse::{Pattern, SparseError};
 use rayon::prelude::*;
 

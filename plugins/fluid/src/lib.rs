@@ -6,7 +6,6 @@
 //! - [`monolithic`]: the unknowns, the element buffers, the coupled system and its sparse LU.
 //! - [`fractional`]: the velocity-pressure splitting (conjugate gradients and a pressure
 //!   Cholesky) of the same system.
-//! - [`graph`]: the node graph every sparse layout is built from in linear time.
 //! - [`explicit`]: the weakly compressible explicit scheme.
 //! - [`rheology`]: apparent viscosities (Newtonian, Bingham-Papanastasiou, frictional, mu(I)).
 //! - [`field`]: the runtime field: nonlinear iterations on the geometry, step halving on
@@ -20,7 +19,6 @@ pub mod element;
 pub mod explicit;
 pub mod field;
 pub mod fractional;
-pub mod graph;
 pub mod monolithic;
 pub mod rheology;
 

@@ -8,8 +8,8 @@
 //! gathered from that buffer by an index list built once per pattern.
 
 use crate::element::{self, ElementInput};
-use crate::graph::Graph;
 use pfem_core::math::Dim;
+use pfem_core::node_graph::Graph;
 use pfem_core::sparse::{Pattern, SparseError};
 use rayon::prelude::*;
 

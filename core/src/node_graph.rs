@@ -3,7 +3,7 @@
 //! neighbours' unknowns in node order), and every element entry knows where it lands, so a mesh
 //! that changes every step costs no sort of the assembly triplets.
 
-use pfem_core::math::Dim;
+use crate::math::Dim;
 
 /// Sorted neighbour lists (each node included in its own) and the slots of element node pairs.
 pub struct Graph {
@@ -20,7 +20,7 @@ impl Graph {
     /// The graph of `elements` over `nodes` particles.
     pub fn new<D: Dim>(elements: &[D::Simplex], nodes: usize) -> Self {
         let v = D::V;
-        let (count, of) = pfem_core::mesh::node_elements::<D>(elements, nodes);
+        let (count, of) = crate::mesh::node_elements::<D>(elements, nodes);
         let mut ptr = vec![0u32; nodes + 1];
         let mut nbr = Vec::with_capacity(elements.len() * v * 2);
         let mut list = Vec::new();

@@ -1,0 +1,277 @@
+//! Thermo-fluid couplers: transfers from the temperature to what the fluid reads.
+//!
+//! - `buoyancy` (Boussinesq): the body force per unit mass `-beta (T - T_ref) g` on the fluid
+//!   particles, a vector attribute the fluid adds to gravity (`body_force_attribute`). The
+//!   density stays constant elsewhere in the momentum equation (the Boussinesq approximation).
+//! - `viscosity`: mu(T), Arrhenius `mu_ref exp(E/R (1/T - 1/T_ref))` or the CoolProp table of
+//!   the particle's material, a scalar attribute the fluid reads (`viscosity_attribute`).
+
+use pfem_core::field::{Access, Coupler, CouplingKind, FieldError, StepCtx};
+use pfem_core::math::{Dim, Vector};
+use pfem_core::particles::{Attr, Flags};
+use pfem_core::properties::PropertyTable;
+use pfem_core::scene::{BuildCtx, ConfigError, CouplerSpec};
+use pfem_core::world::World;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+
+/// Gas constant in J/(mol K).
+pub const GAS_CONSTANT: f64 = 8.314462618;
+
+fn temperature() -> String {
+    "temperature".into()
+}
+fn buoyancy_attr() -> String {
+    "buoyancy".into()
+}
+fn viscosity_attr() -> String {
+    "viscosity".into()
+}
+
+fn setup_err(name: &str, reason: impl Into<String>) -> FieldError {
+    FieldError::Setup { field: name.to_string(), reason: reason.into() }
+}
+
+/// Boussinesq buoyancy: writes `-beta (T - T_ref) g` (m/s^2) on the fluid particles.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct BuoyancyConfig {
+    /// Temperature attribute read (K).
+    #[serde(default = "temperature")]
+    pub temperature: String,
+    /// Vector attribute written (give it to the fluid as `body_force_attribute`).
+    #[serde(default = "buoyancy_attr")]
+    pub attribute: String,
+    /// T_ref in K, where the density is the material's.
+    pub reference_temperature: f64,
+    /// beta in 1/K (default: each material's `thermal_expansion`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub thermal_expansion: Option<f64>,
+}
+
+impl CouplerSpec for BuoyancyConfig {
+    fn validate(&self, ctx: &BuildCtx) -> Result<(), ConfigError> {
+        if !(self.reference_temperature.is_finite() && self.reference_temperature > 0.0) {
+            return Err(ConfigError::new("reference_temperature", "a temperature in K must be positive"));
+        }
+        if self.thermal_expansion.is_some_and(|b| !b.is_finite()) {
+            return Err(ConfigError::new("thermal_expansion", "must be finite"));
+        }
+        if ctx.gravity.iter().all(|&g| g == 0.0) {
+            return Err(ConfigError::new("", "buoyancy needs the scene's `gravity`"));
+        }
+        Ok(())
+    }
+    fn build<D: Dim>(&self, name: &str, _ctx: &BuildCtx) -> Result<Box<dyn Coupler<D>>, ConfigError> {
+        Ok(Box::new(Buoyancy { name: name.to_string(), c: self.clone(), beta: Vec::new() }))
+    }
+}
+
+pfem_core::register_coupler!(
+    BuoyancyConfig,
+    "buoyancy",
+    "Boussinesq buoyancy: body force -beta (T - T_ref) g for the fluid"
+);
+
+/// The runtime buoyancy transfer.
+pub struct Buoyancy {
+    name: String,
+    c: BuoyancyConfig,
+    /// beta per material (None: the material has none and no particle of it may need one).
+    beta: Vec<Option<f64>>,
+}
+
+impl<D: Dim> Coupler<D> for Buoyancy {
+    fn name(&self) -> &str {
+        &self.name
+    }
+    fn kind(&self) -> CouplingKind {
+        CouplingKind::Transfer
+    }
+    fn access(&self) -> Access {
+        Access::new(
+            [Attr::<f64>::named(self.c.temperature.clone()).id()],
+            [Attr::<D::Point>::named(self.c.attribute.clone()).id()],
+        )
+    }
+    fn setup(&mut self, world: &mut World<D>) -> Result<(), FieldError> {
+        world
+            .particles
+            .register(&Attr::<D::Point>::named(self.c.attribute.clone()))
+            .map_err(|e| setup_err(&self.name, e.to_string()))?;
+        self.beta = world.materials.iter().map(|m| self.c.thermal_expansion.or(m.thermal_expansion)).collect();
+        let p = &world.particles;
+        if let Some(i) = (0..p.len()).find(|&i| {
+            p.flags()[i].contains(Flags::FLUID) && self.beta.get(p.materials()[i] as usize).copied().flatten().is_none()
+        }) {
+            let name = world.material_names.get(p.materials()[i] as usize).cloned().unwrap_or_default();
+            return Err(setup_err(
+                &self.name,
+                format!("material `{name}` has no `thermal_expansion` (or give the coupler `thermal_expansion`)"),
+            ));
+        }
+        Ok(())
+    }
+    fn transfer(&mut self, _ctx: &StepCtx, world: &mut World<D>) -> Result<(), FieldError> {
+        let g = world.gravity;
+        let (flags, mats) = (world.particles.flags().to_vec(), world.particles.materials().to_vec());
+        let t: Vec<f64> = world
+            .particles
+            .get(&Attr::<f64>::named(self.c.temperature.clone()))
+            .map_err(|e| setup_err(&self.name, e.to_string()))?
+            .to_vec();
+        let out = world
+            .particles
+            .get_mut(&Attr::<D::Point>::named(self.c.attribute.clone()))
+            .map_err(|e| setup_err(&self.name, e.to_string()))?;
+        for (i, b) in out.iter_mut().enumerate() {
+            let beta = self.beta.get(mats[i] as usize).copied().flatten();
+            *b = match beta {
+                Some(beta) if flags[i].contains(Flags::FLUID) => g * (-beta * (t[i] - self.c.reference_temperature)),
+                _ => D::Point::zero(),
+            };
+        }
+        Ok(())
+    }
+}
+
+/// How the viscosity depends on the temperature.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "kebab-case")]
+pub enum ViscosityLaw {
+    /// `mu_ref exp(E/R (1/T - 1/T_ref))`.
+    #[default]
+    Arrhenius,
+    /// The CoolProp table of each particle's material `fluid`.
+    Table,
+}
+
+/// mu(T): writes the dynamic viscosity (Pa s) the fluid reads.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ViscosityConfig {
+    /// Temperature attribute read (K).
+    #[serde(default = "temperature")]
+    pub temperature: String,
+    /// Scalar attribute written (give it to the fluid as `viscosity_attribute`).
+    #[serde(default = "viscosity_attr")]
+    pub attribute: String,
+    /// `arrhenius` or `table`.
+    #[serde(default)]
+    pub law: ViscosityLaw,
+    /// Arrhenius: mu_ref in Pa s at T_ref.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reference_viscosity: Option<f64>,
+    /// Arrhenius: T_ref in K.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reference_temperature: Option<f64>,
+    /// Arrhenius: activation energy E in J/mol.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub activation_energy: Option<f64>,
+}
+
+impl CouplerSpec for ViscosityConfig {
+    fn validate(&self, _ctx: &BuildCtx) -> Result<(), ConfigError> {
+        if self.law == ViscosityLaw::Arrhenius {
+            let need = |k: &str, v: Option<f64>, ok: fn(f64) -> bool| match v {
+                Some(x) if x.is_finite() && ok(x) => Ok(()),
+                Some(x) => Err(ConfigError::new(k, format!("{x}: out of range"))),
+                None => Err(ConfigError::new(k, format!("the Arrhenius law needs `{k}`"))),
+            };
+            need("reference_viscosity", self.reference_viscosity, |x| x > 0.0)?;
+            need("reference_temperature", self.reference_temperature, |x| x > 0.0)?;
+            need("activation_energy", self.activation_energy, |x| x >= 0.0)?;
+        }
+        Ok(())
+    }
+    fn build<D: Dim>(&self, name: &str, _ctx: &BuildCtx) -> Result<Box<dyn Coupler<D>>, ConfigError> {
+        Ok(Box::new(Viscosity { name: name.to_string(), c: self.clone(), tables: Vec::new() }))
+    }
+}
+
+pfem_core::register_coupler!(ViscosityConfig, "viscosity", "temperature-dependent viscosity mu(T) for the fluid");
+
+/// The runtime mu(T) transfer.
+pub struct Viscosity {
+    name: String,
+    c: ViscosityConfig,
+    tables: Vec<Option<&'static PropertyTable>>,
+}
+
+impl Viscosity {
+    /// mu at temperature `t` for material `m`.
+    fn mu(&self, m: u16, t: f64) -> Result<f64, String> {
+        match self.c.law {
+            ViscosityLaw::Arrhenius => {
+                let (mu0, t0, e) = (
+                    self.c.reference_viscosity.unwrap_or(0.0),
+                    self.c.reference_temperature.unwrap_or(1.0),
+                    self.c.activation_energy.unwrap_or(0.0),
+                );
+                Ok(mu0 * (e / GAS_CONSTANT * (1.0 / t - 1.0 / t0)).exp())
+            }
+            ViscosityLaw::Table => match self.tables.get(m as usize).copied().flatten() {
+                Some(tab) => Ok(tab.at(t)?.viscosity),
+                None => Err("no table".into()),
+            },
+        }
+    }
+}
+
+impl<D: Dim> Coupler<D> for Viscosity {
+    fn name(&self) -> &str {
+        &self.name
+    }
+    fn kind(&self) -> CouplingKind {
+        CouplingKind::Transfer
+    }
+    fn access(&self) -> Access {
+        Access::new(
+            [Attr::<f64>::named(self.c.temperature.clone()).id()],
+            [Attr::<f64>::named(self.c.attribute.clone()).id()],
+        )
+    }
+    fn setup(&mut self, world: &mut World<D>) -> Result<(), FieldError> {
+        world
+            .particles
+            .register(&Attr::<f64>::named(self.c.attribute.clone()))
+            .map_err(|e| setup_err(&self.name, e.to_string()))?;
+        self.tables =
+            world.materials.iter().map(|m| m.fluid.as_deref().and_then(pfem_core::properties::table)).collect();
+        if self.c.law == ViscosityLaw::Table {
+            let p = &world.particles;
+            if let Some(i) = (0..p.len())
+                .find(|&i| p.flags()[i].contains(Flags::FLUID) && self.tables[p.materials()[i] as usize].is_none())
+            {
+                let name = world.material_names.get(p.materials()[i] as usize).cloned().unwrap_or_default();
+                return Err(setup_err(&self.name, format!("`law = \"table\"`: material `{name}` names no `fluid`")));
+            }
+        }
+        Ok(())
+    }
+    fn transfer(&mut self, ctx: &StepCtx, world: &mut World<D>) -> Result<(), FieldError> {
+        let (flags, mats) = (world.particles.flags().to_vec(), world.particles.materials().to_vec());
+        let t: Vec<f64> = world
+            .particles
+            .get(&Attr::<f64>::named(self.c.temperature.clone()))
+            .map_err(|e| setup_err(&self.name, e.to_string()))?
+            .to_vec();
+        let mut mu = vec![0.0; t.len()];
+        for i in 0..t.len() {
+            if flags[i].contains(Flags::FLUID) {
+                mu[i] = self.mu(mats[i], t[i]).map_err(|reason| FieldError::Diverged {
+                    field: self.name.clone(),
+                    step: ctx.step,
+                    time: ctx.time,
+                    reason: format!("particle {i}: {reason}"),
+                })?;
+            }
+        }
+        world
+            .particles
+            .get_mut(&Attr::<f64>::named(self.c.attribute.clone()))
+            .map_err(|e| setup_err(&self.name, e.to_string()))?
+            .copy_from_slice(&mu);
+        Ok(())
+    }
+}

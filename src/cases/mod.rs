@@ -1,0 +1,4 @@
+//! Validation cases shared by the tests (which assert their figures) and `cargo xtask validate`
+//! (which reports them in docs/validation.md). Each states its reference.
+
+pub mod thermal;

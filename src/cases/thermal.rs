@@ -1,0 +1,125 @@
+//! Thermal validation cases (issue 5).
+
+use crate::core::D2;
+use crate::core::particles::Attr;
+use crate::core::scene::Scene;
+use std::path::Path;
+
+/// The complementary error function: the Maclaurin series of erf below 2.5, the continued
+/// fraction of erfc (modified Lentz) above; relative error below 1e-12 on [0, 6] (tested against
+/// Abramowitz and Stegun's table), far below the discretisation errors it is compared with.
+pub fn erfc(x: f64) -> f64 {
+    if x < 0.0 {
+        return 2.0 - erfc(-x);
+    }
+    if x < 2.5 {
+        // Maclaurin series of erf.
+        let (mut term, mut sum, mut n) = (x, x, 0.0);
+        while term.abs() > 1e-17 * sum.abs() {
+            n += 1.0;
+            term *= -x * x / n;
+            sum += term / (2.0 * n + 1.0);
+        }
+        1.0 - 2.0 / std::f64::consts::PI.sqrt() * sum
+    } else {
+        // Continued fraction (Lentz) for erfc.
+        let mut f = x;
+        let (mut c, mut d) = (x, 0.0);
+        for k in 1..200 {
+            let a = k as f64 / 2.0;
+            d = 1.0 / (x + a * d);
+            c = x + a / c;
+            let delta = c * d;
+            f *= delta;
+            if (delta - 1.0).abs() < 1e-16 {
+                break;
+            }
+        }
+        (-x * x).exp() / (f * std::f64::consts::PI.sqrt())
+    }
+}
+
+/// A 2D thermal-only scene of a solid strip `[0, length] x [0, 4h]` with unit properties.
+fn strip(h: f64, length: f64, dt: f64, end: f64, theta: f64, boundary: &str) -> Result<Scene, String> {
+    let text = format!(
+        r#"
+dim = 2
+h = {h}
+[time]
+end = {end}
+dt = {dt}
+[output]
+vtu = false
+[remesh]
+every = 1000000000
+[materials.unit]
+density = 1.0
+heat_capacity = 1.0
+conductivity = 1.0
+temperature = 1.0
+[[bodies]]
+kind = "solid"
+material = "unit"
+box = {{ min = [{x0}, {x0}], max = [{x1}, {y1}] }}
+[[fields]]
+type = "thermal"
+theta = {theta}
+{boundary}
+"#,
+        x0 = -0.5 * h,
+        x1 = length + 0.5 * h,
+        y1 = 3.5 * h,
+    );
+    Scene::parse(Path::new("conduction.toml"), &text).map_err(|e| e.to_string())
+}
+
+/// 1D transient conduction: T = 2 held at x = 0 of a strip at T = 1, unit diffusivity. The
+/// exact solution `T = 2 - erf(x / (2 sqrt(t)))` is the initial state at t0 = 0.01 (a smooth
+/// start, so the time error is the scheme's and not the start's), run for 0.04 s. Returns the
+/// root-mean-square nodal error against the exact solution at the end.
+pub fn conduction_error(h: f64, dt: f64, theta: f64) -> Result<f64, String> {
+    let (xs, t, t_end) = conduction(h, dt, theta)?;
+    let sq: f64 = xs.iter().zip(&t).map(|(&x, &v)| (v - exact_conduction(x, t_end)).powi(2)).sum();
+    Ok((sq / xs.len() as f64).sqrt())
+}
+
+/// The time error alone: root-mean-square difference from the same mesh run with a step
+/// `reference_dt` (at least 16 times smaller), so the spatial error cancels.
+pub fn conduction_time_error(h: f64, dt: f64, theta: f64, reference_dt: f64) -> Result<f64, String> {
+    let (_, t, _) = conduction(h, dt, theta)?;
+    let (_, r, _) = conduction(h, reference_dt, theta)?;
+    let sq: f64 = t.iter().zip(&r).map(|(a, b)| (a - b).powi(2)).sum();
+    Ok((sq / t.len() as f64).sqrt())
+}
+
+fn exact_conduction(x: f64, t: f64) -> f64 {
+    1.0 + erfc(x / (2.0 * t.sqrt()))
+}
+
+/// The conduction run: node x, final T, final time.
+fn conduction(h: f64, dt: f64, theta: f64) -> Result<(Vec<f64>, Vec<f64>, f64), String> {
+    let (t0, span, length) = (0.01, 0.04, 2.0);
+    let exact = exact_conduction;
+    let boundary = format!(
+        "[[fields.boundary]]\nkind = \"temperature\"\ntemperature = 2.0\nbox = {{ min = [{a}, -1.0], max = [{b}, 1.0] }}",
+        a = -0.25 * h,
+        b = 0.25 * h
+    );
+    let scene = strip(h, length, dt, span, theta, &boundary)?;
+    let mut b = scene.build::<D2>(None).map_err(|e| e.to_string())?;
+    let attr = Attr::<f64>::new("temperature");
+    let xs: Vec<f64> = b.sim.world.particles.positions().iter().map(|p| p[0]).collect();
+    for (i, t) in b.sim.world.particles.get_mut(&attr).map_err(|e| e.to_string())?.iter_mut().enumerate() {
+        *t = exact(xs[i], t0);
+    }
+    while !b.sim.finished() {
+        b.sim.step().map_err(|e| e.to_string())?;
+    }
+    let t = b.sim.world.particles.get(&attr).map_err(|e| e.to_string())?.to_vec();
+    Ok((xs, t, t0 + b.sim.world.time))
+}
+
+/// Observed orders of convergence between successive errors at refinement ratio 2.
+pub fn orders(errors: &[f64]) -> Vec<f64> {
+    errors.windows(2).map(|w| (w[0] / w[1]).log2()).collect()
+}
