@@ -11,11 +11,14 @@ fn every_built_in_type_is_registered() {
     let expected = [
         (ConfigKind::Field, "drift"),
         (ConfigKind::Field, "fluid"),
+        (ConfigKind::Field, "thermal"),
         (ConfigKind::Field, "tracer"),
         (ConfigKind::Field, "tube-flow"),
         (ConfigKind::Field, "tube-wall"),
+        (ConfigKind::Coupler, "buoyancy"),
         (ConfigKind::Coupler, "iterated"),
         (ConfigKind::Coupler, "scale"),
+        (ConfigKind::Coupler, "viscosity"),
     ];
     assert_eq!(names, expected, "registered types");
     for t in registered() {

@@ -117,3 +117,261 @@ fn a_fluid_only_scene_allocates_no_temperature() {
     assert!(!names.iter().any(|n| n.contains("temperature") || n.contains("buoyancy")), "{names:?}");
     assert!(names.iter().any(|n| n == "velocity"), "{names:?}");
 }
+
+/// First-order upwind (donor cell) transport with explicit central diffusion on a grid of
+/// spacing `h`, zero-flux sides: the Eulerian reference of the hot spot. Nodes sit at
+/// `(i + 1/2) h` like the particles of a body, the spot is the same disc, the step is half the
+/// advective limit. Returns the peak excess at `end`.
+fn upwind_hot_spot(h: f64, u: f64, alpha: f64, radius: f64, center: [f64; 2], size: [f64; 2], end: f64) -> f64 {
+    let (nx, ny) = ((size[0] / h).round() as usize, (size[1] / h).round() as usize);
+    let mut t = vec![0.0; nx * ny];
+    for j in 0..ny {
+        for i in 0..nx {
+            let (x, y) = ((i as f64 + 0.5) * h, (j as f64 + 0.5) * h);
+            if (x - center[0]).powi(2) + (y - center[1]).powi(2) <= radius * radius {
+                t[j * nx + i] = 1.0;
+            }
+        }
+    }
+    let dt = (0.5 * h / u).min(0.2 * h * h / alpha);
+    let steps = (end / dt).round() as usize;
+    let (c, f) = (u * dt / h, alpha * dt / (h * h));
+    let mut next = t.clone();
+    for _ in 0..steps {
+        for j in 0..ny {
+            for i in 0..nx {
+                let at = |i: usize, j: usize| t[j * nx + i];
+                let k = j * nx + i;
+                let west = if i > 0 { at(i - 1, j) } else { at(i, j) };
+                let east = if i + 1 < nx { at(i + 1, j) } else { at(i, j) };
+                let south = if j > 0 { at(i, j - 1) } else { at(i, j) };
+                let north = if j + 1 < ny { at(i, j + 1) } else { at(i, j) };
+                next[k] = t[k] - c * (t[k] - west) + f * (west + east + south + north - 4.0 * t[k]);
+            }
+        }
+        std::mem::swap(&mut t, &mut next);
+    }
+    t.iter().fold(0.0, |a: f64, &b| a.max(b))
+}
+
+#[test]
+fn a_hot_spot_carried_over_ten_diameters_keeps_its_peak() {
+    pfem::link_plugins();
+    let (moving, n) = pfem::cases::thermal::hot_spot(false).unwrap();
+    let (resting, _) = pfem::cases::thermal::hot_spot(true).unwrap();
+    // Physical diffusion alone: the centre of a disc of radius R keeps 1 - exp(-R^2 / (4 alpha t)).
+    let (r, alpha, t) = (0.05f64, 1e-4, 1.0);
+    let exact = 1.0 - (-r * r / (4.0 * alpha * t)).exp();
+    let upwind = upwind_hot_spot(0.01, 1.0, alpha, r, [0.15, 0.1], [1.3, 0.2], t);
+    eprintln!(
+        "hot spot after 10 diameters ({n} particles, h = d/10): PFEM {moving:.4}, PFEM at rest {resting:.4}, exact centre {exact:.4}, upwind {upwind:.4}"
+    );
+    // Measured: PFEM 0.9935, at rest 0.9933, exact centre 0.9981, upwind 0.4934. Moving and at
+    // rest differ only because each remesh picks the diagonals of the lattice's squares anew
+    // (co-circular points; the translated positions round differently).
+    assert!(moving <= 1.0 + 1e-12, "maximum principle: {moving}");
+    assert!(moving > 0.99, "{moving}");
+    assert!((moving - resting).abs() < 1e-3, "carrying the spot adds no diffusion: {moving} vs {resting}");
+    assert!(upwind < 0.6, "the Eulerian reference smears the spot: {upwind}");
+}
+
+#[test]
+fn the_heated_cavity_at_ra_1e3_gives_de_vahl_davis_nusselt_number() {
+    // ../shared/reference/03_de_vahl_davis_cavity.csv: Nu = 1.118 at Ra = 1e3 (benchmark accuracy
+    // 0.1 %). h = L/40, dt = 1.58e-3 (cargo xtask validate thermal's rule), to t = 0.3 L^2/alpha.
+    // Measured: 1.1145 hot, 1.1145 cold (-0.31 %); at L/20 1.1033 (-1.3 %).
+    pfem::link_plugins();
+    let c =
+        pfem::cases::thermal::cavity(1e3, 40, 0.5 / (40.0 * 0.25 * 1e3f64.sqrt()), 0.3, "monolithic", None).unwrap();
+    eprintln!("{c:?}");
+    assert!((c.nu_hot / 1.118 - 1.0).abs() < 0.01, "{c:?}");
+    assert!((c.nu_cold / c.nu_hot - 1.0).abs() < 1e-3, "steady: the heat in is the heat out: {c:?}");
+    assert!(c.volume_change.abs() < 1e-3, "{c:?}");
+}
+
+fn run_to_end(text: &str) -> Result<pfem::core::scene::build::Built<pfem::core::D2>, String> {
+    let s = parse(text)?;
+    let mut b = s.build::<pfem::core::D2>(None).map_err(|e| e.to_string())?;
+    while !b.sim.finished() {
+        b.sim.step().map_err(|e| e.to_string())?;
+    }
+    Ok(b)
+}
+
+fn temperatures(b: &pfem::core::scene::build::Built<pfem::core::D2>) -> Vec<f64> {
+    b.sim.world.particles.get(&pfem::core::particles::Attr::<f64>::new("temperature")).unwrap().to_vec()
+}
+
+/// A solid strip [0, 1] x [0, 0.1] at h = 0.025 (particles every h from 0), material `a` up to
+/// x = 0.475 and `b` from x = 0.5, with the given materials table and field extras.
+fn strip(dt: f64, steps: u32, materials: &str, field: &str) -> String {
+    format!(
+        "dim = 2\nh = 0.025\n[time]\nend = {}\ndt = {dt}\n[output]\nvtu = false\n{materials}\n[[bodies]]\nkind = \"solid\"\nmaterial = \"a\"\nbox = {{ min = [-0.0125, -0.0125], max = [0.5, 0.1125] }}\n[[bodies]]\nkind = \"solid\"\nmaterial = \"b\"\nbox = {{ min = [0.4875, -0.0125], max = [1.0125, 0.1125] }}\n[[fields]]\ntype = \"thermal\"\n{field}\n",
+        dt * steps as f64
+    )
+}
+
+const ENDS: &str = "[[fields.boundary]]\nname = \"left\"\nkind = \"temperature\"\ntemperature = 400.0\nbox = { min = [-1.0, -1.0], max = [0.006, 1.0] }\n[[fields.boundary]]\nname = \"right\"\nkind = \"temperature\"\ntemperature = 300.0\nbox = { min = [0.994, -1.0], max = [2.0, 1.0] }\n";
+
+#[test]
+fn fourier_numbers_far_above_one_stay_bounded() {
+    // dt = 100 s on h = 0.025 m with alpha = 1: Fourier number 1.6e5.
+    let mats = "[materials.a]\ndensity = 1.0\nheat_capacity = 1.0\nconductivity = 1.0\ntemperature = 300.0\n[materials.b]\ndensity = 1.0\nheat_capacity = 1.0\nconductivity = 1.0\ntemperature = 300.0\n";
+    for theta in [1.0, 0.5] {
+        let b = run_to_end(&strip(100.0, 5, mats, &format!("theta = {theta}\n{ENDS}"))).unwrap();
+        let t = temperatures(&b);
+        assert!(t.iter().all(|x| x.is_finite()), "theta {theta}");
+        if theta == 1.0 {
+            // Backward Euler with the lumped capacity keeps the maximum principle and lands on
+            // the steady linear profile.
+            assert!(t.iter().all(|&x| (300.0 - 1e-9..=400.0 + 1e-9).contains(&x)), "{t:?}");
+            let xs: Vec<f64> = b.sim.world.particles.positions().iter().map(|p| p[0]).collect();
+            for (x, v) in xs.iter().zip(&t) {
+                assert!((v - (400.0 - 100.0 * x)).abs() < 1e-6, "x {x}: {v}");
+            }
+        } else {
+            // Crank-Nicolson rings (amplification -1 for the stiff modes) but stays bounded.
+            assert!(t.iter().all(|&x| (200.0..=500.0).contains(&x)), "{t:?}");
+        }
+    }
+}
+
+#[test]
+fn conductivity_varying_by_1e6_gives_the_series_resistance_flux() {
+    // Left k = 1e3, right k = 1e-3, the interface midway between the two bodies' particle rows
+    // (x = 0.4875): q = dT / (L1/k1 + L2/k2) at steady state.
+    let mats = "[materials.a]\ndensity = 1.0\nheat_capacity = 1.0\nconductivity = 1e3\ntemperature = 300.0\n[materials.b]\ndensity = 1.0\nheat_capacity = 1.0\nconductivity = 1e-3\ntemperature = 300.0\n";
+    let b = run_to_end(&strip(1e6, 3, mats, ENDS)).unwrap();
+    let t = temperatures(&b);
+    assert!(t.iter().all(|x| x.is_finite() && (300.0 - 1e-6..=400.0 + 1e-6).contains(x)));
+    let fig = b.sim.fields[0].figures();
+    let (q_in, q_out) = (fig["heat_flow.left"], -fig["heat_flow.right"]);
+    // The elements between the rows mix both materials (harmonic mean of k over their nodes).
+    let exact_continuum = 100.0 / (0.4875 / 1e3 + 0.5125 / 1e-3) * 0.1;
+    eprintln!("heat flow in {q_in:.6e} out {q_out:.6e}, continuum {exact_continuum:.6e}");
+    assert!((q_in / q_out - 1.0).abs() < 1e-6, "steady: {q_in} vs {q_out}");
+    // Measured: +0.22 %.
+    assert!((q_in / exact_continuum - 1.0).abs() < 5e-3, "{q_in} vs {exact_continuum}");
+}
+
+#[test]
+fn radiation_at_2000_k_converges_and_balances_the_energy() {
+    // A block at 2000 K radiating (emissivity 1) to 300 K surroundings, k large (uniform T):
+    // each backward-Euler step must satisfy C (T1 - T0) / dt = -sigma A (T1^4 - 300^4).
+    let mats = "[materials.a]\ndensity = 1.0\nheat_capacity = 1000.0\nconductivity = 1e4\ntemperature = 2000.0\n[materials.b]\ndensity = 1.0\nheat_capacity = 1000.0\nconductivity = 1e4\ntemperature = 2000.0\n";
+    let rad = "[[fields.boundary]]\nkind = \"radiation\"\nemissivity = 1.0\ntemperature = 300.0\n";
+    let one = run_to_end(&strip(1.0, 1, mats, rad)).unwrap();
+    let t1 = temperatures(&one);
+    let mean = t1.iter().sum::<f64>() / t1.len() as f64;
+    let spread = t1.iter().fold(0.0f64, |a, &x| a.max((x - mean).abs()));
+    assert!(spread < 1e-3 * mean, "uniform: {spread}");
+    let (area, perimeter) = (1.0 * 0.1, 2.0 * (1.0 + 0.1));
+    let sigma = pfem_thermal::field::SIGMA;
+    let lhs = area * 1000.0 * (mean - 2000.0) / 1.0;
+    let rhs = -sigma * perimeter * (mean.powi(4) - 300f64.powi(4));
+    assert!((lhs / rhs - 1.0).abs() < 1e-3, "{lhs} vs {rhs}");
+    // Huge steps: still converges, never below the surroundings, cools monotonically.
+    let long = run_to_end(&strip(1e5, 20, mats, rad)).unwrap();
+    let t = temperatures(&long);
+    assert!(t.iter().all(|&x| (300.0 - 1e-6..2000.0).contains(&x)), "{:?}", &t[..4]);
+}
+
+#[test]
+fn a_solid_body_only_conducts_under_a_fluid_at_rest() {
+    // A hot solid slab (310 K) under a pool of water (300 K) in a tank: the solid's particles
+    // do not move, the water stays at rest (no buoyancy coupler), heat flows up into it.
+    let text = r#"
+dim = 2
+h = 0.01
+gravity = [0.0, -9.81]
+[time]
+end = 0.2
+dt = 0.01
+[output]
+vtu = false
+[materials.water]
+fluid = "Water"
+temperature = 300.0
+[materials.steel]
+density = 7850.0
+heat_capacity = 490.0
+conductivity = 45.0
+temperature = 310.0
+[[bodies]]
+kind = "solid"
+material = "steel"
+box = { min = [0.005, 0.005], max = [0.195, 0.045] }
+[[bodies]]
+kind = "fluid"
+material = "water"
+box = { min = [0.005, 0.045], max = [0.195, 0.105] }
+[[bodies]]
+kind = "wall"
+material = "water"
+box = { min = [-0.015, -0.015], max = [0.005, 0.2] }
+[[bodies]]
+kind = "wall"
+material = "water"
+box = { min = [0.195, -0.015], max = [0.215, 0.2] }
+[[bodies]]
+kind = "wall"
+material = "water"
+box = { min = [0.005, -0.015], max = [0.195, 0.005] }
+[[fields]]
+type = "fluid"
+[[fields]]
+type = "thermal"
+"#;
+    let s = parse(text).unwrap();
+    let mut b = s.build::<pfem::core::D2>(None).unwrap();
+    let solid: Vec<usize> = (0..b.sim.world.particles.len())
+        .filter(|&i| b.sim.world.particles.flags()[i].contains(pfem::core::particles::Flags::SOLID))
+        .collect();
+    let x0: Vec<_> = solid.iter().map(|&i| b.sim.world.particles.positions()[i]).collect();
+    b.sim.step().unwrap();
+    let e1 = b.sim.fields[1].figures()["energy"];
+    while !b.sim.finished() {
+        b.sim.step().unwrap();
+    }
+    // Insulated: the energy the slab loses, the water gains (the tank's walls carry none).
+    let e = b.sim.fields[1].figures()["energy"];
+    assert!((e / e1 - 1.0).abs() < 1e-12, "{e} vs {e1}");
+    let p = &b.sim.world.particles;
+    for (k, &i) in solid.iter().enumerate() {
+        assert_eq!(p.positions()[i], x0[k], "solid particle {i} moved");
+    }
+    let v = p.get(&pfem::core::particles::Attr::<<pfem::core::D2 as pfem::core::Dim>::Point>::new("velocity")).unwrap();
+    let vmax = v.iter().map(|x| x.norm()).fold(0.0, f64::max);
+    assert!(vmax < 1e-3, "the water stays at rest: {vmax}");
+    let t = temperatures(&b);
+    // Water just above the slab (y = 0.05) warmed, by what one element layer conducts in 0.2 s
+    // (k_eff ~ 0.9 W/(m K) across 1 cm, 10 K, into 4.2e4 J/(m^2 K): 0.004 K); the top not at all.
+    let fluid = |i: &usize| p.flags()[*i].contains(pfem::core::particles::Flags::FLUID);
+    let warm = (0..p.len()).filter(|&i| (p.positions()[i][1] - 0.05).abs() < 1e-9).filter(fluid);
+    let t_low = warm.map(|i| t[i]).fold(f64::INFINITY, f64::min);
+    assert!(t_low > 300.003, "{t_low}");
+    let top = (0..p.len()).filter(|&i| (p.positions()[i][1] - 0.1).abs() < 1e-9).map(|i| t[i]);
+    assert!(top.fold(0.0, f64::max) < 300.0 + 1e-6);
+}
+
+#[test]
+fn the_thermal_scenes_run_with_pfem_run() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    for (name, steps, probe) in [("hot_spot", 5, "peak"), ("heated_cavity", 3, "t_center")] {
+        let out = std::env::temp_dir().join(format!("pfem-thermal-scene-{}-{name}", std::process::id()));
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_pfem"))
+            .args(["run", "--quiet", "--no-stream", "--max-steps", &steps.to_string(), "-o"])
+            .arg(&out)
+            .arg(root.join("scenarios").join(format!("{name}.toml")))
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{name}: {}", String::from_utf8_lossy(&o.stderr));
+        let probes = std::fs::read_to_string(out.join("probes.csv")).unwrap();
+        let header: Vec<&str> = probes.lines().next().unwrap().split(',').collect();
+        assert!(header.contains(&probe), "{name}: {header:?}");
+        let last: Vec<f64> = probes.lines().last().unwrap().split(',').map(|x| x.parse().unwrap()).collect();
+        assert!(last.iter().all(|x| x.is_finite()), "{name}: {last:?}");
+        let summary = std::fs::read_to_string(out.join("summary.json")).unwrap();
+        assert!(summary.contains("\"heat_flow.hot\"") || name != "heated_cavity", "{summary}");
+    }
+}

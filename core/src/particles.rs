@@ -17,6 +17,10 @@ use std::marker::PhantomData;
 /// A particle's identity, stable across insertion and removal of other particles.
 pub type ParticleId = u64;
 
+/// The material id of particles whose body names no material (walls may omit it): no
+/// material's properties or temperature apply to them.
+pub const NO_MATERIAL: u16 = u16::MAX;
+
 bitflags::bitflags! {
     /// What a particle is and where it sits.
     #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, serde::Serialize, serde::Deserialize)]

@@ -123,3 +123,142 @@ fn conduction(h: f64, dt: f64, theta: f64) -> Result<(Vec<f64>, Vec<f64>, f64), 
 pub fn orders(errors: &[f64]) -> Vec<f64> {
     errors.windows(2).map(|w| (w[0] / w[1]).log2()).collect()
 }
+
+/// The hot spot of `scenarios/hot_spot.toml` (or the same at rest when `at_rest`): the peak
+/// temperature excess at the end, as a share of the initial 1 K, and the number of particles.
+pub fn hot_spot(at_rest: bool) -> Result<(f64, usize), String> {
+    let path = crate::tables::root().join("scenarios/hot_spot.toml");
+    let mut text = std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+    if at_rest {
+        text = text.replace("velocity = [1.0, 0.0]", "velocity = [0.0, 0.0]");
+    }
+    let scene = Scene::parse(&path, &text).map_err(|e| e.to_string())?;
+    let mut b = scene.build::<D2>(None).map_err(|e| e.to_string())?;
+    while !b.sim.finished() {
+        b.sim.step().map_err(|e| e.to_string())?;
+    }
+    let t = b.sim.world.particles.get(&Attr::<f64>::new("temperature")).map_err(|e| e.to_string())?;
+    Ok((t.iter().fold(f64::NEG_INFINITY, |a, &b| a.max(b)) - 300.0, t.len()))
+}
+
+/// The differentially heated cavity of `scenarios/heated_cavity.toml` at Rayleigh number `ra`
+/// and spacing `L / n`, run to `end` (in L^2 / alpha) with steps `dt`: the scene text.
+pub fn cavity_scene(ra: f64, n: usize, dt: f64, end: f64, scheme: &str) -> String {
+    let h = 1.0 / n as f64;
+    let (a, b) = (0.5 * h, 1.0 - 0.5 * h);
+    let (w0, w1) = (-1.5 * h, 1.0 + 1.5 * h);
+    let beta = ra * 0.71;
+    format!(
+        r#"
+dim = 2
+h = {h}
+gravity = [0.0, -1.0]
+[time]
+end = {end}
+dt = {dt}
+[output]
+vtu = false
+[remesh]
+every = 1
+alpha = 10.0
+constant_count = true
+[materials.fluid]
+density = 1.0
+viscosity = 0.71
+heat_capacity = 1.0
+conductivity = 1.0
+thermal_expansion = {beta}
+bulk_modulus = 1e5
+temperature = 300.5
+[[bodies]]
+kind = "fluid"
+material = "fluid"
+box = {{ min = [{a}, {a}], max = [{b}, {b}] }}
+[[bodies]]
+kind = "wall"
+material = "fluid"
+box = {{ min = [{w0}, {w0}], max = [{a}, {w1}] }}
+[[bodies]]
+kind = "wall"
+material = "fluid"
+box = {{ min = [{b}, {w0}], max = [{w1}, {w1}] }}
+[[bodies]]
+kind = "wall"
+material = "fluid"
+box = {{ min = [{a}, {w0}], max = [{b}, {a}] }}
+[[bodies]]
+kind = "wall"
+material = "fluid"
+box = {{ min = [{a}, {b}], max = [{b}, {w1}] }}
+[[fields]]
+type = "fluid"
+scheme = "{scheme}"
+quasi_incompressible = true
+body_force_attribute = "buoyancy"
+[[fields]]
+type = "thermal"
+[[fields.boundary]]
+name = "hot"
+kind = "temperature"
+on = "walls"
+temperature = 301.0
+box = {{ min = [-1.0, -1.0], max = [{q}, 2.0] }}
+[[fields.boundary]]
+name = "cold"
+kind = "temperature"
+on = "walls"
+temperature = 300.0
+box = {{ min = [{r}, -1.0], max = [2.0, 2.0] }}
+[[couplers]]
+type = "buoyancy"
+reference_temperature = 300.5
+"#,
+        q = 0.25 * h,
+        r = 1.0 - 0.25 * h,
+    )
+}
+
+/// What a cavity run gives.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Cavity {
+    /// Mean Nusselt number of the hot wall (its heat flow over k dT).
+    pub nu_hot: f64,
+    /// Of the cold wall (minus its heat flow): equal to `nu_hot` at steady state.
+    pub nu_cold: f64,
+    /// Particles.
+    pub particles: usize,
+    /// Steps.
+    pub steps: u64,
+    /// Wall time in s.
+    pub seconds: f64,
+    /// Relative change of the mesh area over the run.
+    pub volume_change: f64,
+}
+
+/// Runs the cavity (see [`cavity_scene`]); `png`: a picture of the final temperature field.
+pub fn cavity(ra: f64, n: usize, dt: f64, end: f64, scheme: &str, png: Option<&Path>) -> Result<Cavity, String> {
+    let text = cavity_scene(ra, n, dt, end, scheme);
+    let scene = Scene::parse(Path::new("cavity.toml"), &text).map_err(|e| e.to_string())?;
+    let mut b = scene.build::<D2>(None).map_err(|e| e.to_string())?;
+    let t0 = std::time::Instant::now();
+    while !b.sim.finished() {
+        b.sim.step().map_err(|e| e.to_string())?;
+    }
+    let seconds = t0.elapsed().as_secs_f64();
+    if let Some(p) = png {
+        use crate::core::stream::{Frame, Header};
+        let header = Header::of(&b.sim, "", &format!("heated cavity, Ra = {ra:.0e}, h = L/{n}"), seconds);
+        crate::plot::snapshot(p, &Frame::particles(&b.sim, header), "temperature")?;
+    }
+    let thermal = b.sim.fields.iter().find(|f| f.name() == "thermal").ok_or("no thermal field")?;
+    let fig = thermal.figures();
+    let q = |k: &str| fig.get(k).copied().ok_or(format!("no figure {k}"));
+    Ok(Cavity {
+        nu_hot: q("heat_flow.hot")?,
+        nu_cold: -q("heat_flow.cold")?,
+        particles: b.sim.world.particles.len(),
+        steps: b.sim.world.step,
+        seconds,
+        volume_change: b.sim.volume() / b.sim.initial_volume - 1.0,
+    })
+}

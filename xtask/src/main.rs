@@ -4,6 +4,7 @@ mod bench_coupling;
 mod bench_remesh;
 mod bench_stream;
 mod fluid;
+mod thermal;
 
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
@@ -46,6 +47,21 @@ enum Task {
 
 #[derive(Subcommand)]
 enum Validate {
+    /// The differentially heated cavity against de Vahl Davis (1983): Nu of the hot wall.
+    Thermal {
+        /// Rayleigh numbers.
+        #[arg(long, value_delimiter = ',', default_value = "1e3,1e4,1e5,1e6")]
+        ra: Vec<f64>,
+        /// Resolutions n in h = L / n.
+        #[arg(long, value_delimiter = ',', default_value = "40")]
+        n: Vec<usize>,
+        /// Fluid scheme.
+        #[arg(long, default_value = "monolithic")]
+        scheme: String,
+        /// Output directory (default: docs/thermal).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Dam break against Martin and Moyce at h = L/20 and L/40 (front, convergence, volume);
     /// writes validation-fluid.json and dam-break-front.png.
     Fluid {
@@ -129,6 +145,9 @@ fn main() {
         Task::Bench { what: Bench::Stream { subscriber: Some(run), .. } } => bench_stream::subscriber(&run),
         Task::Bench { what: Bench::Stream { json, particles, solver_repeat, subscriber: None } } => {
             bench_stream::bench(json.as_deref(), &particles, solver_repeat)
+        }
+        Task::Validate { what: Validate::Thermal { ra, n, scheme, out } } => {
+            thermal::validate(&out.unwrap_or_else(thermal::default_out), &ra, &n, &scheme)
         }
         Task::Validate { what: Validate::Fluid { out, long } } => {
             fluid::validate(&out.unwrap_or_else(fluid::default_out), long)

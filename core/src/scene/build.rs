@@ -54,8 +54,11 @@ impl Scene {
                 BodyKind::Wall => Flags::WALL,
                 BodyKind::Solid => Flags::SOLID,
             };
-            let material =
-                b.material.as_ref().and_then(|m| world.material_names.iter().position(|n| n == m)).unwrap_or(0) as u16;
+            let material = b
+                .material
+                .as_ref()
+                .and_then(|m| world.material_names.iter().position(|n| n == m))
+                .map_or(crate::particles::NO_MATERIAL, |m| m as u16);
             let start = world.particles.len();
             for q in pts {
                 world.particles.add(q, flags, material);

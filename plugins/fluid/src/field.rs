@@ -32,6 +32,10 @@ const VELOCITY_PREVIOUS: VectorAttr = VectorAttr("velocity_previous");
 const DISPLACEMENT_PREVIOUS: VectorAttr = VectorAttr("displacement_previous");
 const PRESSURE_PREVIOUS: Attr<f64> = Attr::new("pressure_previous");
 
+/// Particles the flow does not move: walls (fixed or with a prescribed motion) and solid bodies
+/// (which only conduct heat, say); both are no-slip for the fluid.
+const RIGID: Flags = Flags::WALL.union(Flags::SOLID);
+
 /// Why one attempt at a step failed (it is then retried as two half steps).
 #[derive(Debug)]
 enum Failure {
@@ -225,7 +229,7 @@ impl<D: Dim> Fluid<D> {
     ) -> Result<(State, usize), Failure> {
         let p = &world.particles;
         let (flags, mats) = (p.flags(), p.materials());
-        let fixed: Vec<bool> = flags.iter().map(|f| f.contains(Flags::WALL)).collect();
+        let fixed: Vec<bool> = flags.iter().map(|f| f.intersects(RIGID)).collect();
         let stale = self.elements.len() != elements.len();
         if stale || self.system.as_ref().is_none_or(|c| c.mesh_version != world.mesh_version) {
             // A remesh that changed nothing (the usual case between flips) keeps the pattern
@@ -446,7 +450,7 @@ impl<D: Dim> Fluid<D> {
         dt: f64,
     ) -> Result<(State, usize), Failure> {
         let pt = &world.particles;
-        let fixed: Vec<bool> = pt.flags().iter().map(|f| f.contains(Flags::WALL)).collect();
+        let fixed: Vec<bool> = pt.flags().iter().map(|f| f.intersects(RIGID)).collect();
         let meshed = meshed_nodes::<D>(elements, pt.len());
         let bulk_viscosity = self.c.bulk_viscosity;
         let stepper = crate::explicit::Explicit::<D> { elements, fixed: &fixed, meshed: &meshed, bulk_viscosity };
@@ -634,7 +638,7 @@ fn element_material<D: Dim>(
 fn element_body(base: [f64; 3], nodal: Option<&[[f64; 3]]>, ids: &[u32], flags: &[Flags]) -> [f64; 3] {
     let Some(f) = nodal else { return base };
     let (mut sum, mut k) = ([0.0; 3], 0usize);
-    for &v in ids.iter().filter(|&&v| !flags[v as usize].contains(Flags::WALL)) {
+    for &v in ids.iter().filter(|&&v| !flags[v as usize].intersects(RIGID)) {
         for c in 0..3 {
             sum[c] += f[v as usize][c];
         }
@@ -649,7 +653,7 @@ fn element_props(laws: &[Law], ids: &[u32], flags: &[Flags], mats: &[u16], visc:
     let (mut rho, mut mu, mut k, mut m0) = (0.0, 0.0, 0usize, 0usize);
     for &v in ids {
         let v = v as usize;
-        if flags[v].contains(Flags::WALL) {
+        if flags[v].intersects(RIGID) {
             continue;
         }
         let m = mats[v] as usize;
@@ -783,7 +787,15 @@ impl<D: Dim> Field<D> for Fluid<D> {
             });
         }
         let v_before = world.mesh.total_measure(p.positions());
-        let mut active = world.mesh.elements.clone();
+        // Elements of walls and solids alone carry no flow.
+        let flags = world.particles.flags();
+        let mut active: Vec<D::Simplex> = world
+            .mesh
+            .elements
+            .iter()
+            .filter(|s| s.as_ref().iter().any(|&v| !flags[v as usize].intersects(RIGID)))
+            .copied()
+            .collect();
         let asm0 = self.assemble_seconds;
         let (s, iterations) =
             self.advance_from(world, &mut active, &s0, ctx.dt, self.c.max_cuts).map_err(|f| FieldError::Diverged {
@@ -816,22 +828,22 @@ impl<D: Dim> Field<D> for Fluid<D> {
         }
         let mut vel: Vec<D::Point> = world.particles.get(&Self::velocity_attr()).expect("registered").to_vec();
         let reach = self.c.wall_contact * world.h;
-        let walls: Vec<D::Point> =
-            if reach > 0.0 && meshed.iter().zip(&flags).any(|(m, f)| !m && !f.contains(Flags::WALL)) {
-                world
-                    .particles
-                    .positions()
-                    .iter()
-                    .zip(&flags)
-                    .filter(|(_, f)| f.contains(Flags::WALL))
-                    .map(|(x, _)| *x)
-                    .collect()
-            } else {
-                Vec::new()
-            };
+        let walls: Vec<D::Point> = if reach > 0.0 && meshed.iter().zip(&flags).any(|(m, f)| !m && !f.intersects(RIGID))
+        {
+            world
+                .particles
+                .positions()
+                .iter()
+                .zip(&flags)
+                .filter(|(_, f)| f.intersects(RIGID))
+                .map(|(x, _)| *x)
+                .collect()
+        } else {
+            Vec::new()
+        };
         let pos = world.particles.positions_mut();
         for i in 0..pos.len() {
-            if flags[i].contains(Flags::WALL) {
+            if flags[i].intersects(RIGID) {
                 continue;
             }
             if meshed[i] {

@@ -75,6 +75,8 @@ pub struct Thermal<D: Dim> {
     last_iterations: usize,
     /// Heat supplied in the last step by each fixed-temperature condition (W, or W/m in 2D).
     heat_flow: Vec<f64>,
+    /// Thermal energy sum C_i T_i after the last step (J, or J/m in 2D; from T = 0 K).
+    energy: f64,
     _d: std::marker::PhantomData<D>,
 }
 
@@ -100,6 +102,7 @@ impl<D: Dim> Thermal<D> {
             name: name.to_string(),
             attr: Attr::named(c.attribute.clone()),
             heat_flow: vec![0.0; c.boundary.len()],
+            energy: 0.0,
             c,
             regions,
             source_regions,
@@ -365,10 +368,12 @@ impl<D: Dim> Field<D> for Thermal<D> {
             }
         }
         if let Some(m) = missing {
-            let name = world.material_names.get(m as usize).cloned().unwrap_or_default();
-            return Err(self.setup_err(format!(
-                "no initial temperature: give the field `initial` or material `{name}` a `temperature`"
-            )));
+            return Err(self.setup_err(match world.material_names.get(m as usize) {
+                Some(name) => {
+                    format!("no initial temperature: give the field `initial` or material `{name}` a `temperature`")
+                }
+                None => "no initial temperature for the particles of bodies without a `material` (walls): give them a material with a `temperature`, or the field `initial`".to_string(),
+            }));
         }
         Ok(())
     }
@@ -480,6 +485,7 @@ impl<D: Dim> Field<D> for Thermal<D> {
                 }
             }
             if linear || change <= self.c.tolerance * scale {
+                self.energy = asm.cap.iter().zip(&xt).map(|(c, t)| c * t).sum();
                 converged = true;
                 break;
             }
@@ -504,6 +510,7 @@ impl<D: Dim> Field<D> for Thermal<D> {
         let mut m = BTreeMap::new();
         m.insert("iterations_last_step".into(), self.last_iterations as f64);
         m.insert("nonlinear_iterations_per_step".into(), self.iterations as f64 / self.steps.max(1) as f64);
+        m.insert("energy".into(), self.energy);
         for (i, q) in self.heat_flow.iter().enumerate() {
             if self.c.boundary[i].kind == BoundaryKind::Temperature {
                 m.insert(format!("heat_flow.{}", self.boundary_name(i)), *q);
