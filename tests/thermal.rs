@@ -375,3 +375,101 @@ fn the_thermal_scenes_run_with_pfem_run() {
         assert!(summary.contains("\"heat_flow.hot\"") || name != "heated_cavity", "{summary}");
     }
 }
+
+#[test]
+fn viscosity_and_buoyancy_couplers_follow_the_temperature() {
+    // A resting pool at 320 K: mu(T) by Arrhenius and from Water's table, and the Boussinesq
+    // body force, each checked against its formula after one step.
+    let scene = |law: &str| {
+        format!(
+            r#"
+dim = 2
+h = 0.02
+gravity = [0.0, -9.81]
+[time]
+end = 0.01
+dt = 0.01
+[output]
+vtu = false
+[materials.water]
+fluid = "Water"
+temperature = 320.0
+[[bodies]]
+kind = "fluid"
+material = "water"
+box = {{ min = [0.01, 0.01], max = [0.19, 0.09] }}
+[[bodies]]
+kind = "wall"
+material = "water"
+box = {{ min = [-0.03, -0.03], max = [0.01, 0.2] }}
+[[bodies]]
+kind = "wall"
+material = "water"
+box = {{ min = [0.01, -0.03], max = [0.23, 0.01] }}
+[[fields]]
+type = "fluid"
+viscosity_attribute = "viscosity"
+body_force_attribute = "buoyancy"
+[[fields]]
+type = "thermal"
+[[couplers]]
+type = "viscosity"
+{law}
+[[couplers]]
+type = "buoyancy"
+reference_temperature = 300.0
+"#
+        )
+    };
+    let water = pfem::core::properties::table("Water").unwrap().at(320.0).unwrap();
+    for (law, expected) in [
+        ("law = \"table\"", water.viscosity),
+        (
+            "law = \"arrhenius\"\nreference_viscosity = 1e-3\nreference_temperature = 293.15\nactivation_energy = 16000.0",
+            1e-3 * (16000.0 / pfem_thermal::couplers::GAS_CONSTANT * (1.0 / 320.0 - 1.0 / 293.15)).exp(),
+        ),
+    ] {
+        let b = run_to_end(&scene(law)).unwrap();
+        let p = &b.sim.world.particles;
+        let fluid: Vec<usize> =
+            (0..p.len()).filter(|&i| p.flags()[i].contains(pfem::core::particles::Flags::FLUID)).collect();
+        let mu = p.get(&pfem::core::particles::Attr::<f64>::new("viscosity")).unwrap();
+        for &i in &fluid {
+            assert!((mu[i] / expected - 1.0).abs() < 1e-12, "{law}: {} vs {expected}", mu[i]);
+        }
+        let f =
+            p.get(&pfem::core::particles::Attr::<<pfem::core::D2 as pfem::core::Dim>::Point>::new("buoyancy")).unwrap();
+        // -beta (T - T_ref) g with beta from the material (the table at 320 K), g = -9.81 y.
+        let fy = water.thermal_expansion * 20.0 * 9.81;
+        for &i in &fluid {
+            assert!(f[i][0].abs() < 1e-15 && (f[i][1] / fy - 1.0).abs() < 1e-12, "{:?} vs {fy}", f[i]);
+        }
+    }
+}
+
+#[test]
+fn the_strongly_coupled_cavity_iterates_the_thermo_fluid_cycle() {
+    // `after_motion = true` makes thermal -> buoyancy -> fluid -> thermal a cycle, closed by the
+    // core's iterated coupler on the temperature (Aitken): each step converges, and the Nusselt
+    // number agrees with the staggered scheme's (L/20, Ra = 1e3; staggered 1.1033). Measured: 2
+    // iterations per step, Nu 1.1037.
+    pfem::link_plugins();
+    let n = 20;
+    let dt = 0.5 / (n as f64 * 0.25 * 1e3f64.sqrt());
+    let text = pfem::cases::thermal::cavity_scene(1e3, n, dt, 0.3, "monolithic")
+        .replace("[[fields]]\ntype = \"thermal\"\n", "[[fields]]\ntype = \"thermal\"\nafter_motion = true\n")
+        + "[[couplers]]\ntype = \"iterated\"\ninterface = [\"temperature\"]\nconvergence = { measure = \"relative\", tolerance = 1e-6 }\naccelerator = { kind = \"aitken\", max_omega = 1.0 }\n";
+    let s = pfem::core::scene::Scene::parse(std::path::Path::new("strong.toml"), &text).unwrap();
+    let schedule = s.schedule::<pfem::core::D2>(None).unwrap().to_text();
+    assert!(schedule.contains("iterated"), "{schedule}");
+    let mut b = s.build::<pfem::core::D2>(None).unwrap();
+    while !b.sim.finished() {
+        b.sim.step().unwrap();
+    }
+    let c = &b.sim.coupling[0];
+    eprintln!("{schedule}\nmean iterations {:.2}, max {}, unconverged {}", c.mean(), c.max_iterations, c.unconverged);
+    assert_eq!(c.unconverged, 0);
+    let nu = b.sim.fields.iter().find(|f| f.name() == "thermal").unwrap().figures()["heat_flow.hot"];
+    eprintln!("Nu {nu}");
+    assert!((nu / 1.1033 - 1.0).abs() < 2e-3, "{nu}");
+}

@@ -699,13 +699,6 @@ impl<D: Dim> Field<D> for Fluid<D> {
             p.register(&DISPLACEMENT_PREVIOUS.with::<D>()).map_err(|e| self.setup_err(e.to_string()))?;
             p.register(&PRESSURE_PREVIOUS).map_err(|e| self.setup_err(e.to_string()))?;
         }
-        if let Some(a) = &self.c.viscosity_attribute {
-            if !p.has(a) {
-                return Err(self.setup_err(format!(
-                    "viscosity_attribute `{a}`: no field or coupler declares it (add the one that writes it)"
-                )));
-            }
-        }
         self.laws.clear();
         let compressible = self.c.quasi_incompressible || self.c.scheme == Scheme::Explicit;
         self.inv_bulk = world
@@ -751,6 +744,14 @@ impl<D: Dim> Field<D> for Fluid<D> {
 
     fn advance(&mut self, ctx: &StepCtx, world: &mut World<D>) -> Result<StepInfo, FieldError> {
         let t0 = Instant::now();
+        // Checked here, not in `setup`: couplers register what they write after the fields.
+        if let Some(a) = &self.c.viscosity_attribute {
+            if !world.particles.has(a) {
+                return Err(self.setup_err(format!(
+                    "viscosity_attribute `{a}`: no field or coupler declares it (add the one that writes it)"
+                )));
+            }
+        }
         self.nodal_body = match &self.c.body_force_attribute {
             Some(a) => Some(
                 world

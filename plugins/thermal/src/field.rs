@@ -77,6 +77,10 @@ pub struct Thermal<D: Dim> {
     heat_flow: Vec<f64>,
     /// Thermal energy sum C_i T_i after the last step (J, or J/m in 2D; from T = 0 K).
     energy: f64,
+    /// The temperatures at the start of the step (step number, values), for the iterations of
+    /// an iterated coupling whose interface is the temperature itself: the graph writes each
+    /// iterate into the attribute, and every iteration must restart from the step's start.
+    start: Option<(u64, Vec<f64>)>,
     _d: std::marker::PhantomData<D>,
 }
 
@@ -103,6 +107,7 @@ impl<D: Dim> Thermal<D> {
             attr: Attr::named(c.attribute.clone()),
             heat_flow: vec![0.0; c.boundary.len()],
             energy: 0.0,
+            start: None,
             c,
             regions,
             source_regions,
@@ -384,7 +389,14 @@ impl<D: Dim> Field<D> for Thermal<D> {
         }
         let ta = Instant::now();
         self.layout(world).map_err(|e| self.diverged(ctx, e))?;
-        let t0: Vec<f64> = world.particles.get(&self.attr).expect("registered").to_vec();
+        let now = world.particles.get(&self.attr).expect("registered");
+        let t0: Vec<f64> = match &self.start {
+            Some((step, t)) if ctx.iteration > 0 && *step == ctx.step && t.len() == now.len() => t.clone(),
+            _ => now.to_vec(),
+        };
+        if ctx.iteration == 0 {
+            self.start = Some((ctx.step, t0.clone()));
+        }
         let fixed = self.fixed(world);
         let (theta, dt) = (self.c.theta, ctx.dt);
         // R(T0) = A0 T0 - b0, exact (radiation linearised about T0 is exact at T0).
