@@ -473,3 +473,98 @@ fn the_strongly_coupled_cavity_iterates_the_thermo_fluid_cycle() {
     eprintln!("Nu {nu}");
     assert!((nu / 1.1033 - 1.0).abs() < 2e-3, "{nu}");
 }
+
+#[test]
+fn conduction_in_3d_matches_the_erfc_solution() {
+    // The 1D problem of the convergence test on a 3D bar (tetrahedra), h = 0.05, from t0 = 0.01
+    // for 0.04 s with theta = 0.5: the error is what the 2D strip gives at the same h
+    // (measured: 3D 4.10e-4, 2D 3.96e-4).
+    pfem::link_plugins();
+    let h = 0.05;
+    let text = format!(
+        "dim = 3\nh = {h}\n[time]\nend = 0.04\ndt = 1e-4\n[output]\nvtu = false\n[remesh]\nevery = 1000000000\n[materials.unit]\ndensity = 1.0\nheat_capacity = 1.0\nconductivity = 1.0\ntemperature = 1.0\n[[bodies]]\nkind = \"solid\"\nmaterial = \"unit\"\nbox = {{ min = [-0.025, -0.025, -0.025], max = [2.025, 0.125, 0.125] }}\n[[fields]]\ntype = \"thermal\"\ntheta = 0.5\n[[fields.boundary]]\nkind = \"temperature\"\ntemperature = 2.0\nbox = {{ min = [-0.01, -1.0, -1.0], max = [0.01, 1.0, 1.0] }}\n"
+    );
+    let s = parse(&text).unwrap();
+    let mut b = s.build::<pfem::core::D3>(None).unwrap();
+    let attr = pfem::core::particles::Attr::<f64>::new("temperature");
+    let exact = |x: f64, t: f64| 1.0 + erfc(x / (2.0 * f64::sqrt(t)));
+    let xs: Vec<f64> = b.sim.world.particles.positions().iter().map(|p| p[0]).collect();
+    for (i, t) in b.sim.world.particles.get_mut(&attr).unwrap().iter_mut().enumerate() {
+        *t = exact(xs[i], 0.01);
+    }
+    while !b.sim.finished() {
+        b.sim.step().unwrap();
+    }
+    let t = b.sim.world.particles.get(&attr).unwrap();
+    let rms = (xs.iter().zip(t).map(|(&x, &v)| (v - exact(x, 0.05)).powi(2)).sum::<f64>() / xs.len() as f64).sqrt();
+    let e2d = conduction_error(h, 1e-4, 0.5).unwrap();
+    eprintln!("3D rms {rms:.3e}, 2D {e2d:.3e}, {} particles", xs.len());
+    assert!(rms < 1.15 * e2d, "{rms} vs 2D {e2d}");
+}
+
+#[test]
+fn convection_on_the_free_surface_cools_only_through_it() {
+    // A pool of water at 300 K in a tank, air at 290 K above, h = 1000 W/(m^2 K) on the free
+    // surface only: the energy lost is the heat through the surface, and the floor's water does
+    // not change.
+    let text = r#"
+dim = 2
+h = 0.01
+gravity = [0.0, -9.81]
+[time]
+end = 0.01
+dt = 0.01
+[output]
+vtu = false
+[materials.water]
+fluid = "Water"
+temperature = 300.0
+[[bodies]]
+kind = "fluid"
+material = "water"
+box = { min = [0.005, 0.005], max = [0.195, 0.105] }
+[[bodies]]
+kind = "wall"
+material = "water"
+box = { min = [-0.015, -0.015], max = [0.005, 0.2] }
+[[bodies]]
+kind = "wall"
+material = "water"
+box = { min = [0.195, -0.015], max = [0.215, 0.2] }
+[[bodies]]
+kind = "wall"
+material = "water"
+box = { min = [0.005, -0.015], max = [0.195, 0.005] }
+[[fields]]
+type = "fluid"
+[[fields]]
+type = "thermal"
+[[fields.boundary]]
+kind = "convection"
+on = "free-surface"
+coefficient = 1000.0
+temperature = 290.0
+"#;
+    let s = parse(text).unwrap();
+    let mut b = s.build::<pfem::core::D2>(None).unwrap();
+    b.sim.step().unwrap();
+    let e1 = b.sim.fields[1].figures()["energy"];
+    b.sim.step().unwrap();
+    let fig = b.sim.fields[1].figures();
+    // Backward Euler: the energy change of the step is the heat through the surface at the new
+    // temperatures, times dt.
+    let (e2, q) = (fig["energy"], fig["heat_flow.boundary0"]);
+    eprintln!("energy change {:.6e} J/m, heat in x dt {:.6e} J/m", e2 - e1, q * 0.01);
+    assert!(((e2 - e1) / (q * 0.01) - 1.0).abs() < 1e-6, "{} vs {}", e2 - e1, q * 0.01);
+    // About h A (T - T_inf) with A the pool's width, 0.2 m between the inner wall particles
+    // (measured -1998 W/m: the surface has cooled by a few mK).
+    assert!((q / (-1000.0 * 0.2 * 10.0) - 1.0).abs() < 0.01, "{q}");
+    let t = temperatures(&b);
+    let p = &b.sim.world.particles;
+    let surface: Vec<usize> =
+        (0..p.len()).filter(|&i| p.flags()[i].contains(pfem::core::particles::Flags::FREE_SURFACE)).collect();
+    let top = surface.iter().map(|&i| p.positions()[i][1]).fold(f64::INFINITY, f64::min);
+    assert!(top > 0.09, "the free surface is the top of the pool: lowest free-surface node at y = {top}");
+    let floor = (0..p.len()).filter(|&i| (p.positions()[i][1] - 0.01).abs() < 1e-9).map(|i| (300.0 - t[i]).abs());
+    assert!(floor.fold(0.0, f64::max) < 1e-6, "the floor's water keeps its temperature");
+}

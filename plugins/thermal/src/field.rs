@@ -73,7 +73,8 @@ pub struct Thermal<D: Dim> {
     steps: u64,
     iterations: u64,
     last_iterations: usize,
-    /// Heat supplied in the last step by each fixed-temperature condition (W, or W/m in 2D).
+    /// Heat into the domain in the last step through each condition (W, or W/m in 2D): for
+    /// fixed temperatures the residual of their rows, for the others their law at the new T.
     heat_flow: Vec<f64>,
     /// Thermal energy sum C_i T_i after the last step (J, or J/m in 2D; from T = 0 K).
     energy: f64,
@@ -261,16 +262,8 @@ impl<D: Dim> Thermal<D> {
             if bc.kind == BoundaryKind::Temperature {
                 continue;
             }
-            for f in &world.mesh.boundary {
-                let on = match bc.on {
-                    Surface::Walls => f.kind == FacetKind::Wall,
-                    Surface::FreeSurface => f.kind == FacetKind::Free,
-                    Surface::All => true,
-                };
+            for f in self.selected_facets(world, bc.on, reg) {
                 let nodes = f.nodes.as_ref();
-                if !on || !nodes.iter().all(|&i| Self::inside(reg, &pts[i as usize])) {
-                    continue;
-                }
                 let (_, area) = world.mesh.facet_normal(pts, f);
                 let share = area / nodes.len() as f64;
                 for &i in nodes {
@@ -294,6 +287,53 @@ impl<D: Dim> Thermal<D> {
                 }
             }
         }
+    }
+
+    /// Heat into the domain through each flux, convection and radiation condition at
+    /// temperatures `t` (W, or W/m in 2D), into `out` (fixed-temperature entries untouched).
+    fn boundary_heat(&self, world: &World<D>, t: &[f64], out: &mut [f64]) {
+        let pts = world.particles.positions();
+        for (k, (bc, reg)) in self.c.boundary.iter().zip(&self.regions).enumerate() {
+            if bc.kind == BoundaryKind::Temperature {
+                continue;
+            }
+            out[k] = 0.0;
+            let tinf = bc.temperature.unwrap_or(0.0);
+            for f in self.selected_facets(world, bc.on, reg) {
+                let nodes = f.nodes.as_ref();
+                let share = world.mesh.facet_normal(pts, f).1 / nodes.len() as f64;
+                for &i in nodes {
+                    let ti = t[i as usize];
+                    out[k] += share
+                        * match bc.kind {
+                            BoundaryKind::Flux => bc.flux.unwrap_or(0.0),
+                            BoundaryKind::Convection => bc.coefficient.unwrap_or(0.0) * (tinf - ti),
+                            BoundaryKind::Radiation => {
+                                bc.emissivity.unwrap_or(0.0) * SIGMA * (tinf.powi(4) - ti.powi(4))
+                            }
+                            BoundaryKind::Temperature => 0.0,
+                        };
+                }
+            }
+        }
+    }
+
+    /// The boundary facets a condition acts on (every node inside its shape).
+    fn selected_facets<'w>(
+        &self,
+        world: &'w World<D>,
+        on: Surface,
+        reg: &'w Option<Geometry>,
+    ) -> impl Iterator<Item = &'w pfem_core::mesh::BoundaryFacet<D>> + 'w {
+        let pts = world.particles.positions();
+        world.mesh.boundary.iter().filter(move |f| {
+            let kind = match on {
+                Surface::Walls => f.kind == FacetKind::Wall,
+                Surface::FreeSurface => f.kind == FacetKind::Free,
+                Surface::All => true,
+            };
+            kind && f.nodes.as_ref().iter().all(|&i| Self::inside(reg, &pts[i as usize]))
+        })
     }
 
     /// The fixed temperatures of this step: per particle, the index of the condition (the last
@@ -511,6 +551,9 @@ impl<D: Dim> Field<D> for Thermal<D> {
                 ),
             ));
         }
+        let mut heat = std::mem::take(&mut self.heat_flow);
+        self.boundary_heat(world, &t, &mut heat);
+        self.heat_flow = heat;
         world.particles.get_mut(&self.attr).expect("registered").copy_from_slice(&t);
         self.steps += 1;
         self.iterations += iterations as u64;
@@ -524,9 +567,7 @@ impl<D: Dim> Field<D> for Thermal<D> {
         m.insert("nonlinear_iterations_per_step".into(), self.iterations as f64 / self.steps.max(1) as f64);
         m.insert("energy".into(), self.energy);
         for (i, q) in self.heat_flow.iter().enumerate() {
-            if self.c.boundary[i].kind == BoundaryKind::Temperature {
-                m.insert(format!("heat_flow.{}", self.boundary_name(i)), *q);
-            }
+            m.insert(format!("heat_flow.{}", self.boundary_name(i)), *q);
         }
         m
     }
