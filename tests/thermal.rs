@@ -568,3 +568,40 @@ temperature = 290.0
     let floor = (0..p.len()).filter(|&i| (p.positions()[i][1] - 0.01).abs() < 1e-9).map(|i| (300.0 - t[i]).abs());
     assert!(floor.fold(0.0, f64::max) < 1e-6, "the floor's water keeps its temperature");
 }
+
+#[test]
+fn table_properties_give_the_kirchhoff_flux_and_sources_heat_as_declared() {
+    // Steady conduction through water held at 280 K and 360 K with k(T) from CoolProp's table:
+    // q = (1/L) int k(T) dT (Kirchhoff transform), whatever the profile.
+    let mats = "[materials.a]\nfluid = \"Water\"\ntemperature = 320.0\n[materials.b]\nfluid = \"Water\"\ntemperature = 320.0\n";
+    let ends = ENDS.replace("400.0", "360.0").replace("300.0", "280.0");
+    let b = run_to_end(&strip(1e9, 3, mats, &format!("properties = \"table\"\n{ends}"))).unwrap();
+    let fig = b.sim.fields[0].figures();
+    let table = pfem::core::properties::table("Water").unwrap();
+    let n = 8000;
+    let integral: f64 = (0..n)
+        .map(|i| table.at(280.0 + 80.0 * (i as f64 + 0.5) / n as f64).unwrap().conductivity * 80.0 / n as f64)
+        .sum();
+    let exact = integral / 1.0 * 0.1;
+    let q = fig["heat_flow.left"];
+    eprintln!("q {q:.6e} vs Kirchhoff {exact:.6e}; iterations {}", fig["nonlinear_iterations_per_step"]);
+    // Measured: 5.055959 vs 5.055939 (4e-6; k is taken at each element's mean temperature).
+    assert!((q / exact - 1.0).abs() < 1e-4, "{q} vs {exact}");
+    assert!((q / -fig["heat_flow.right"] - 1.0).abs() < 1e-6);
+    // A source in an insulated strip: the energy grows by Q V dt per step.
+    let mats1 = "[materials.a]\ndensity = 1.0\nheat_capacity = 1.0\nconductivity = 1.0\ntemperature = 300.0\n[materials.b]\ndensity = 1.0\nheat_capacity = 1.0\nconductivity = 1.0\ntemperature = 300.0\n";
+    let src = "[[fields.sources]]\npower = 50.0\nbox = { min = [0.2, -1.0], max = [0.4, 1.0] }\n";
+    let text = strip(0.1, 1, mats1, src);
+    let s = parse(&text).unwrap();
+    let mut b = s.build::<pfem::core::D2>(None).unwrap();
+    b.sim.time.end = 0.3;
+    b.sim.step().unwrap();
+    let e1 = b.sim.fields[0].figures()["energy"];
+    b.sim.step().unwrap();
+    let e2 = b.sim.fields[0].figures()["energy"];
+    // Elements with their centroid in [0.2, 0.4] x [0, 0.1]: 0.2 x 0.1 of area (the lattice's
+    // columns at 0.2 and 0.4 bound it).
+    let power = (e2 - e1) / 0.1;
+    eprintln!("source power {power:.6e} W/m vs {:.6e}", 50.0 * 0.2 * 0.1);
+    assert!((power / (50.0 * 0.2 * 0.1) - 1.0).abs() < 1e-9, "{power}");
+}
