@@ -16,6 +16,7 @@ fn every_built_in_type_is_registered() {
         (ConfigKind::Field, "tube-flow"),
         (ConfigKind::Field, "tube-wall"),
         (ConfigKind::Coupler, "buoyancy"),
+        (ConfigKind::Coupler, "density"),
         (ConfigKind::Coupler, "iterated"),
         (ConfigKind::Coupler, "scale"),
         (ConfigKind::Coupler, "viscosity"),

@@ -605,3 +605,71 @@ fn table_properties_give_the_kirchhoff_flux_and_sources_heat_as_declared() {
     eprintln!("source power {power:.6e} W/m vs {:.6e}", 50.0 * 0.2 * 0.1);
     assert!((power / (50.0 * 0.2 * 0.1) - 1.0).abs() < 1e-9, "{power}");
 }
+
+#[test]
+fn a_density_from_the_temperature_weighs_a_stratified_pool() {
+    // Warm water (340 K) over cold (290 K), densities from Water's table through the `density`
+    // coupler: at rest, the pressure at the bottom row is g times the weight of both layers
+    // above it, not that of water at the material's 300 K.
+    let text = r#"
+dim = 2
+h = 0.01
+gravity = [0.0, -9.81]
+[time]
+end = 0.2
+dt = 0.01
+[output]
+vtu = false
+[materials.water]
+fluid = "Water"
+temperature = 300.0
+[[bodies]]
+kind = "fluid"
+material = "water"
+box = { min = [0.005, 0.005], max = [0.195, 0.105] }
+[[bodies]]
+kind = "wall"
+material = "water"
+box = { min = [-0.015, -0.015], max = [0.005, 0.2] }
+[[bodies]]
+kind = "wall"
+material = "water"
+box = { min = [0.195, -0.015], max = [0.215, 0.2] }
+[[bodies]]
+kind = "wall"
+material = "water"
+box = { min = [0.005, -0.015], max = [0.195, 0.005] }
+[[regions]]
+box = { min = [-1.0, -1.0], max = [1.0, 0.055] }
+values = { temperature = 290.0 }
+[[regions]]
+box = { min = [-1.0, 0.055], max = [1.0, 1.0] }
+values = { temperature = 340.0 }
+[[fields]]
+type = "fluid"
+density_attribute = "density"
+[[fields]]
+type = "thermal"
+[[couplers]]
+type = "density"
+law = "table"
+"#;
+    let b = run_to_end(text).unwrap();
+    let p = &b.sim.world.particles;
+    let pressure = p.get(&pfem::core::particles::Attr::<f64>::new("pressure")).unwrap();
+    let water = pfem::core::properties::table("Water").unwrap();
+    let (cold, warm, room) =
+        (water.at(290.0).unwrap().density, water.at(340.0).unwrap().density, water.at(300.0).unwrap().density);
+    let expected = 9.81 * (0.045 * cold + 0.045 * warm);
+    let constant = 9.81 * 0.09 * room;
+    let bottom: Vec<f64> = (0..p.len())
+        .filter(|&i| {
+            p.flags()[i].contains(pfem::core::particles::Flags::FLUID) && (p.positions()[i][1] - 0.01).abs() < 1e-3
+        })
+        .map(|i| pressure[i])
+        .collect();
+    let mean = bottom.iter().sum::<f64>() / bottom.len() as f64;
+    eprintln!("bottom pressure {mean:.3} Pa: stratified {expected:.3}, constant density {constant:.3}");
+    // Measured: 873.332 vs 873.338 Pa (constant density would give 879.860).
+    assert!((mean / expected - 1.0).abs() < 1e-4, "{mean} vs {expected} (constant density: {constant})");
+}

@@ -61,6 +61,12 @@ pub struct FluidConfig {
     /// damps it; 0 turns it off.
     #[serde(default = "default_bulk_viscosity")]
     pub bulk_viscosity: f64,
+    /// Read the density (kg/m^3) from this particle attribute, written by another field or
+    /// coupler (for instance from the temperature), instead of the materials' `density`: it
+    /// weighs and accelerates the fluid; the flow stays divergence-free (the thermal expansion
+    /// of the volume is not modelled).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub density_attribute: Option<String>,
     /// Add the body force per unit mass (m/s^2) in this vector particle attribute, written by
     /// another field or coupler (for instance Boussinesq buoyancy from the temperature), to
     /// gravity; an element takes the mean over its non-wall nodes.

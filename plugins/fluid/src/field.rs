@@ -213,10 +213,13 @@ impl<D: Dim> Fluid<D> {
         self.dt_prev = h.map_or(dt, |h| h.dt);
     }
 
-    /// The nodal viscosity another field writes, when configured.
-    fn viscosity(&self, world: &World<D>) -> Option<Vec<f64>> {
-        let a = self.c.viscosity_attribute.as_ref()?;
-        world.particles.get(&Attr::<f64>::named(a.clone())).ok().map(|s| s.to_vec())
+    /// The nodal viscosity and density other fields or couplers write, when configured.
+    fn viscosity(&self, world: &World<D>) -> Nodal {
+        let read = |a: &Option<String>| {
+            let a = a.as_ref()?;
+            world.particles.get(&Attr::<f64>::named(a.clone())).ok().map(|s| s.to_vec())
+        };
+        Nodal { mu: read(&self.c.viscosity_attribute), rho: read(&self.c.density_attribute) }
     }
 
     /// One attempt at a step of `dt` from `s0` over the current mesh.
@@ -294,7 +297,7 @@ impl<D: Dim> Fluid<D> {
                     pm += s.p[v] / D::V as f64;
                 }
                 let (rho, mu, inv_bulk) =
-                    element_material::<D>(laws, inv_bulk, ids, flags, mats, visc.as_deref(), g, &vk[..D::V], pm);
+                    element_material::<D>(laws, inv_bulk, ids, flags, mats, visc.view(), g, &vk[..D::V], pm);
                 let body = element_body(body, nodal, ids, flags);
                 ElementInput { dt, a0: bdf.a0, rho, mu, inv_bulk, body, stab, tau_time, v_hist, p_hist, d_hist }
             };
@@ -394,7 +397,7 @@ impl<D: Dim> Fluid<D> {
     fn explicit_input(
         &self,
         world: &World<D>,
-        visc: Option<&[f64]>,
+        visc: NodalRef<'_>,
         ids: &[u32],
         g: &element::Geometry,
         ve: &[[f64; 3]],
@@ -429,7 +432,7 @@ impl<D: Dim> Fluid<D> {
         elements: &[D::Simplex],
         x: &[[f64; 3]],
         p: &[f64],
-        visc: Option<&[f64]>,
+        visc: NodalRef<'_>,
         vmax: f64,
         dt: f64,
     ) -> f64 {
@@ -456,7 +459,7 @@ impl<D: Dim> Fluid<D> {
         let stepper = crate::explicit::Explicit::<D> { elements, fixed: &fixed, meshed: &meshed, bulk_viscosity };
         let mut s = s0.clone();
         let visc = self.viscosity(world);
-        let visc = visc.as_deref();
+        let visc = visc.view();
         let vmax = s0.v.iter().map(|v| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()).fold(0.0, f64::max);
         let lim = self.explicit_limit(world, elements, &s.x, &s.p, visc, vmax, dt);
         let count = if lim.is_finite() && lim > 0.0 { (dt / lim).ceil().max(1.0) as usize } else { 1 };
@@ -624,7 +627,7 @@ fn element_material<D: Dim>(
     ids: &[u32],
     flags: &[Flags],
     mats: &[u16],
-    visc: Option<&[f64]>,
+    visc: NodalRef<'_>,
     g: &element::Geometry,
     v: &[[f64; 3]],
     pm: f64,
@@ -648,8 +651,27 @@ fn element_body(base: [f64; 3], nodal: Option<&[[f64; 3]]>, ids: &[u32], flags: 
     [base[0] + sum[0] / k, base[1] + sum[1] / k, base[2] + sum[2] / k]
 }
 
+/// Nodal material values written by other fields or couplers (viscosity, density).
+struct Nodal {
+    mu: Option<Vec<f64>>,
+    rho: Option<Vec<f64>>,
+}
+
+impl Nodal {
+    fn view(&self) -> NodalRef<'_> {
+        NodalRef { mu: self.mu.as_deref(), rho: self.rho.as_deref() }
+    }
+}
+
+/// A view of [`Nodal`].
+#[derive(Clone, Copy)]
+struct NodalRef<'a> {
+    mu: Option<&'a [f64]>,
+    rho: Option<&'a [f64]>,
+}
+
 /// Density, base viscosity and material of an element (means over its non-wall nodes).
-fn element_props(laws: &[Law], ids: &[u32], flags: &[Flags], mats: &[u16], visc: Option<&[f64]>) -> (f64, f64, usize) {
+fn element_props(laws: &[Law], ids: &[u32], flags: &[Flags], mats: &[u16], visc: NodalRef<'_>) -> (f64, f64, usize) {
     let (mut rho, mut mu, mut k, mut m0) = (0.0, 0.0, 0usize, 0usize);
     for &v in ids {
         let v = v as usize;
@@ -658,8 +680,8 @@ fn element_props(laws: &[Law], ids: &[u32], flags: &[Flags], mats: &[u16], visc:
         }
         let m = mats[v] as usize;
         m0 = m;
-        rho += laws.get(m).map_or(1000.0, |l| l.density);
-        mu += visc.map_or(laws.get(m).map_or(0.0, |l| l.viscosity), |a| a[v]);
+        rho += visc.rho.map_or(laws.get(m).map_or(1000.0, |l| l.density), |a| a[v]);
+        mu += visc.mu.map_or(laws.get(m).map_or(0.0, |l| l.viscosity), |a| a[v]);
         k += 1;
     }
     let k = k.max(1) as f64;
@@ -678,6 +700,9 @@ impl<D: Dim> Field<D> for Fluid<D> {
         }
         if let Some(a) = &self.c.body_force_attribute {
             reads.push(Attr::<D::Point>::named(a.clone()).id());
+        }
+        if let Some(a) = &self.c.density_attribute {
+            reads.push(Attr::<f64>::named(a.clone()).id());
         }
         let mut writes = vec![position(), Self::velocity_attr().id(), PRESSURE.id()];
         if self.c.time_integration == TimeIntegration::Bdf2 {
@@ -738,18 +763,19 @@ impl<D: Dim> Field<D> for Fluid<D> {
         let x: Vec<[f64; 3]> = world.particles.positions().iter().map(to_array::<D>).collect();
         let p = world.particles.get(&PRESSURE).ok()?;
         let visc = self.viscosity(world);
-        let lim = self.explicit_limit(world, &world.mesh.elements, &x, p, visc.as_deref(), vmax, 1.0);
+        let lim = self.explicit_limit(world, &world.mesh.elements, &x, p, visc.view(), vmax, 1.0);
         Some(transport.map_or(lim, |t| t.min(lim)))
     }
 
     fn advance(&mut self, ctx: &StepCtx, world: &mut World<D>) -> Result<StepInfo, FieldError> {
         let t0 = Instant::now();
         // Checked here, not in `setup`: couplers register what they write after the fields.
-        if let Some(a) = &self.c.viscosity_attribute {
-            if !world.particles.has(a) {
-                return Err(self.setup_err(format!(
-                    "viscosity_attribute `{a}`: no field or coupler declares it (add the one that writes it)"
-                )));
+        for (key, a) in
+            [("viscosity_attribute", &self.c.viscosity_attribute), ("density_attribute", &self.c.density_attribute)]
+        {
+            if let Some(a) = a.as_ref().filter(|a| !world.particles.has(a)) {
+                return Err(self
+                    .setup_err(format!("{key} `{a}`: no field or coupler declares it (add the one that writes it)")));
             }
         }
         self.nodal_body = match &self.c.body_force_attribute {

@@ -5,6 +5,8 @@
 //!   density stays constant elsewhere in the momentum equation (the Boussinesq approximation).
 //! - `viscosity`: mu(T), Arrhenius `mu_ref exp(E/R (1/T - 1/T_ref))` or the CoolProp table of
 //!   the particle's material, a scalar attribute the fluid reads (`viscosity_attribute`).
+//! - `density`: rho(T), linear or from the table, a scalar attribute the fluid reads
+//!   (`density_attribute`) for the fluid's weight and inertia.
 
 use pfem_core::field::{Access, Coupler, CouplingKind, FieldError, StepCtx};
 use pfem_core::math::{Dim, Vector};
@@ -272,6 +274,159 @@ impl<D: Dim> Coupler<D> for Viscosity {
             .get_mut(&Attr::<f64>::named(self.c.attribute.clone()))
             .map_err(|e| setup_err(&self.name, e.to_string()))?
             .copy_from_slice(&mu);
+        Ok(())
+    }
+}
+
+fn density_attr() -> String {
+    "density".into()
+}
+
+/// How the density depends on the temperature.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "kebab-case")]
+pub enum DensityLaw {
+    /// `rho_ref (1 - beta (T - T_ref))`, rho_ref and beta from each material (or the coupler).
+    #[default]
+    Linear,
+    /// The CoolProp table of each particle's material `fluid`.
+    Table,
+}
+
+/// rho(T): writes the density (kg/m^3) the fluid reads (`density_attribute`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct DensityConfig {
+    /// Temperature attribute read (K).
+    #[serde(default = "temperature")]
+    pub temperature: String,
+    /// Scalar attribute written (give it to the fluid as `density_attribute`).
+    #[serde(default = "density_attr")]
+    pub attribute: String,
+    /// `linear` or `table`.
+    #[serde(default)]
+    pub law: DensityLaw,
+    /// Linear: T_ref in K, where the density is the material's `density`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reference_temperature: Option<f64>,
+    /// Linear: beta in 1/K (default: each material's `thermal_expansion`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub thermal_expansion: Option<f64>,
+}
+
+impl CouplerSpec for DensityConfig {
+    fn validate(&self, _ctx: &BuildCtx) -> Result<(), ConfigError> {
+        if self.law == DensityLaw::Linear {
+            match self.reference_temperature {
+                Some(t) if t.is_finite() && t > 0.0 => {}
+                Some(t) => return Err(ConfigError::new("reference_temperature", format!("{t}: must be positive"))),
+                None => return Err(ConfigError::new("reference_temperature", "the linear law needs it")),
+            }
+        }
+        Ok(())
+    }
+    fn build<D: Dim>(&self, name: &str, _ctx: &BuildCtx) -> Result<Box<dyn Coupler<D>>, ConfigError> {
+        Ok(Box::new(Density { name: name.to_string(), c: self.clone(), laws: Vec::new() }))
+    }
+}
+
+pfem_core::register_coupler!(DensityConfig, "density", "temperature-dependent density rho(T) for the fluid");
+
+/// A material's rho(T).
+#[derive(Debug, Clone, Copy)]
+enum Rho {
+    Linear {
+        rho: f64,
+        beta: f64,
+    },
+    Table(&'static PropertyTable),
+    /// Not a fluid material (walls keep what they have).
+    None,
+}
+
+/// The runtime rho(T) transfer.
+pub struct Density {
+    name: String,
+    c: DensityConfig,
+    laws: Vec<Rho>,
+}
+
+impl<D: Dim> Coupler<D> for Density {
+    fn name(&self) -> &str {
+        &self.name
+    }
+    fn kind(&self) -> CouplingKind {
+        CouplingKind::Transfer
+    }
+    fn access(&self) -> Access {
+        Access::new(
+            [Attr::<f64>::named(self.c.temperature.clone()).id()],
+            [Attr::<f64>::named(self.c.attribute.clone()).id()],
+        )
+    }
+    fn setup(&mut self, world: &mut World<D>) -> Result<(), FieldError> {
+        world
+            .particles
+            .register(&Attr::<f64>::named(self.c.attribute.clone()))
+            .map_err(|e| setup_err(&self.name, e.to_string()))?;
+        let mut laws = Vec::new();
+        for (m, name) in world.materials.iter().zip(&world.material_names) {
+            laws.push(match self.c.law {
+                DensityLaw::Table => {
+                    m.fluid.as_deref().and_then(pfem_core::properties::table).map_or(Rho::None, Rho::Table)
+                }
+                DensityLaw::Linear => match (m.density, self.c.thermal_expansion.or(m.thermal_expansion)) {
+                    (Some(rho), Some(beta)) => Rho::Linear { rho, beta },
+                    _ => Rho::None,
+                },
+            });
+            let p = &world.particles;
+            let used = (0..p.len()).any(|i| {
+                p.flags()[i].contains(Flags::FLUID) && world.material_names.get(p.materials()[i] as usize) == Some(name)
+            });
+            if used && matches!(laws.last(), Some(Rho::None)) {
+                return Err(setup_err(
+                    &self.name,
+                    match self.c.law {
+                        DensityLaw::Table => format!("`law = \"table\"`: material `{name}` names no `fluid`"),
+                        DensityLaw::Linear => {
+                            format!("material `{name}` needs `density` and `thermal_expansion` (or the coupler's)")
+                        }
+                    },
+                ));
+            }
+        }
+        self.laws = laws;
+        Ok(())
+    }
+    fn transfer(&mut self, ctx: &StepCtx, world: &mut World<D>) -> Result<(), FieldError> {
+        let mats = world.particles.materials().to_vec();
+        let t: Vec<f64> = world
+            .particles
+            .get(&Attr::<f64>::named(self.c.temperature.clone()))
+            .map_err(|e| setup_err(&self.name, e.to_string()))?
+            .to_vec();
+        let t_ref = self.c.reference_temperature.unwrap_or(0.0);
+        let out = world
+            .particles
+            .get_mut(&Attr::<f64>::named(self.c.attribute.clone()))
+            .map_err(|e| setup_err(&self.name, e.to_string()))?;
+        for (i, r) in out.iter_mut().enumerate() {
+            *r = match self.laws.get(mats[i] as usize).copied().unwrap_or(Rho::None) {
+                Rho::Linear { rho, beta } => rho * (1.0 - beta * (t[i] - t_ref)),
+                Rho::Table(tab) => {
+                    tab.at(t[i])
+                        .map_err(|reason| FieldError::Diverged {
+                            field: self.name.clone(),
+                            step: ctx.step,
+                            time: ctx.time,
+                            reason: format!("particle {i}: {reason}"),
+                        })?
+                        .density
+                }
+                Rho::None => *r,
+            };
+        }
         Ok(())
     }
 }

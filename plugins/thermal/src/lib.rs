@@ -7,8 +7,8 @@
 //!   on walls or on the free surface (re-selected at every remesh), volumetric sources.
 //! - [`field`]: assembly (lumped capacity, P1 conduction, lumped boundary terms), Newton on the
 //!   radiation, Picard on the properties, sparse Cholesky, heat flow of the fixed temperatures.
-//! - [`couplers`]: Boussinesq buoyancy (a body force the fluid reads) and mu(T) (a viscosity the
-//!   fluid reads), as transfers.
+//! - [`couplers`]: Boussinesq buoyancy (a body force the fluid reads), mu(T) and rho(T) (a
+//!   viscosity and a density the fluid reads), as transfers.
 
 // Index loops mirror the formulas (nodes a, b; unknowns u) in the assembly.
 #![allow(clippy::needless_range_loop)]
