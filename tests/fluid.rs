@@ -563,3 +563,16 @@ scheme = "{scheme}"
         assert!(speed < 1e-3, "{scheme}: speed {speed}");
     }
 }
+
+#[test]
+fn an_explicit_step_refused_for_its_sub_steps_stops_at_once() {
+    // The explicit scheme refuses a step that needs more than its sub-step limit; halving the
+    // step cannot help (the halves need as many sub-steps together), so the run stops at the
+    // first step with the diagnostic and no halving.
+    let text = tank(0.1, 0.1, 0.01, "scheme = \"explicit\"\nbulk_modulus = 1e12").replace("dt = 0.01", "dt = 0.5");
+    let s = parse(&text).unwrap();
+    let mut b = s.build::<D2>(None).unwrap();
+    let e = b.sim.step().unwrap_err().to_string();
+    assert!(e.contains("sub-steps"), "{e}");
+    assert_eq!(b.sim.fields[0].figures()["step_halvings"], 0.0, "{e}");
+}

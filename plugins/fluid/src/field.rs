@@ -510,6 +510,9 @@ impl<D: Dim> Fluid<D> {
                     self.collapsed += 1;
                     continue;
                 }
+                // Halving cannot help a step refused for its sub-step count (the halves need as
+                // many sub-steps together): stop at once with the diagnostic.
+                Err(e @ Failure::Unstable(_)) => Err(e),
                 Err(e) if cuts_left == 0 => Err(e),
                 Err(_) => {
                     self.cuts += 1;
@@ -830,8 +833,11 @@ impl<D: Dim> Field<D> for Fluid<D> {
                 step: ctx.step,
                 time: ctx.time,
                 reason: format!(
-                    "{f} after {} halvings of dt = {:.3e} s{}{}",
-                    self.c.max_cuts,
+                    "{f} {} dt = {:.3e} s{}{}",
+                    match f {
+                        Failure::Unstable(_) => "(no halving can help) at".to_string(),
+                        _ => format!("after {} halvings of", self.c.max_cuts),
+                    },
                     ctx.dt,
                     match f {
                         Failure::Inverted(e) => describe_element::<D>(world, &active, &s0, e),
