@@ -576,3 +576,86 @@ fn an_explicit_step_refused_for_its_sub_steps_stops_at_once() {
     assert!(e.contains("sub-steps"), "{e}");
     assert_eq!(b.sim.fields[0].figures()["step_halvings"], 0.0, "{e}");
 }
+
+/// Max x of the fluid particles at `end` for a water column 2 L wide centred on x = 0 (or its
+/// right half against a symmetry plane at x = 0), in a tank from -4 L (or 0) to 4 L.
+fn symmetric_collapse(half: bool, end: f64, scheme: &str) -> (f64, f64) {
+    let (l, h) = (0.146, 0.0146);
+    let lo = if half { -0.5 * h } else { -l - 0.5 * h };
+    let tank_lo = if half { -0.5 * h } else { -4.0 * l - 0.5 * h };
+    let left_wall = if half {
+        String::new()
+    } else {
+        format!(
+            "[[bodies]]\nkind = \"wall\"\nbox = {{ min = [{a}, {b}], max = [{c}, {d}] }}\n",
+            a = tank_lo - 2.0 * h,
+            b = -2.5 * h,
+            c = tank_lo,
+            d = 2.5 * l
+        )
+    };
+    let symmetry = if half { "symmetry = [{ point = [0.0, 0.0], normal = [1.0, 0.0] }]\n" } else { "" };
+    let text = format!(
+        r#"dim = 2
+h = {h}
+gravity = [0.0, -9.81]
+[time]
+end = {end}
+adaptive = {{ initial = 1e-3, min = 1e-6, max = 5e-3, safety = 0.5 }}
+[remesh]
+every = 1
+[materials.water]
+density = 998.2
+viscosity = 1.002e-3
+[[bodies]]
+kind = "fluid"
+material = "water"
+box = {{ min = [{lo}, {y0}], max = [{x1}, {y1}] }}
+[[bodies]]
+kind = "wall"
+box = {{ min = [{tank_lo}, {fb}], max = [{tr}, {y0}] }}
+[[bodies]]
+kind = "wall"
+box = {{ min = [{tr}, {fb}], max = [{trw}, {top}] }}
+{left_wall}[[fields]]
+type = "fluid"
+{scheme}
+{symmetry}"#,
+        y0 = 0.5 * h,
+        x1 = l + 0.5 * h,
+        y1 = 2.0 * l + 0.5 * h,
+        fb = -1.5 * h,
+        tr = 4.0 * l + 0.5 * h,
+        trw = 4.0 * l + 2.5 * h,
+        top = 2.5 * l,
+    );
+    let mut b = parse(&text).unwrap().build::<D2>(None).unwrap();
+    while !b.sim.finished() {
+        b.sim.step().unwrap();
+    }
+    let p = &b.sim.world.particles;
+    let fluid = (0..p.len()).filter(|&i| p.flags()[i].contains(Flags::FLUID));
+    let front = fluid.clone().map(|i| p.positions()[i][0]).fold(f64::NEG_INFINITY, f64::max);
+    let left = fluid.map(|i| p.positions()[i][0]).fold(f64::INFINITY, f64::min);
+    (front, left)
+}
+
+#[test]
+fn a_symmetry_plane_gives_the_half_of_a_symmetric_collapse() {
+    // A column 2 L wide collapsing both ways (h = L/10), and its right half against a symmetry
+    // plane (monolithic): the fronts at 0.15 s agree, and nothing crosses the plane.
+    // (The explicit scheme's half run came out 2.3 % short with the constraint applied after
+    // each sub-step; symmetry planes are refused for it until the constraint sits inside.)
+    let scheme = "";
+    let (half, half_left) = symmetric_collapse(true, 0.15, scheme);
+    let (full, full_left) = symmetric_collapse(false, 0.15, scheme);
+    eprintln!(
+        "{scheme}: front at 0.15 s: full {full:.5} m (left {full_left:.5}), half {half:.5} m (left {half_left:.5})"
+    );
+    // Measured: full 0.31982 m right, 0.32415 m left (the lattice's Delaunay ties are not broken
+    // mirror-symmetrically, so the full run differs from itself by 1.4 %), half 0.32511 m: the
+    // half agrees with the full run as well as the full run's two sides agree, to 0.5 %.
+    assert!(half_left >= 0.0, "crossed the plane: {half_left}");
+    let (lo, hi) = (full.min(-full_left), full.max(-full_left));
+    assert!(half > 0.995 * lo && half < 1.005 * hi, "{scheme}: {half} outside the full run's [{lo}, {hi}]");
+}

@@ -75,8 +75,9 @@ pub struct FluidConfig {
     /// Body force per unit mass in m/s^2 added to gravity, one value per axis.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub body_force: Option<Vec<f64>>,
-    /// Symmetry planes: fluid and wall particles on a plane keep a zero normal velocity and slide
-    /// freely along it.
+    /// Symmetry planes (monolithic scheme; planes normal to an axis, the normal pointing into
+    /// the fluid): fluid particles on a plane (within h/4) keep a zero normal velocity and slide
+    /// freely along it (zero tangential traction); particles that would cross it stop on it.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub symmetry: Vec<PlaneSpec>,
     /// Scale of the PSPG stabilisation parameter (1: Tezduyar's value).
@@ -129,14 +130,25 @@ pub enum Nonlinear {
     Newton,
 }
 
-/// A plane through `point` with normal `normal`.
+/// A plane through `point` with normal `normal`, pointing into the fluid.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct PlaneSpec {
     /// A point of the plane in m.
     pub point: Vec<f64>,
-    /// Its normal (any length).
+    /// Its normal (any length; along an axis), pointing into the fluid.
     pub normal: Vec<f64>,
+}
+
+impl PlaneSpec {
+    /// (axis, offset, sign) when the normal lies along an axis.
+    pub fn axis(&self) -> Option<(usize, f64, f64)> {
+        let big: Vec<usize> = (0..self.normal.len()).filter(|&k| self.normal[k] != 0.0).collect();
+        match big.as_slice() {
+            [k] => Some((*k, self.point[*k], self.normal[*k].signum())),
+            _ => None,
+        }
+    }
 }
 
 /// Rheological law: the apparent viscosity as a function of the strain rate (and pressure).
@@ -293,6 +305,18 @@ impl FluidConfig {
             }
             if p.normal.iter().map(|x| x * x).sum::<f64>().sqrt() == 0.0 {
                 return Err(ConfigError::new(format!("symmetry[{k}].normal"), "the normal cannot be zero"));
+            }
+            if self.scheme != Scheme::Monolithic {
+                return Err(ConfigError::new(
+                    format!("symmetry[{k}]"),
+                    "symmetry planes are available with the `monolithic` scheme only so far (the fractional step's velocity blocks assume whole nodes; the explicit scheme's continuity needs the constraint inside its sub-steps)",
+                ));
+            }
+            if p.axis().is_none() {
+                return Err(ConfigError::new(
+                    format!("symmetry[{k}].normal"),
+                    "only planes normal to an axis are available (e.g. [1, 0] or [0, -1])",
+                ));
             }
         }
         if self.scheme == Scheme::Explicit && self.nonlinear == Nonlinear::Newton {

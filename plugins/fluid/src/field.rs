@@ -125,6 +125,9 @@ pub struct Fluid<D: Dim> {
     body: [f64; 3],
     /// The nodal body force of `body_force_attribute` this step (added to `body`).
     nodal_body: Option<Vec<[f64; 3]>>,
+    /// Per particle this step: the axis of the symmetry plane it lies on (its velocity along
+    /// that axis is prescribed to zero).
+    on_plane: Vec<Option<usize>>,
     velocity_scale: f64,
     system: Option<Cache>,
     elements: Vec<D::Simplex>,
@@ -158,6 +161,7 @@ impl<D: Dim> Fluid<D> {
             inv_bulk: Vec::new(),
             body: [0.0; 3],
             nodal_body: None,
+            on_plane: Vec::new(),
             velocity_scale: 1e-3,
             system: None,
             elements: Vec::new(),
@@ -213,6 +217,24 @@ impl<D: Dim> Fluid<D> {
         self.dt_prev = h.map_or(dt, |h| h.dt);
     }
 
+    /// The symmetry planes as (axis, offset, sign of the normal into the fluid).
+    fn planes(&self) -> Vec<(usize, f64, f64)> {
+        self.c.symmetry.iter().filter_map(|p| p.axis()).collect()
+    }
+
+    /// Which flowing particles lie on a symmetry plane (within h / 4), and along which axis.
+    fn on_planes(&self, x: &[[f64; 3]], flags: &[Flags], h: f64) -> Vec<Option<usize>> {
+        let planes = self.planes();
+        (0..x.len())
+            .map(|i| {
+                if flags[i].intersects(RIGID) {
+                    return None;
+                }
+                planes.iter().find(|(k, o, _)| (x[i][*k] - o).abs() <= 0.25 * h).map(|p| p.0)
+            })
+            .collect()
+    }
+
     /// The nodal viscosity and density other fields or couplers write, when configured.
     fn viscosity(&self, world: &World<D>) -> Nodal {
         let read = |a: &Option<String>| {
@@ -237,7 +259,7 @@ impl<D: Dim> Fluid<D> {
         if stale || self.system.as_ref().is_none_or(|c| c.mesh_version != world.mesh_version) {
             // A remesh that changed nothing (the usual case between flips) keeps the pattern
             // and its symbolic factorisation.
-            let dofs = Dofs::new::<D>(elements, &fixed);
+            let dofs = Dofs::new::<D>(elements, &fixed, &self.on_plane);
             let same = self.system.as_ref().is_some_and(|c| c.dofs.index == dofs.index)
                 && self.elements.as_slice() == elements;
             if same {
@@ -817,6 +839,16 @@ impl<D: Dim> Field<D> for Fluid<D> {
             });
         }
         let v_before = world.mesh.total_measure(p.positions());
+        // Particles on a symmetry plane: no velocity across it.
+        self.on_plane = self.on_planes(&s0.x, p.flags(), world.h);
+        for (i, k) in self.on_plane.iter().enumerate() {
+            if let Some(k) = *k {
+                s0.v[i][k] = 0.0;
+                if let Some(h) = s0.history.as_mut() {
+                    h.d[i][k] = 0.0;
+                }
+            }
+        }
         // Elements of walls and solids alone carry no flow.
         let flags = world.particles.flags();
         let mut active: Vec<D::Simplex> = world
@@ -874,6 +906,7 @@ impl<D: Dim> Field<D> for Fluid<D> {
         } else {
             Vec::new()
         };
+        let planes = self.planes();
         let pos = world.particles.positions_mut();
         for i in 0..pos.len() {
             if flags[i].intersects(RIGID) {
@@ -899,6 +932,13 @@ impl<D: Dim> Field<D> for Fluid<D> {
                         vel[i] -= n * vn;
                     }
                     self.contacts += 1;
+                }
+            }
+            // Nothing crosses a symmetry plane: back onto it, without the crossing velocity.
+            for &(k, offset, sign) in &planes {
+                if sign * (pos[i][k] - offset) < 0.0 {
+                    pos[i][k] = offset;
+                    vel[i][k] = 0.0;
                 }
             }
         }

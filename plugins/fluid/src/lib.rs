@@ -39,9 +39,6 @@ impl FieldSpec for FluidConfig {
         if self.nonlinear != Nonlinear::Picard {
             return missing("nonlinear", "`newton`");
         }
-        if !self.symmetry.is_empty() {
-            return missing("symmetry", "symmetry planes");
-        }
         self.check(ctx)
     }
 

@@ -31,8 +31,8 @@ pub const NONE: u32 = u32::MAX;
 
 impl Dofs {
     /// Numbers the unknowns node by node: meshed nodes get a pressure, and a velocity unless
-    /// `fixed[i]`.
-    pub fn new<D: Dim>(elements: &[D::Simplex], fixed: &[bool]) -> Self {
+    /// `fixed[i]`; `normal[i] = Some(k)` prescribes component `k` alone (a symmetry plane).
+    pub fn new<D: Dim>(elements: &[D::Simplex], fixed: &[bool], normal: &[Option<usize>]) -> Self {
         let n = fixed.len();
         let mut meshed = vec![false; n];
         for s in elements {
@@ -48,7 +48,7 @@ impl Dofs {
                 continue;
             }
             for c in 0..D::N {
-                if fixed[i] {
+                if fixed[i] || normal.get(i).copied().flatten() == Some(c) {
                     index[i][c] = FIXED;
                 } else {
                     index[i][c] = count;
@@ -146,19 +146,14 @@ impl Local {
     }
 }
 
-/// Number of unknowns of node `u` (0 when unmeshed) and the rank of component `c` among them
-/// (`None` when prescribed).
-fn rank(dofs: &Dofs, u: usize, c: usize, n: usize) -> Option<u32> {
+/// The rank of component `c` among the unknowns of node `u` (`None` when prescribed): the
+/// free components before it (a node on a symmetry plane has one velocity component fewer).
+fn rank(dofs: &Dofs, u: usize, c: usize) -> Option<u32> {
     let idx = &dofs.index[u];
     if idx[c] >= FIXED {
         return None;
     }
-    Some(if idx[0] < FIXED {
-        c as u32
-    } else {
-        debug_assert!(c == n);
-        0
-    })
+    Some((0..c).filter(|&k| idx[k] < FIXED).count() as u32)
 }
 
 /// Unknowns of node `u`.
@@ -223,7 +218,7 @@ impl System {
                     for a in 0..v {
                         let at = off[graph.slot[e * v * v + b * v + a] as usize];
                         for ci in 0..=n {
-                            if let Some(r) = rank(dofs, ids[a] as usize, ci, n) {
+                            if let Some(r) = rank(dofs, ids[a] as usize, ci) {
                                 pos[e * s * s + (a * (n + 1) + ci) * s + b * (n + 1) + cj] =
                                     (col_ptr[col as usize] + (at + r) as usize) as u32;
                             }
