@@ -1,6 +1,7 @@
 //! `cargo xtask <task>`: benchmarks, validations and generated documentation for pfem.
 
 mod bench_coupling;
+mod bench_fluid;
 mod bench_remesh;
 mod bench_stream;
 mod fluid;
@@ -117,6 +118,21 @@ enum Bench {
         #[arg(long)]
         json: Option<PathBuf>,
     },
+    /// The dam break's step time against the particle count (h = L/n), remesh/assemble/solve.
+    Fluid {
+        /// Also write the results as JSON.
+        #[arg(long)]
+        json: Option<PathBuf>,
+        /// Schemes.
+        #[arg(long, value_delimiter = ',', default_value = "fractional-step,monolithic")]
+        schemes: Vec<String>,
+        /// Resolutions n in h = L / n.
+        #[arg(long, value_delimiter = ',', default_value = "20,40,80,160,320")]
+        n: Vec<u32>,
+        /// Steps timed per resolution (after the first).
+        #[arg(long, default_value_t = 3)]
+        steps: u64,
+    },
     /// Streaming: frames/s and GB/s through shared memory to another process, MCAP cost per
     /// frame, and the solver's step time without streaming, unwatched and monitored.
     Stream {
@@ -142,6 +158,9 @@ fn main() {
             bench_remesh::run(json.as_deref(), quick, repeat)
         }
         Task::Bench { what: Bench::Coupling { json } } => bench_coupling::bench(json.as_deref()),
+        Task::Bench { what: Bench::Fluid { json, schemes, n, steps } } => {
+            bench_fluid::bench(json.as_deref(), &schemes, &n, steps)
+        }
         Task::Bench { what: Bench::Stream { subscriber: Some(run), .. } } => bench_stream::subscriber(&run),
         Task::Bench { what: Bench::Stream { json, particles, solver_repeat, subscriber: None } } => {
             bench_stream::bench(json.as_deref(), &particles, solver_repeat)
