@@ -36,7 +36,7 @@ pub fn bench(json: Option<&Path>, schemes: &[String], ns: &[u32], steps: u64) ->
             let s = Scene::parse(Path::new("cost.toml"), &text).map_err(|e| e.to_string())?;
             let mut b = s.build::<D2>(None).map_err(|e| e.to_string())?;
             b.sim.step().map_err(|e| e.to_string())?;
-            let t0 = b.sim.times.clone();
+            let t0 = b.sim.times;
             let start = Instant::now();
             for _ in 0..steps {
                 b.sim.step().map_err(|e| e.to_string())?;
