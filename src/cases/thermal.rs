@@ -144,6 +144,11 @@ pub fn hot_spot(at_rest: bool) -> Result<(f64, usize), String> {
 /// The differentially heated cavity of `scenarios/heated_cavity.toml` at Rayleigh number `ra`
 /// and spacing `L / n`, run to `end` (in L^2 / alpha) with steps `dt`: the scene text.
 pub fn cavity_scene(ra: f64, n: usize, dt: f64, end: f64, scheme: &str) -> String {
+    cavity_scene_with(ra, n, dt, end, scheme, "")
+}
+
+/// [`cavity_scene`] with extra keys for the fluid field (for instance `tau_time = 5e-4`).
+pub fn cavity_scene_with(ra: f64, n: usize, dt: f64, end: f64, scheme: &str, fluid_extra: &str) -> String {
     let h = 1.0 / n as f64;
     let (a, b) = (0.5 * h, 1.0 - 0.5 * h);
     let (w0, w1) = (-1.5 * h, 1.0 + 1.5 * h);
@@ -195,6 +200,7 @@ type = "fluid"
 scheme = "{scheme}"
 quasi_incompressible = true
 body_force_attribute = "buoyancy"
+{fluid_extra}
 [[fields]]
 type = "thermal"
 [[fields.boundary]]
@@ -237,8 +243,12 @@ pub struct Cavity {
 
 /// Runs the cavity (see [`cavity_scene`]); `png`: a picture of the final temperature field.
 pub fn cavity(ra: f64, n: usize, dt: f64, end: f64, scheme: &str, png: Option<&Path>) -> Result<Cavity, String> {
-    let text = cavity_scene(ra, n, dt, end, scheme);
-    let scene = Scene::parse(Path::new("cavity.toml"), &text).map_err(|e| e.to_string())?;
+    cavity_text(&cavity_scene(ra, n, dt, end, scheme), ra, n, png)
+}
+
+/// Runs a cavity scene text (see [`cavity_scene_with`]).
+pub fn cavity_text(text: &str, ra: f64, n: usize, png: Option<&Path>) -> Result<Cavity, String> {
+    let scene = Scene::parse(Path::new("cavity.toml"), text).map_err(|e| e.to_string())?;
     let mut b = scene.build::<D2>(None).map_err(|e| e.to_string())?;
     let t0 = std::time::Instant::now();
     while !b.sim.finished() {
