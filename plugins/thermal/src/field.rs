@@ -47,9 +47,10 @@ enum MaterialLaw {
 }
 
 /// The sparse layout of one mesh: unknowns are the meshed particles.
-struct System {
+struct System<D: Dim> {
     mesh_version: u64,
-    elements: usize,
+    /// The elements laid out (a remesh that changed nothing keeps the layout).
+    elements: Vec<D::Simplex>,
     particles: usize,
     /// Particle -> unknown (NONE when not meshed).
     unknown: Vec<u32>,
@@ -69,7 +70,7 @@ pub struct Thermal<D: Dim> {
     regions: Vec<Option<Geometry>>,
     source_regions: Vec<Option<Geometry>>,
     laws: Vec<MaterialLaw>,
-    system: Option<System>,
+    system: Option<System<D>>,
     steps: u64,
     iterations: u64,
     last_iterations: usize,
@@ -155,12 +156,11 @@ impl<D: Dim> Thermal<D> {
     fn layout(&mut self, world: &World<D>) -> Result<(), String> {
         let els = &world.mesh.elements;
         let n = world.particles.len();
-        if self
-            .system
-            .as_ref()
-            .is_some_and(|s| s.mesh_version == world.mesh_version && s.elements == els.len() && s.particles == n)
-        {
-            return Ok(());
+        if let Some(s) = self.system.as_mut().filter(|s| s.particles == n) {
+            if s.mesh_version == world.mesh_version || s.elements == *els {
+                s.mesh_version = world.mesh_version;
+                return Ok(());
+            }
         }
         let graph = Graph::new::<D>(els, n);
         let mut unknown = vec![NONE; n];
@@ -186,7 +186,7 @@ impl<D: Dim> Thermal<D> {
         let pattern = Pattern::from_columns(node.len(), col_ptr, rows).map_err(|e| e.to_string())?;
         self.system = Some(System {
             mesh_version: world.mesh_version,
-            elements: els.len(),
+            elements: els.clone(),
             particles: n,
             unknown,
             node,
@@ -361,7 +361,7 @@ impl<D: Dim> Thermal<D> {
     }
 
     /// `y = A x` over the graph (A symmetric, in the graph's order).
-    fn apply(sys: &System, a: &[f64], x: &[f64], y: &mut [f64]) {
+    fn apply(sys: &System<D>, a: &[f64], x: &[f64], y: &mut [f64]) {
         for (u, &p) in sys.node.iter().enumerate() {
             let p = p as usize;
             let (lo, hi) = (sys.graph.ptr[p] as usize, sys.graph.ptr[p + 1] as usize);
