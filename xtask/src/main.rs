@@ -62,6 +62,12 @@ enum Validate {
         /// Output directory (default: docs/thermal).
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Multiply the step of the default rule (h / (2 u), u = sqrt(Ra) / 4) by this.
+        #[arg(long, default_value_t = 1.0)]
+        dt_scale: f64,
+        /// End time in L^2 / alpha (default 0.3, 0.2 from Ra = 1e5).
+        #[arg(long)]
+        end: Option<f64>,
     },
     /// Dam break against Martin and Moyce at h = L/20 and L/40 (front, convergence, volume);
     /// writes validation-fluid.json and dam-break-front.png.
@@ -165,8 +171,8 @@ fn main() {
         Task::Bench { what: Bench::Stream { json, particles, solver_repeat, subscriber: None } } => {
             bench_stream::bench(json.as_deref(), &particles, solver_repeat)
         }
-        Task::Validate { what: Validate::Thermal { ra, n, scheme, out } } => {
-            thermal::validate(&out.unwrap_or_else(thermal::default_out), &ra, &n, &scheme)
+        Task::Validate { what: Validate::Thermal { ra, n, scheme, out, dt_scale, end } } => {
+            thermal::validate(&out.unwrap_or_else(thermal::default_out), &ra, &n, &scheme, dt_scale, end)
         }
         Task::Validate { what: Validate::Fluid { out, long } } => {
             fluid::validate(&out.unwrap_or_else(fluid::default_out), long)

@@ -42,7 +42,14 @@ fn reference() -> Result<Vec<(f64, f64)>, String> {
 }
 
 /// Runs the cavity for the given Rayleigh numbers and resolutions.
-pub fn validate(out: &Path, ra: &[f64], n: &[usize], scheme: &str) -> Result<(), String> {
+pub fn validate(
+    out: &Path,
+    ra: &[f64],
+    n: &[usize],
+    scheme: &str,
+    dt_scale: f64,
+    end: Option<f64>,
+) -> Result<(), String> {
     pfem::link_plugins();
     std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
     let refs = reference()?;
@@ -57,8 +64,8 @@ pub fn validate(out: &Path, ra: &[f64], n: &[usize], scheme: &str) -> Result<(),
             // The step keeps the particles' motion per step near h / 2 at a quarter of the
             // buoyancy velocity scale alpha / L sqrt(Ra); the stabilisation follows dt.
             let u = 0.25 * r.sqrt();
-            let dt = (0.5 / (k as f64 * u)).min(0.01);
-            let end = if r >= 1e5 { 0.2 } else { 0.3 };
+            let dt = dt_scale * (0.5 / (k as f64 * u)).min(0.01);
+            let end = end.unwrap_or(if r >= 1e5 { 0.2 } else { 0.3 });
             let png = (i + 1 == n.len()).then(|| out.join(format!("cavity-ra{r:.0e}.png")));
             let c = cavity(r, k, dt, end, scheme, png.as_deref())?;
             let dev = c.nu_hot / nu_ref - 1.0;
