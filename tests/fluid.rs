@@ -645,7 +645,8 @@ fn a_symmetry_plane_gives_the_half_of_a_symmetric_collapse() {
     // A column 2 L wide collapsing both ways (h = L/10), and its right half against a symmetry
     // plane (monolithic): the fronts at 0.15 s agree, and nothing crosses the plane.
     // (The explicit scheme's half run came out 2.3 % short with the constraint applied after
-    // each sub-step; symmetry planes are refused for it until the constraint sits inside.)
+    // each sub-step, and still 1.9 % short with it inside the sub-step before the continuity:
+    // symmetry planes are refused for it until the cause is found.)
     let scheme = "";
     let (half, half_left) = symmetric_collapse(true, 0.15, scheme);
     let (full, full_left) = symmetric_collapse(false, 0.15, scheme);

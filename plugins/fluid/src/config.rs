@@ -309,7 +309,7 @@ impl FluidConfig {
             if self.scheme != Scheme::Monolithic {
                 return Err(ConfigError::new(
                     format!("symmetry[{k}]"),
-                    "symmetry planes are available with the `monolithic` scheme only so far (the fractional step's velocity blocks assume whole nodes; the explicit scheme's continuity needs the constraint inside its sub-steps)",
+                    "symmetry planes are available with the `monolithic` scheme only so far (the fractional step's velocity blocks assume whole nodes; the explicit scheme's half of a symmetric collapse comes out 2 % short, cause not found yet)",
                 ));
             }
             if p.axis().is_none() {
