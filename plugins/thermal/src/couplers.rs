@@ -10,7 +10,7 @@
 
 use pfem_core::field::{Access, Coupler, CouplingKind, FieldError, StepCtx};
 use pfem_core::math::{Dim, Vector};
-use pfem_core::particles::{Attr, Flags};
+use pfem_core::particles::{Attr, AttrValue, Flags};
 use pfem_core::properties::PropertyTable;
 use pfem_core::scene::{BuildCtx, ConfigError, CouplerSpec};
 use pfem_core::world::World;
@@ -32,6 +32,61 @@ fn viscosity_attr() -> String {
 
 fn setup_err(name: &str, reason: impl Into<String>) -> FieldError {
     FieldError::Setup { field: name.to_string(), reason: reason.into() }
+}
+
+/// What the three transfers declare: they read `temperature` and write `attribute`.
+fn access_from_temperature<T: AttrValue>(temperature: &str, attribute: &str) -> Access {
+    Access::new([Attr::<f64>::named(temperature.to_string()).id()], [Attr::<T>::named(attribute.to_string()).id()])
+}
+
+/// Registers the column a transfer writes.
+fn register<D: Dim, T: AttrValue>(name: &str, world: &mut World<D>, attribute: &str) -> Result<(), FieldError> {
+    world.particles.register(&Attr::<T>::named(attribute.to_string())).map_err(|e| setup_err(name, e.to_string()))
+}
+
+/// A setup error naming the first material of a fluid particle for which `has` is false.
+fn require_for_fluid<D: Dim>(
+    name: &str,
+    world: &World<D>,
+    has: impl Fn(usize) -> bool,
+    why: impl Fn(&str) -> String,
+) -> Result<(), FieldError> {
+    let p = &world.particles;
+    match (0..p.len()).find(|&i| p.flags()[i].contains(Flags::FLUID) && !has(p.materials()[i] as usize)) {
+        Some(i) => {
+            let material = world.material_names.get(p.materials()[i] as usize).cloned().unwrap_or_default();
+            Err(setup_err(name, why(&material)))
+        }
+        None => Ok(()),
+    }
+}
+
+/// Writes `attribute` from `temperature`: `value(flags, material, T)` is the new value of a
+/// particle (`None`: it keeps its value); an error names the particle and stops the run.
+fn transfer_from_temperature<D: Dim, T: AttrValue>(
+    name: &str,
+    ctx: &StepCtx,
+    world: &mut World<D>,
+    (temperature, attribute): (&str, &str),
+    value: impl Fn(Flags, u16, f64) -> Result<Option<T>, String>,
+) -> Result<(), FieldError> {
+    let (flags, mats) = (world.particles.flags().to_vec(), world.particles.materials().to_vec());
+    let (out, t) = world
+        .particles
+        .get_pair_mut(&Attr::<T>::named(attribute.to_string()), &Attr::<f64>::named(temperature.to_string()))
+        .map_err(|e| setup_err(name, e.to_string()))?;
+    for (i, x) in out.iter_mut().enumerate() {
+        let v = value(flags[i], mats[i], t[i]).map_err(|reason| FieldError::Diverged {
+            field: name.to_string(),
+            step: ctx.step,
+            time: ctx.time,
+            reason: format!("particle {i}: {reason}"),
+        })?;
+        if let Some(v) = v {
+            *x = v;
+        }
+    }
+    Ok(())
 }
 
 /// Boussinesq buoyancy: writes `-beta (T - T_ref) g` (m/s^2) on the fluid particles.
@@ -91,49 +146,28 @@ impl<D: Dim> Coupler<D> for Buoyancy {
         CouplingKind::Transfer
     }
     fn access(&self) -> Access {
-        Access::new(
-            [Attr::<f64>::named(self.c.temperature.clone()).id()],
-            [Attr::<D::Point>::named(self.c.attribute.clone()).id()],
-        )
+        access_from_temperature::<D::Point>(&self.c.temperature, &self.c.attribute)
     }
     fn setup(&mut self, world: &mut World<D>) -> Result<(), FieldError> {
-        world
-            .particles
-            .register(&Attr::<D::Point>::named(self.c.attribute.clone()))
-            .map_err(|e| setup_err(&self.name, e.to_string()))?;
+        register::<D, D::Point>(&self.name, world, &self.c.attribute)?;
         self.beta = world.materials.iter().map(|m| self.c.thermal_expansion.or(m.thermal_expansion)).collect();
-        let p = &world.particles;
-        if let Some(i) = (0..p.len()).find(|&i| {
-            p.flags()[i].contains(Flags::FLUID) && self.beta.get(p.materials()[i] as usize).copied().flatten().is_none()
-        }) {
-            let name = world.material_names.get(p.materials()[i] as usize).cloned().unwrap_or_default();
-            return Err(setup_err(
-                &self.name,
-                format!("material `{name}` has no `thermal_expansion` (or give the coupler `thermal_expansion`)"),
-            ));
-        }
-        Ok(())
+        require_for_fluid(
+            &self.name,
+            world,
+            |m| self.beta.get(m).copied().flatten().is_some(),
+            |name| format!("material `{name}` has no `thermal_expansion` (or give the coupler `thermal_expansion`)"),
+        )
     }
-    fn transfer(&mut self, _ctx: &StepCtx, world: &mut World<D>) -> Result<(), FieldError> {
+    fn transfer(&mut self, ctx: &StepCtx, world: &mut World<D>) -> Result<(), FieldError> {
         let g = world.gravity;
-        let (flags, mats) = (world.particles.flags().to_vec(), world.particles.materials().to_vec());
-        let t: Vec<f64> = world
-            .particles
-            .get(&Attr::<f64>::named(self.c.temperature.clone()))
-            .map_err(|e| setup_err(&self.name, e.to_string()))?
-            .to_vec();
-        let out = world
-            .particles
-            .get_mut(&Attr::<D::Point>::named(self.c.attribute.clone()))
-            .map_err(|e| setup_err(&self.name, e.to_string()))?;
-        for (i, b) in out.iter_mut().enumerate() {
-            let beta = self.beta.get(mats[i] as usize).copied().flatten();
-            *b = match beta {
-                Some(beta) if flags[i].contains(Flags::FLUID) => g * (-beta * (t[i] - self.c.reference_temperature)),
+        let t_ref = self.c.reference_temperature;
+        let keys = (self.c.temperature.as_str(), self.c.attribute.as_str());
+        transfer_from_temperature(&self.name, ctx, world, keys, |flags, m, t| {
+            Ok(Some(match self.beta.get(m as usize).copied().flatten() {
+                Some(beta) if flags.contains(Flags::FLUID) => g * (-beta * (t - t_ref)),
                 _ => D::Point::zero(),
-            };
-        }
-        Ok(())
+            }))
+        })
     }
 }
 
@@ -228,53 +262,27 @@ impl<D: Dim> Coupler<D> for Viscosity {
         CouplingKind::Transfer
     }
     fn access(&self) -> Access {
-        Access::new(
-            [Attr::<f64>::named(self.c.temperature.clone()).id()],
-            [Attr::<f64>::named(self.c.attribute.clone()).id()],
-        )
+        access_from_temperature::<f64>(&self.c.temperature, &self.c.attribute)
     }
     fn setup(&mut self, world: &mut World<D>) -> Result<(), FieldError> {
-        world
-            .particles
-            .register(&Attr::<f64>::named(self.c.attribute.clone()))
-            .map_err(|e| setup_err(&self.name, e.to_string()))?;
+        register::<D, f64>(&self.name, world, &self.c.attribute)?;
         self.tables =
             world.materials.iter().map(|m| m.fluid.as_deref().and_then(pfem_core::properties::table)).collect();
         if self.c.law == ViscosityLaw::Table {
-            let p = &world.particles;
-            if let Some(i) = (0..p.len())
-                .find(|&i| p.flags()[i].contains(Flags::FLUID) && self.tables[p.materials()[i] as usize].is_none())
-            {
-                let name = world.material_names.get(p.materials()[i] as usize).cloned().unwrap_or_default();
-                return Err(setup_err(&self.name, format!("`law = \"table\"`: material `{name}` names no `fluid`")));
-            }
+            require_for_fluid(
+                &self.name,
+                world,
+                |m| self.tables.get(m).copied().flatten().is_some(),
+                |name| format!("`law = \"table\"`: material `{name}` names no `fluid`"),
+            )?;
         }
         Ok(())
     }
     fn transfer(&mut self, ctx: &StepCtx, world: &mut World<D>) -> Result<(), FieldError> {
-        let (flags, mats) = (world.particles.flags().to_vec(), world.particles.materials().to_vec());
-        let t: Vec<f64> = world
-            .particles
-            .get(&Attr::<f64>::named(self.c.temperature.clone()))
-            .map_err(|e| setup_err(&self.name, e.to_string()))?
-            .to_vec();
-        let mut mu = vec![0.0; t.len()];
-        for i in 0..t.len() {
-            if flags[i].contains(Flags::FLUID) {
-                mu[i] = self.mu(mats[i], t[i]).map_err(|reason| FieldError::Diverged {
-                    field: self.name.clone(),
-                    step: ctx.step,
-                    time: ctx.time,
-                    reason: format!("particle {i}: {reason}"),
-                })?;
-            }
-        }
-        world
-            .particles
-            .get_mut(&Attr::<f64>::named(self.c.attribute.clone()))
-            .map_err(|e| setup_err(&self.name, e.to_string()))?
-            .copy_from_slice(&mu);
-        Ok(())
+        let keys = (self.c.temperature.as_str(), self.c.attribute.as_str());
+        transfer_from_temperature(&self.name, ctx, world, keys, |flags, m, t| {
+            if flags.contains(Flags::FLUID) { self.mu(m, t).map(Some) } else { Ok(None) }
+        })
     }
 }
 
@@ -359,19 +367,14 @@ impl<D: Dim> Coupler<D> for Density {
         CouplingKind::Transfer
     }
     fn access(&self) -> Access {
-        Access::new(
-            [Attr::<f64>::named(self.c.temperature.clone()).id()],
-            [Attr::<f64>::named(self.c.attribute.clone()).id()],
-        )
+        access_from_temperature::<f64>(&self.c.temperature, &self.c.attribute)
     }
     fn setup(&mut self, world: &mut World<D>) -> Result<(), FieldError> {
-        world
-            .particles
-            .register(&Attr::<f64>::named(self.c.attribute.clone()))
-            .map_err(|e| setup_err(&self.name, e.to_string()))?;
-        let mut laws = Vec::new();
-        for (m, name) in world.materials.iter().zip(&world.material_names) {
-            laws.push(match self.c.law {
+        register::<D, f64>(&self.name, world, &self.c.attribute)?;
+        self.laws = world
+            .materials
+            .iter()
+            .map(|m| match self.c.law {
                 DensityLaw::Table => {
                     m.fluid.as_deref().and_then(pfem_core::properties::table).map_or(Rho::None, Rho::Table)
                 }
@@ -379,54 +382,27 @@ impl<D: Dim> Coupler<D> for Density {
                     (Some(rho), Some(beta)) => Rho::Linear { rho, beta },
                     _ => Rho::None,
                 },
-            });
-            let p = &world.particles;
-            let used = (0..p.len()).any(|i| {
-                p.flags()[i].contains(Flags::FLUID) && world.material_names.get(p.materials()[i] as usize) == Some(name)
-            });
-            if used && matches!(laws.last(), Some(Rho::None)) {
-                return Err(setup_err(
-                    &self.name,
-                    match self.c.law {
-                        DensityLaw::Table => format!("`law = \"table\"`: material `{name}` names no `fluid`"),
-                        DensityLaw::Linear => {
-                            format!("material `{name}` needs `density` and `thermal_expansion` (or the coupler's)")
-                        }
-                    },
-                ));
-            }
-        }
-        self.laws = laws;
-        Ok(())
+            })
+            .collect();
+        require_for_fluid(
+            &self.name,
+            world,
+            |m| !matches!(self.laws.get(m), None | Some(Rho::None)),
+            |name| match self.c.law {
+                DensityLaw::Table => format!("`law = \"table\"`: material `{name}` names no `fluid`"),
+                DensityLaw::Linear => {
+                    format!("material `{name}` needs `density` and `thermal_expansion` (or the coupler's)")
+                }
+            },
+        )
     }
     fn transfer(&mut self, ctx: &StepCtx, world: &mut World<D>) -> Result<(), FieldError> {
-        let mats = world.particles.materials().to_vec();
-        let t: Vec<f64> = world
-            .particles
-            .get(&Attr::<f64>::named(self.c.temperature.clone()))
-            .map_err(|e| setup_err(&self.name, e.to_string()))?
-            .to_vec();
         let t_ref = self.c.reference_temperature.unwrap_or(0.0);
-        let out = world
-            .particles
-            .get_mut(&Attr::<f64>::named(self.c.attribute.clone()))
-            .map_err(|e| setup_err(&self.name, e.to_string()))?;
-        for (i, r) in out.iter_mut().enumerate() {
-            *r = match self.laws.get(mats[i] as usize).copied().unwrap_or(Rho::None) {
-                Rho::Linear { rho, beta } => rho * (1.0 - beta * (t[i] - t_ref)),
-                Rho::Table(tab) => {
-                    tab.at(t[i])
-                        .map_err(|reason| FieldError::Diverged {
-                            field: self.name.clone(),
-                            step: ctx.step,
-                            time: ctx.time,
-                            reason: format!("particle {i}: {reason}"),
-                        })?
-                        .density
-                }
-                Rho::None => *r,
-            };
-        }
-        Ok(())
+        let keys = (self.c.temperature.as_str(), self.c.attribute.as_str());
+        transfer_from_temperature(&self.name, ctx, world, keys, |_, m, t| match self.laws.get(m as usize) {
+            Some(Rho::Linear { rho, beta }) => Ok(Some(rho * (1.0 - beta * (t - t_ref)))),
+            Some(Rho::Table(tab)) => Ok(Some(tab.at(t)?.density)),
+            _ => Ok(None),
+        })
     }
 }

@@ -465,6 +465,8 @@ impl<D: Dim> Field<D> for Thermal<D> {
         let mut iterations = 0;
         let mut converged = false;
         let mut first = Some(at0);
+        // The last iteration's matrix and right-hand side before elimination, and capacity.
+        let mut last: Option<(Vec<f64>, Vec<f64>, Vec<f64>)> = None;
         let mut change = f64::INFINITY;
         while iterations < self.c.max_iterations {
             iterations += 1;
@@ -483,7 +485,7 @@ impl<D: Dim> Field<D> for Thermal<D> {
                 rhs[u] = asm.cap[u] / dt * x0[u] - (1.0 - theta) * r0[u] + theta * asm.b[u];
             }
             // Symmetric elimination of the fixed temperatures.
-            let full = m.clone();
+            let (full, full_rhs) = (m.clone(), rhs.clone());
             for (u, &p) in sys.node.iter().enumerate() {
                 let p = p as usize;
                 let (lo, hi) = (sys.graph.ptr[p] as usize, sys.graph.ptr[p + 1] as usize);
@@ -505,7 +507,7 @@ impl<D: Dim> Field<D> for Thermal<D> {
             }
             assemble_seconds += ta.elapsed().as_secs_f64();
             let ts = Instant::now();
-            let mut x = rhs.clone();
+            let mut x = rhs;
             sys.pattern.cholesky_solve(&m, &mut x).map_err(|e| FieldError::Diverged {
                 field: self.name.clone(),
                 step: ctx.step,
@@ -525,19 +527,8 @@ impl<D: Dim> Field<D> for Thermal<D> {
             if t.iter().any(|x| !x.is_finite()) {
                 return Err(self.diverged(ctx, "the temperature is not finite".into()));
             }
-            // The heat each fixed-temperature condition supplies: its rows' residual.
-            self.heat_flow.iter_mut().for_each(|q| *q = 0.0);
-            let xt: Vec<f64> = sys.node.iter().map(|&p| t[p as usize]).collect();
-            let mut y = vec![0.0; nu];
-            Self::apply(sys, &full, &xt, &mut y);
-            for (u, &p) in sys.node.iter().enumerate() {
-                if let Some(k) = fixed[p as usize] {
-                    let rhs_u = asm.cap[u] / dt * x0[u] - (1.0 - theta) * r0[u] + theta * asm.b[u];
-                    self.heat_flow[k] += y[u] - rhs_u;
-                }
-            }
+            last = Some((full, full_rhs, asm.cap));
             if linear || change <= self.c.tolerance * scale {
-                self.energy = asm.cap.iter().zip(&xt).map(|(c, t)| c * t).sum();
                 converged = true;
                 break;
             }
@@ -551,7 +542,17 @@ impl<D: Dim> Field<D> for Thermal<D> {
                 ),
             ));
         }
-        let mut heat = std::mem::take(&mut self.heat_flow);
+        // The heat each fixed-temperature condition supplies: the residual of its rows.
+        let (m, rhs, cap) = last.expect("at least one iteration");
+        let sys = self.system.as_ref().expect("laid out");
+        let mut heat = vec![0.0; self.c.boundary.len()];
+        for (u, &p) in sys.node.iter().enumerate() {
+            if let Some(k) = fixed[p as usize] {
+                let (lo, hi) = (sys.graph.ptr[p as usize] as usize, sys.graph.ptr[p as usize + 1] as usize);
+                heat[k] += (lo..hi).map(|j| m[j] * t[sys.graph.nbr[j] as usize]).sum::<f64>() - rhs[u];
+            }
+        }
+        self.energy = cap.iter().zip(&sys.node).map(|(c, &p)| c * t[p as usize]).sum();
         self.boundary_heat(world, &t, &mut heat);
         self.heat_flow = heat;
         world.particles.get_mut(&self.attr).expect("registered").copy_from_slice(&t);
