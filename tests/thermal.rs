@@ -276,23 +276,51 @@ fn radiation_at_2000_k_converges_and_balances_the_energy() {
     assert!(t.iter().all(|&x| (300.0 - 1e-6..2000.0).contains(&x)), "{:?}", &t[..4]);
 }
 
-#[test]
-fn a_solid_body_only_conducts_under_a_fluid_at_rest() {
-    // A hot solid slab (310 K) under a pool of water (300 K) in a tank: the solid's particles
-    // do not move, the water stays at rest (no buoyancy coupler), heat flows up into it.
-    let text = r#"
+/// A pool of water at 300 K (h = 0.01) from y = `water_from` to 0.1 m and x = 0 to 0.2 m, in a
+/// tank of wall particles, run to `end` in steps of 0.01 s; `extra` adds tables (materials,
+/// bodies, regions, fields, couplers).
+fn water_tank(end: f64, water_from: f64, extra: &str) -> String {
+    format!(
+        r#"
 dim = 2
 h = 0.01
 gravity = [0.0, -9.81]
 [time]
-end = 0.2
+end = {end}
 dt = 0.01
 [output]
 vtu = false
 [materials.water]
 fluid = "Water"
 temperature = 300.0
-[materials.steel]
+[[bodies]]
+kind = "fluid"
+material = "water"
+box = {{ min = [0.005, {water_from}], max = [0.195, 0.105] }}
+[[bodies]]
+kind = "wall"
+material = "water"
+box = {{ min = [-0.015, -0.015], max = [0.005, 0.2] }}
+[[bodies]]
+kind = "wall"
+material = "water"
+box = {{ min = [0.195, -0.015], max = [0.215, 0.2] }}
+[[bodies]]
+kind = "wall"
+material = "water"
+box = {{ min = [0.005, -0.015], max = [0.195, 0.005] }}
+{extra}"#
+    )
+}
+
+#[test]
+fn a_solid_body_only_conducts_under_a_fluid_at_rest() {
+    // A hot solid slab (310 K) under a pool of water (300 K) in a tank: the solid's particles
+    // do not move, the water stays at rest (no buoyancy coupler), heat flows up into it.
+    let text = water_tank(
+        0.2,
+        0.045,
+        r#"[materials.steel]
 density = 7850.0
 heat_capacity = 490.0
 conductivity = 45.0
@@ -301,28 +329,13 @@ temperature = 310.0
 kind = "solid"
 material = "steel"
 box = { min = [0.005, 0.005], max = [0.195, 0.045] }
-[[bodies]]
-kind = "fluid"
-material = "water"
-box = { min = [0.005, 0.045], max = [0.195, 0.105] }
-[[bodies]]
-kind = "wall"
-material = "water"
-box = { min = [-0.015, -0.015], max = [0.005, 0.2] }
-[[bodies]]
-kind = "wall"
-material = "water"
-box = { min = [0.195, -0.015], max = [0.215, 0.2] }
-[[bodies]]
-kind = "wall"
-material = "water"
-box = { min = [0.005, -0.015], max = [0.195, 0.005] }
 [[fields]]
 type = "fluid"
 [[fields]]
 type = "thermal"
-"#;
-    let s = parse(text).unwrap();
+"#,
+    );
+    let s = parse(&text).unwrap();
     let mut b = s.build::<pfem::core::D2>(None).unwrap();
     let solid: Vec<usize> = (0..b.sim.world.particles.len())
         .filter(|&i| b.sim.world.particles.flags()[i].contains(pfem::core::particles::Flags::SOLID))
@@ -507,35 +520,10 @@ fn convection_on_the_free_surface_cools_only_through_it() {
     // A pool of water at 300 K in a tank, air at 290 K above, h = 1000 W/(m^2 K) on the free
     // surface only: the energy lost is the heat through the surface, and the floor's water does
     // not change.
-    let text = r#"
-dim = 2
-h = 0.01
-gravity = [0.0, -9.81]
-[time]
-end = 0.01
-dt = 0.01
-[output]
-vtu = false
-[materials.water]
-fluid = "Water"
-temperature = 300.0
-[[bodies]]
-kind = "fluid"
-material = "water"
-box = { min = [0.005, 0.005], max = [0.195, 0.105] }
-[[bodies]]
-kind = "wall"
-material = "water"
-box = { min = [-0.015, -0.015], max = [0.005, 0.2] }
-[[bodies]]
-kind = "wall"
-material = "water"
-box = { min = [0.195, -0.015], max = [0.215, 0.2] }
-[[bodies]]
-kind = "wall"
-material = "water"
-box = { min = [0.005, -0.015], max = [0.195, 0.005] }
-[[fields]]
+    let text = water_tank(
+        0.01,
+        0.005,
+        r#"[[fields]]
 type = "fluid"
 [[fields]]
 type = "thermal"
@@ -544,8 +532,9 @@ kind = "convection"
 on = "free-surface"
 coefficient = 1000.0
 temperature = 290.0
-"#;
-    let s = parse(text).unwrap();
+"#,
+    );
+    let s = parse(&text).unwrap();
     let mut b = s.build::<pfem::core::D2>(None).unwrap();
     b.sim.step().unwrap();
     let e1 = b.sim.fields[1].figures()["energy"];
@@ -611,35 +600,10 @@ fn a_density_from_the_temperature_weighs_a_stratified_pool() {
     // Warm water (340 K) over cold (290 K), densities from Water's table through the `density`
     // coupler: at rest, the pressure at the bottom row is g times the weight of both layers
     // above it, not that of water at the material's 300 K.
-    let text = r#"
-dim = 2
-h = 0.01
-gravity = [0.0, -9.81]
-[time]
-end = 0.2
-dt = 0.01
-[output]
-vtu = false
-[materials.water]
-fluid = "Water"
-temperature = 300.0
-[[bodies]]
-kind = "fluid"
-material = "water"
-box = { min = [0.005, 0.005], max = [0.195, 0.105] }
-[[bodies]]
-kind = "wall"
-material = "water"
-box = { min = [-0.015, -0.015], max = [0.005, 0.2] }
-[[bodies]]
-kind = "wall"
-material = "water"
-box = { min = [0.195, -0.015], max = [0.215, 0.2] }
-[[bodies]]
-kind = "wall"
-material = "water"
-box = { min = [0.005, -0.015], max = [0.195, 0.005] }
-[[regions]]
+    let text = water_tank(
+        0.2,
+        0.005,
+        r#"[[regions]]
 box = { min = [-1.0, -1.0], max = [1.0, 0.055] }
 values = { temperature = 290.0 }
 [[regions]]
@@ -653,8 +617,9 @@ type = "thermal"
 [[couplers]]
 type = "density"
 law = "table"
-"#;
-    let b = run_to_end(text).unwrap();
+"#,
+    );
+    let b = run_to_end(&text).unwrap();
     let p = &b.sim.world.particles;
     let pressure = p.get(&pfem::core::particles::Attr::<f64>::new("pressure")).unwrap();
     let water = pfem::core::properties::table("Water").unwrap();
