@@ -60,6 +60,17 @@ fn a_tank_at_rest_stays_hydrostatic_with_the_fractional_step() {
     hydrostatic_tank("scheme = \"fractional-step\"");
 }
 
+#[test]
+fn a_tank_with_free_slip_walls_stays_at_rest() {
+    // Walls that only hold the normal velocity (the tangential one is an unknown of the wall
+    // particles) must still hold the water at rest: x = 0, x = w and y = 0 (tank of 0.2 m).
+    // Measured: 2e-14 of rho g depth and 7e-15 m/s, also with the floor or the side walls
+    // alone free-slip.
+    hydrostatic_tank(
+        "free_slip = [{ point = [0.0, 0.0], normal = [1.0, 0.0] }, { point = [0.2, 0.0], normal = [-1.0, 0.0] }, { point = [0.0, 0.0], normal = [0.0, 1.0] }]",
+    );
+}
+
 fn hydrostatic_tank(extra: &str) {
     // Reference: p = rho g (y_s - y) with y_s the free surface (the top row of particles), and
     // v = 0 (issue 4: within 1 % of rho g depth and below 1e-3 m/s over 2 s). The walls rise
@@ -659,4 +670,67 @@ fn a_symmetry_plane_gives_the_half_of_a_symmetric_collapse() {
     assert!(half_left >= 0.0, "crossed the plane: {half_left}");
     let (lo, hi) = (full.min(-full_left), full.max(-full_left));
     assert!(half > 0.995 * lo && half < 1.005 * hi, "{scheme}: {half} outside the full run's [{lo}, {hi}]");
+}
+
+/// Fluid velocities after 0.1 s of a block (0.1 x 0.05 m, h = 0.01) of a viscous fluid pushed
+/// along a floor by a horizontal body force of 2 m/s^2 (no gravity), with `extra` in the fluid
+/// table.
+fn block_on_floor(extra: &str) -> Vec<[f64; 2]> {
+    let text = format!(
+        r#"dim = 2
+h = 0.01
+gravity = [2.0, 0.0]
+[time]
+end = 0.1
+dt = 0.01
+[remesh]
+every = 1
+[materials.oil]
+density = 900.0
+viscosity = 1.0
+[[bodies]]
+kind = "fluid"
+material = "oil"
+box = {{ min = [0.0, 0.0], max = [0.1, 0.05] }}
+[[bodies]]
+kind = "wall"
+box = {{ min = [-0.05, -0.02], max = [0.3, 0.0] }}
+[[fields]]
+type = "fluid"
+{extra}
+"#
+    );
+    let mut b = parse(&text).unwrap().build::<D2>(None).unwrap();
+    while !b.sim.finished() {
+        b.sim.step().unwrap();
+    }
+    let p = &b.sim.world.particles;
+    let v = p.get(&Attr::<<D2 as Dim>::Point>::new("velocity")).unwrap();
+    (0..p.len()).filter(|&i| p.flags()[i].contains(Flags::FLUID)).map(|i| [v[i][0], v[i][1]]).collect()
+}
+
+#[test]
+fn a_block_on_a_free_slip_floor_slides_as_a_plug() {
+    // Exact solution with a free-slip floor: no shear, p = 0, v = g t everywhere (the discrete
+    // equations hold it exactly: the lumped mass and PSPG terms see (v - v_n) / dt = g, and the
+    // continuity sees the wall particles standing). With the default no-slip floor the viscous
+    // layer holds the block back.
+    let expected = 2.0 * 0.1;
+    let slip = block_on_floor("free_slip = [{ point = [0.0, 0.0], normal = [0.0, 1.0] }]");
+    let worst = slip.iter().map(|v| (v[0] - expected).abs().max(v[1].abs())).fold(0.0, f64::max);
+    let stuck = block_on_floor("");
+    let slowest = stuck.iter().map(|v| v[0]).fold(f64::INFINITY, f64::min);
+    eprintln!("free slip: worst deviation {worst:.3e} m/s of {expected}; no slip: slowest {slowest:.4} m/s");
+    // Measured: 1.1e-13 m/s; with the no-slip floor the bottom row moves at 0.63 g t.
+    assert!(worst <= 1e-9 * expected, "free slip is not a plug: {worst}");
+    assert!(slowest < 0.75 * expected, "the no-slip floor should hold the block's bottom back: {slowest}");
+    // Only the monolithic scheme takes it so far.
+    let e = parse(&tank(
+        0.2,
+        0.1,
+        0.01,
+        "scheme = \"fractional-step\"\nfree_slip = [{ point = [0.0, 0.0], normal = [0.0, 1.0] }]",
+    ))
+    .unwrap_err();
+    assert!(e.contains("free_slip[0]") && e.contains("monolithic"), "{e}");
 }

@@ -80,6 +80,13 @@ pub struct FluidConfig {
     /// freely along it (zero tangential traction); particles that would cross it stop on it.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub symmetry: Vec<PlaneSpec>,
+    /// Free-slip walls (monolithic scheme; planes normal to an axis, the normal pointing into
+    /// the fluid): wall particles on the plane or behind it (within h/4 on the fluid side, or
+    /// anywhere on the other) prescribe only the normal component of the fluid's velocity (the
+    /// wall's own); the tangential component is free (zero tangential traction). Wall particles
+    /// behind two such planes of different axes (corners) stay no-slip.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub free_slip: Vec<PlaneSpec>,
     /// Scale of the PSPG stabilisation parameter (1: Tezduyar's value).
     #[serde(default = "one")]
     pub stabilisation: f64,
@@ -296,29 +303,8 @@ impl FluidConfig {
                 ));
             }
         }
-        for (k, p) in self.symmetry.iter().enumerate() {
-            if p.point.len() != ctx.dim || p.normal.len() != ctx.dim {
-                return Err(ConfigError::new(
-                    format!("symmetry[{k}]"),
-                    format!("point and normal need {} values", ctx.dim),
-                ));
-            }
-            if p.normal.iter().map(|x| x * x).sum::<f64>().sqrt() == 0.0 {
-                return Err(ConfigError::new(format!("symmetry[{k}].normal"), "the normal cannot be zero"));
-            }
-            if self.scheme != Scheme::Monolithic {
-                return Err(ConfigError::new(
-                    format!("symmetry[{k}]"),
-                    "symmetry planes are available with the `monolithic` scheme only so far (the fractional step's velocity blocks assume whole nodes; the explicit scheme's half of a symmetric collapse comes out 2 % short, cause not found yet)",
-                ));
-            }
-            if p.axis().is_none() {
-                return Err(ConfigError::new(
-                    format!("symmetry[{k}].normal"),
-                    "only planes normal to an axis are available (e.g. [1, 0] or [0, -1])",
-                ));
-            }
-        }
+        self.check_planes("symmetry", &self.symmetry, ctx)?;
+        self.check_planes("free_slip", &self.free_slip, ctx)?;
         if self.scheme == Scheme::Explicit && self.nonlinear == Nonlinear::Newton {
             return Err(ConfigError::new("nonlinear", "the explicit scheme has no nonlinear iterations"));
         }
@@ -330,6 +316,34 @@ impl FluidConfig {
         }
         self.check_rheology()?;
         self.check_materials(ctx)
+    }
+
+    /// Symmetry planes and free-slip walls: axis normals, monolithic scheme.
+    fn check_planes(&self, key: &str, planes: &[PlaneSpec], ctx: &BuildCtx) -> Result<(), ConfigError> {
+        for (k, p) in planes.iter().enumerate() {
+            if p.point.len() != ctx.dim || p.normal.len() != ctx.dim {
+                return Err(ConfigError::new(
+                    format!("{key}[{k}]"),
+                    format!("point and normal need {} values", ctx.dim),
+                ));
+            }
+            if p.normal.iter().map(|x| x * x).sum::<f64>().sqrt() == 0.0 {
+                return Err(ConfigError::new(format!("{key}[{k}].normal"), "the normal cannot be zero"));
+            }
+            if self.scheme != Scheme::Monolithic {
+                return Err(ConfigError::new(
+                    format!("{key}[{k}]"),
+                    "symmetry planes and free-slip walls are available with the `monolithic` scheme only so far (the fractional step's velocity blocks assume whole nodes; the explicit scheme's half of a symmetric collapse comes out 2 % short, cause not found yet)",
+                ));
+            }
+            if p.axis().is_none() {
+                return Err(ConfigError::new(
+                    format!("{key}[{k}].normal"),
+                    "only planes normal to an axis are available (e.g. [1, 0] or [0, -1])",
+                ));
+            }
+        }
+        Ok(())
     }
 
     fn check_rheology(&self) -> Result<(), ConfigError> {

@@ -42,6 +42,12 @@ pub struct ElementInput {
     /// Per node: the history part of the velocity time derivative, `dv/dt = (a0 v - hist) / dt`
     /// (for backward Euler `hist = v_n`).
     pub v_hist: [[f64; 3]; 4],
+    /// Per node: `Some(its own motion)` at a free-slip wall's particle, whose velocity unknown
+    /// is the fluid's sliding past it. The mesh moves with the particle, so the Galerkin
+    /// divergence (the elements' change of measure) takes the motion there; the momentum and
+    /// the PSPG acceleration take the fluid's velocity, and its momentum the pressure in
+    /// gradient form, `int N grad p`.
+    pub motion: [Option<[f64; 3]>; 4],
     /// Per node: the same for the pressure (quasi-incompressible).
     pub p_hist: [f64; 4],
     /// Per node: the part of the step's displacement rate that is history, `(x - x_n) / dt =
@@ -243,7 +249,14 @@ pub fn picard<D: Dim>(g: &Geometry, mid: &Geometry, inp: &ElementInput, k: &mut 
                     }
                     k[r * s + row(b, kk)] += inp.mu * vol * v;
                 }
-                k[r * s + row(b, n)] -= share * ga[i];
+                // A sliding wall particle takes the pressure in gradient form (the same on a
+                // wall's straight edge; without the traction of a missing corner element's
+                // slanted facet, which is no part of the wall).
+                if inp.motion[a].is_some() {
+                    k[r * s + row(b, n)] += share * gb[i];
+                } else {
+                    k[r * s + row(b, n)] -= share * ga[i];
+                }
             }
         }
         // Continuity row.
@@ -251,7 +264,15 @@ pub fn picard<D: Dim>(g: &Geometry, mid: &Geometry, inp: &ElementInput, k: &mut 
         for b in 0..nv {
             let gb = &g.grad[b];
             for kk in 0..n {
-                k[r * s + row(b, kk)] += share_mid * mid.grad[b][kk] + tau * vol * ga[kk] * a0 / (nv as f64 * dt);
+                let galerkin = share_mid * mid.grad[b][kk];
+                let pspg = tau * vol * ga[kk] * a0 / (nv as f64 * dt);
+                match inp.motion[b] {
+                    Some(m) => {
+                        k[r * s + row(b, kk)] += pspg;
+                        f[r] -= galerkin * m[kk];
+                    }
+                    None => k[r * s + row(b, kk)] += galerkin + pspg,
+                }
             }
             k[r * s + row(b, n)] += tau * vol / inp.rho * dot(ga, gb);
         }

@@ -79,6 +79,9 @@ struct State {
     p: Vec<f64>,
     /// The step before (BDF2 only).
     history: Option<History>,
+    /// Free-slip walls: the fluid's velocity at their particles (which do not move with it),
+    /// the inertia's history there (indexed by particle).
+    slip: Option<Vec<[f64; 3]>>,
 }
 
 /// What BDF2 needs of the step before: its size, the velocity and pressure at its start and the
@@ -125,8 +128,9 @@ pub struct Fluid<D: Dim> {
     body: [f64; 3],
     /// The nodal body force of `body_force_attribute` this step (added to `body`).
     nodal_body: Option<Vec<[f64; 3]>>,
-    /// Per particle this step: the axis of the symmetry plane it lies on (its velocity along
-    /// that axis is prescribed to zero).
+    /// Per particle this step: the one axis along which its velocity alone is prescribed (a
+    /// fluid particle on a symmetry plane: zero; a wall particle of a free-slip wall: the
+    /// wall's).
     on_plane: Vec<Option<usize>>,
     velocity_scale: f64,
     system: Option<Cache>,
@@ -195,13 +199,7 @@ impl<D: Dim> Fluid<D> {
         let p = &mut world.particles;
         let n = p.len();
         let x1: Vec<D::Point> = p.positions().to_vec();
-        let point = |a: &[f64; 3]| {
-            let mut q = D::Point::zero();
-            for k in 0..D::N {
-                q[k] = a[k];
-            }
-            q
-        };
+        let point = point::<D>;
         let pick = |i: usize| h.filter(|_| meshed[i]);
         let v: Vec<D::Point> = (0..n).map(|i| point(pick(i).map_or(&s0.v[i], |h| &h.v[i]))).collect();
         let d: Vec<D::Point> = (0..n)
@@ -222,17 +220,49 @@ impl<D: Dim> Fluid<D> {
         self.c.symmetry.iter().filter_map(|p| p.axis()).collect()
     }
 
-    /// Which flowing particles lie on a symmetry plane (within h / 4), and along which axis.
+    /// Per particle, the axis along which alone its velocity is prescribed: flowing particles
+    /// on a symmetry plane (within h / 4) and wall particles of one free-slip wall (on or
+    /// behind its plane); a wall particle behind two walls of different axes stays no-slip.
     fn on_planes(&self, x: &[[f64; 3]], flags: &[Flags], h: f64) -> Vec<Option<usize>> {
         let planes = self.planes();
+        let walls: Vec<(usize, f64, f64)> = self.c.free_slip.iter().filter_map(|p| p.axis()).collect();
         (0..x.len())
             .map(|i| {
-                if flags[i].intersects(RIGID) {
+                if !flags[i].intersects(RIGID) {
+                    return planes.iter().find(|(k, o, _)| (x[i][*k] - o).abs() <= 0.25 * h).map(|p| p.0);
+                }
+                if !flags[i].contains(Flags::WALL) {
                     return None;
                 }
-                planes.iter().find(|(k, o, _)| (x[i][*k] - o).abs() <= 0.25 * h).map(|p| p.0)
+                let mut axes = walls.iter().filter(|(k, o, sign)| sign * (x[i][*k] - o) <= 0.25 * h).map(|p| p.0);
+                let first = axes.next()?;
+                axes.all(|k| k == first).then_some(first)
             })
             .collect()
+    }
+
+    /// The fluid's velocity at the particles of free-slip walls at the start of the step: the
+    /// mean over the flowing particles they share an element with. (A wall particle has no
+    /// history of its own: the fluid slides past it. Free slip means no normal gradient of the
+    /// tangential velocity, so the neighbours' mean is second-order close.) Other particles: 0.
+    fn slip_history(&self, world: &World<D>, v: &[[f64; 3]]) -> Vec<[f64; 3]> {
+        let flags = world.particles.flags();
+        let mut sum = vec![[0.0; 3]; v.len()];
+        let mut count = vec![0u32; v.len()];
+        for el in &world.mesh.elements {
+            let ids = el.as_ref();
+            for &w in
+                ids.iter().filter(|&&w| self.on_plane[w as usize].is_some() && flags[w as usize].contains(Flags::WALL))
+            {
+                for &f in ids.iter().filter(|&&f| !flags[f as usize].intersects(RIGID)) {
+                    for k in 0..3 {
+                        sum[w as usize][k] += v[f as usize][k];
+                    }
+                    count[w as usize] += 1;
+                }
+            }
+        }
+        sum.iter().zip(&count).map(|(s, &c)| if c > 0 { s.map(|x| x / c as f64) } else { [0.0; 3] }).collect()
     }
 
     /// The nodal viscosity and density other fields or couplers write, when configured.
@@ -254,7 +284,10 @@ impl<D: Dim> Fluid<D> {
     ) -> Result<(State, usize), Failure> {
         let p = &world.particles;
         let (flags, mats) = (p.flags(), p.materials());
-        let fixed: Vec<bool> = flags.iter().map(|f| f.intersects(RIGID)).collect();
+        // Rigid particles do not move with the flow; their velocity is prescribed whole, or only
+        // along the normal of a free-slip wall.
+        let rigid: Vec<bool> = flags.iter().map(|f| f.intersects(RIGID)).collect();
+        let fixed: Vec<bool> = rigid.iter().zip(&self.on_plane).map(|(&r, k)| r && k.is_none()).collect();
         let stale = self.elements.len() != elements.len();
         if stale || self.system.as_ref().is_none_or(|c| c.mesh_version != world.mesh_version) {
             // A remesh that changed nothing (the usual case between flips) keeps the pattern
@@ -288,7 +321,7 @@ impl<D: Dim> Fluid<D> {
         let meshed: Vec<bool> = (0..n).map(|i| dofs.index[i][D::N] != NONE).collect();
         let bdf = Bdf::new(dt, s0.history.as_ref());
         let hist = s0.history.as_ref();
-        move_nodes::<D>(&mut s, s0, &meshed, &fixed, dt, bdf);
+        move_nodes::<D>(&mut s, s0, &meshed, &rigid, dt, bdf);
         let mut x = vec![0.0; dofs.count];
         let cg_tolerance = 1e-2 * self.c.tolerance;
         let nvel = dofs.velocity.len().max(1) as f64;
@@ -300,6 +333,7 @@ impl<D: Dim> Fluid<D> {
             let props = |e: usize, g: &element::Geometry| -> ElementInput {
                 let ids = elements[e].as_ref();
                 let mut v_hist = [[0.0; 3]; 4];
+                let mut motion = [None; 4];
                 let mut p_hist = [0.0; 4];
                 let mut vk = [[0.0; 3]; 4];
                 let mut pm = 0.0;
@@ -315,13 +349,19 @@ impl<D: Dim> Fluid<D> {
                         }
                         p_hist[a] = bdf.now * s0.p[v] - bdf.c * h.p[v];
                     }
+                    if let Some(slip) = s0.slip.as_ref().filter(|_| rigid[v] && !fixed[v]) {
+                        // The fluid sliding over a wall particle: its own history (BDF2 takes
+                        // it as constant over the step before, first order there).
+                        v_hist[a] = slip[v].map(|c| (bdf.now - bdf.c) * c);
+                        motion[a] = Some(s0.v[v]);
+                    }
                     vk[a] = s.v[v];
                     pm += s.p[v] / D::V as f64;
                 }
                 let (rho, mu, inv_bulk) =
                     element_material::<D>(laws, inv_bulk, ids, flags, mats, visc.view(), g, &vk[..D::V], pm);
                 let body = element_body(body, nodal, ids, flags);
-                ElementInput { dt, a0: bdf.a0, rho, mu, inv_bulk, body, stab, tau_time, v_hist, p_hist, d_hist }
+                ElementInput { dt, a0: bdf.a0, rho, mu, inv_bulk, body, stab, tau_time, v_hist, motion, p_hist, d_hist }
             };
             let ta = Instant::now();
             local.assemble::<D, _>(elements, &s.x, &s0.x, dofs, &s0.v, props).map_err(Failure::Inverted)?;
@@ -354,7 +394,7 @@ impl<D: Dim> Fluid<D> {
                 }
                 s.p[i] = x[idx[D::N] as usize];
             }
-            move_nodes::<D>(&mut s, s0, &meshed, &fixed, dt, bdf);
+            move_nodes::<D>(&mut s, s0, &meshed, &rigid, dt, bdf);
             let scale = v2.sqrt().max(self.velocity_scale * nvel.sqrt());
             let previous = last;
             last = dv2.sqrt() / scale;
@@ -368,6 +408,14 @@ impl<D: Dim> Fluid<D> {
                     return Err(Failure::Inverted(e));
                 }
                 self.assemble_seconds += assemble_seconds;
+                // A free-slip wall's particles slide in the solution only: they keep their
+                // prescribed motion (a halved step starts from this state).
+                for i in (0..n).filter(|&i| rigid[i]) {
+                    if let Some(slip) = s.slip.as_mut().filter(|_| !fixed[i]) {
+                        slip[i] = s.v[i];
+                    }
+                    s.v[i] = s0.v[i];
+                }
                 s.history = self.remember(s0, &s, dt);
                 return Ok((s, it));
             }
@@ -440,6 +488,7 @@ impl<D: Dim> Fluid<D> {
             stab: self.c.stabilisation,
             tau_time: self.c.tau_time.unwrap_or(dt),
             v_hist: [[0.0; 3]; 4],
+            motion: [None; 4],
             p_hist: [0.0; 4],
             d_hist: [[0.0; 3]; 4],
         }
@@ -503,7 +552,7 @@ impl<D: Dim> Fluid<D> {
             if v1.iter().any(|v| !v.iter().all(|c| c.is_finite())) || p1.iter().any(|p| !p.is_finite()) {
                 return Err(Failure::NotConverged(f64::NAN));
             }
-            s = State { x: x1, v: v1, p: p1, history: None };
+            s = State { x: x1, v: v1, p: p1, history: None, slip: None };
         }
         Ok((s, count))
     }
@@ -595,6 +644,15 @@ fn describe_element<D: Dim>(world: &World<D>, elements: &[D::Simplex], s0: &Stat
     format!("; its nodes: {}", nodes.join(", "))
 }
 
+/// The first `N` of three coordinates as a point.
+fn point<D: Dim>(a: &[f64; 3]) -> D::Point {
+    let mut q = D::Point::zero();
+    for k in 0..D::N {
+        q[k] = a[k];
+    }
+    q
+}
+
 /// A point as three coordinates (zero beyond the dimension).
 fn to_array<D: Dim>(q: &D::Point) -> [f64; 3] {
     let mut a = [0.0; 3];
@@ -629,11 +687,11 @@ fn gather_unknowns<D: Dim>(dofs: &Dofs, s: &State, x: &mut [f64]) {
 }
 
 /// Positions at the end of the step: meshed fluid nodes by the time integration (`bdf`),
-/// wall nodes with their prescribed velocity (`s0` holds them at the start of the step).
-fn move_nodes<D: Dim>(s: &mut State, s0: &State, meshed: &[bool], fixed: &[bool], dt: f64, bdf: Bdf) {
+/// rigid nodes with their prescribed velocity (`s0` holds them at the start of the step).
+fn move_nodes<D: Dim>(s: &mut State, s0: &State, meshed: &[bool], rigid: &[bool], dt: f64, bdf: Bdf) {
     for i in (0..meshed.len()).filter(|&i| meshed[i]) {
         for k in 0..D::N {
-            s.x[i][k] = if fixed[i] {
+            s.x[i][k] = if rigid[i] {
                 s0.x[i][k] + dt * s0.v[i][k]
             } else {
                 let d = s0.history.as_ref().map_or(0.0, |h| bdf.c * h.d[i][k]);
@@ -821,6 +879,7 @@ impl<D: Dim> Field<D> for Fluid<D> {
             v: p.get(&Self::velocity_attr()).expect("registered").iter().map(to_array::<D>).collect(),
             p: p.get(&PRESSURE).expect("registered").to_vec(),
             history: None,
+            slip: None,
         };
         // Moving walls are already at the end of the step: start them where they were.
         for (i, f) in p.flags().iter().enumerate() {
@@ -842,12 +901,15 @@ impl<D: Dim> Field<D> for Fluid<D> {
         // Particles on a symmetry plane: no velocity across it.
         self.on_plane = self.on_planes(&s0.x, p.flags(), world.h);
         for (i, k) in self.on_plane.iter().enumerate() {
-            if let Some(k) = *k {
+            if let Some(k) = k.filter(|_| !p.flags()[i].intersects(RIGID)) {
                 s0.v[i][k] = 0.0;
                 if let Some(h) = s0.history.as_mut() {
                     h.d[i][k] = 0.0;
                 }
             }
+        }
+        if !self.c.free_slip.is_empty() {
+            s0.slip = Some(self.slip_history(world, &s0.v));
         }
         // Elements of walls and solids alone carry no flow.
         let flags = world.particles.flags();
