@@ -296,7 +296,15 @@ fn run(
     }
     println!("steps       {} (t = {:.6} s)", sm.steps, sm.time);
     println!("remeshes    {}", sm.remeshes);
-    println!("particles   {} -> {}", sm.particles.initial, sm.particles.r#final);
+    let c = &sm.particles;
+    if c.injected > 0 || c.left_domain > 0 {
+        println!(
+            "particles   {} -> {} ({} entered through inlets, {} left the domain)",
+            c.initial, c.r#final, c.injected, c.left_domain
+        );
+    } else {
+        println!("particles   {} -> {}", c.initial, c.r#final);
+    }
     println!(
         "volume      {:.6e} -> {:.6e} (max change {:.3} %)",
         sm.volume.initial,

@@ -734,3 +734,145 @@ fn a_block_on_a_free_slip_floor_slides_as_a_plug() {
     .unwrap_err();
     assert!(e.contains("free_slip[0]") && e.contains("monolithic"), "{e}");
 }
+
+/// The free jet of `scenarios/free_jet.toml` at a fixed step `dt`: the worst height and
+/// velocity of the released particles off the ballistic solution, the particles injected and
+/// those that left the domain.
+fn free_jet(dt: f64) -> (f64, f64, u64, u64) {
+    let text = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/free_jet.toml"))
+        .unwrap()
+        .replace("adaptive = { initial = 1e-3, min = 1e-6, max = 2e-3, safety = 0.5 }", &format!("dt = {dt}"));
+    let mut b = parse(&text).unwrap().build::<D2>(None).unwrap();
+    while !b.sim.finished() {
+        b.sim.step().unwrap();
+    }
+    // Inlet x in [0, 3 h], y in [0, 6 h], 1 m/s along x.
+    let (u, g, h, exit) = (1.0, 9.81, 0.005, 0.015);
+    let p = &b.sim.world.particles;
+    let v = p.get(&Attr::<<D2 as Dim>::Point>::new("velocity")).unwrap();
+    let (mut worst_y, mut worst_v) = (0.0f64, 0.0f64);
+    for i in (0..p.len()).filter(|&i| p.flags()[i].contains(Flags::FLUID) && !p.flags()[i].contains(Flags::INLET)) {
+        let x = p.positions()[i];
+        let tau = (x[0] - exit) / u;
+        let y0 = x[1] + 0.5 * g * tau * tau;
+        // The nearest inlet row (0.5 h ... 5.5 h).
+        let row = ((y0 / h - 0.5).round().clamp(0.0, 5.0) + 0.5) * h;
+        worst_y = worst_y.max((y0 - row).abs());
+        worst_v = worst_v.max((v[i][0] - u).abs()).max((v[i][1] + g * tau).abs());
+    }
+    (worst_y, worst_v, b.sim.open.injected(), b.sim.open.left_domain)
+}
+
+#[test]
+fn a_free_jet_from_an_inlet_falls_on_its_ballistic_parabola() {
+    // Water enters through an inlet at 1 m/s along x with no wall anywhere: a free jet has
+    // zero pressure, so every particle past the exit x_e falls ballistically, u = U,
+    // v = -g tau, y = y_0 - g tau^2 / 2 with tau = (x - x_e) / U and y_0 its row in the inlet;
+    // particles below y = -0.5 m leave the domain. The scheme's error is backward Euler's, first
+    // order in dt (it falls g t dt / 2 too far), plus the release at a step's end (within half a
+    // step of the crossing).
+    let coarse = free_jet(1e-3);
+    let fine = free_jet(5e-4);
+    eprintln!("free jet (worst height m, velocity m/s, injected, left): dt 1e-3 {coarse:?}, 5e-4 {fine:?}");
+    for (injected, left) in [(coarse.2, coarse.3), (fine.2, fine.3)] {
+        // 0.5 s at 1 m/s through a face of 6 h: 100 rows of 6 particles born.
+        assert_eq!(injected, 600);
+        assert!(left > 100, "the jet passes y = -0.5 m by 0.5 s: {left}");
+    }
+    // Measured: heights 2.96e-3 m (dt 1e-3) and 8.1e-4 m (5e-4): the time error. Velocities
+    // 1.33e-2 and 0.91e-2 m/s: the interior rows within 7e-4 m/s, the jet's two surface rows
+    // slowed by up to 0.9 % of U when they leave the inlet, whose particles are held against
+    // gravity (the same with zero viscosity: a pressure at the exit, where the held and the
+    // falling fluid meet, as at a nozzle's lip).
+    assert!(fine.0 < 0.6 * coarse.0, "the heights do not converge in dt: {coarse:?} {fine:?}");
+    assert!(coarse.1 < 0.015 * 1.0 && fine.1 < 0.01 * 1.0, "velocities off the ballistic ones: {coarse:?} {fine:?}");
+}
+
+#[test]
+fn a_waterfall_reaches_a_steady_state_where_as_much_leaves_as_enters() {
+    // scenarios/waterfall.toml: an inlet (0.3 m/s, 4 h deep) feeds a channel floor that ends at
+    // x = 0.4 m; the water falls off and leaves the domain at y = -0.3 m. After the transit
+    // (the front reaches the edge at 1 s, the water falls 0.3 m in 0.25 s) the particles in the
+    // system stay as many: what the inlet brings (0.3 * 4 / h = 120 per second) leaves through
+    // the domain's bottom or is merged by the remesher where the falling sheet converges.
+    let text = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/waterfall.toml")).unwrap();
+    let mut b = parse(&text).unwrap().build::<D2>(None).unwrap();
+    let fluid = |b: &pfem::core::scene::build::Built<D2>| {
+        b.sim.world.particles.flags().iter().filter(|f| f.contains(Flags::FLUID)).count()
+    };
+    let (mut remeshed_out, mut remeshed_in) = (0, 0);
+    let mut at_one = None;
+    while !b.sim.finished() {
+        b.sim.step().unwrap();
+        if let Some(r) = &b.sim.last_remesh {
+            (remeshed_out, remeshed_in) = (remeshed_out + r.removed, remeshed_in + r.inserted);
+        }
+        if at_one.is_none() && b.sim.world.time >= 2.0 - 1e-9 {
+            at_one = Some((b.sim.open.injected(), b.sim.open.left_domain, fluid(&b)));
+        }
+    }
+    let (in1, out1, n1) = at_one.unwrap();
+    let (in2, out2, n2) = (b.sim.open.injected(), b.sim.open.left_domain, fluid(&b));
+    eprintln!(
+        "waterfall: at 2 s injected {in1}, left {out1}, fluid {n1}; at 3 s {in2}, {out2}, {n2}; remesher removed {remeshed_out}, inserted {remeshed_in}"
+    );
+    // Every particle is accounted for: the initial fill of 12, the inlet's, the remesher's.
+    assert_eq!(n2 as i64, 12 + in2 as i64 - out2 as i64 - remeshed_out as i64 + remeshed_in as i64);
+    assert_eq!(in2, 360, "90 rows of 4 in 3 s");
+    // Measured, from 2 to 3 s: 120 entered, 96 left the domain, the remesher took 176 and added
+    // 164 (the bottom row along the floor), so 11 stayed: 9 % of the throughput (the channel's
+    // depth still adjusts slowly: 146 particles at 5 s against 128 at 2 s).
+    let entered = (in2 - in1) as f64;
+    assert!(out2 - out1 > 0, "nothing left the domain");
+    assert!((n2 as f64 - n1 as f64).abs() < 0.15 * entered, "not steady: {n1} fluid particles at 2 s, {n2} at 3 s");
+}
+
+#[test]
+fn a_resumed_run_with_an_inlet_and_an_outflow_ends_where_an_uninterrupted_one_does() {
+    // The inlets' rows and the domain's count are part of the checkpoint.
+    use pfem::core::run::{RunOptions, Status, run_scene};
+    let text = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/free_jet.toml"))
+        .unwrap()
+        .replace("end = 0.5", "end = 0.4");
+    let s = parse(&text).unwrap();
+    let dir = std::env::temp_dir().join(format!("pfem-inlet-restart-{}", std::process::id()));
+    let (full, part) = (dir.join("full"), dir.join("part"));
+    run_scene(&s, RunOptions::new(&full)).unwrap();
+    let mut o = RunOptions::new(&part);
+    o.max_steps = Some(150);
+    assert_eq!(run_scene(&s, o).unwrap().status, Status::StepLimit);
+    let mut o = RunOptions::new(&part);
+    o.resume = Some(part.join("checkpoint.bin"));
+    assert_eq!(run_scene(&s, o).unwrap().status, Status::Completed);
+    // The final states agree bit for bit (wall-clock figures and output bookkeeping aside: the
+    // stopped run wrote one more probe row, at its stop).
+    use pfem::core::output::checkpoint::{Checkpoint, scene_hash};
+    let state = |d: &Path| {
+        let mut ck =
+            Checkpoint::<D2>::decode(&std::fs::read(d.join("checkpoint.bin")).unwrap(), scene_hash(&text)).unwrap();
+        ck.times = Default::default();
+        ck.output = Default::default();
+        ck.encode(0).unwrap()
+    };
+    assert!(state(&full) == state(&part), "the resumed run's state differs from the uninterrupted one");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn bad_inlets_and_domains_are_named() {
+    let jet = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/free_jet.toml")).unwrap();
+    let e = parse(&jet.replace("velocity = [1.0, 0.0]", "velocity = [1.0, 0.5]")).unwrap_err();
+    assert!(e.contains("inlets[0].velocity") && e.contains("one axis"), "{e}");
+    let e = parse(&jet.replace("material = \"water\"\nbox", "material = \"waterr\"\nbox")).unwrap_err();
+    assert!(e.contains("inlets[0].material") && e.contains("water"), "{e}");
+    let e = parse(&jet.replace("max = [0.015, 0.03]", "max = [0.015, 0.002]")).unwrap_err();
+    assert!(e.contains("inlets[0].box") && e.contains("less than h"), "{e}");
+    let e = parse(&jet.replace("max = [0.6, 0.2]", "max = [-0.1, 0.2]")).unwrap_err();
+    assert!(e.contains("\"domain.max\"") && e.contains("not above"), "{e}");
+    let text = jet.replace("velocity = [1.0, 0.0]", "velocity = [1.0, 0.0]\nvalues = { temperature = 300.0 }");
+    let e = match parse(&text).unwrap().build::<D2>(None) {
+        Err(e) => format!("{e:?}"),
+        Ok(_) => panic!("an attribute no field declares was accepted"),
+    };
+    assert!(e.contains("inlets[0].values.temperature"), "{e}");
+}

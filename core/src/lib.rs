@@ -12,6 +12,7 @@ pub mod field;
 pub mod math;
 pub mod mesh;
 pub mod node_graph;
+pub mod open_boundaries;
 pub mod output;
 pub mod particles;
 pub mod point_sets;

@@ -39,6 +39,8 @@ bitflags::bitflags! {
         const INTERFACE = 1 << 5;
         /// Belongs to a rigid or deformable solid body.
         const SOLID = 1 << 6;
+        /// A fluid particle still inside an inlet: its velocity is prescribed.
+        const INLET = 1 << 7;
     }
 }
 

@@ -548,7 +548,8 @@ impl<D: Dim> Remesher<D> {
         let mut big: Vec<(f64, usize)> = Vec::new();
         for (e, s) in mesh.elements.iter().enumerate() {
             let ids = s.as_ref();
-            if ids.iter().all(|&v| flags[v as usize].contains(Flags::WALL)) {
+            // Walls and inlets keep their own particles (an inlet renews its rows itself).
+            if ids.iter().all(|&v| flags[v as usize].intersects(Flags::WALL | Flags::INLET)) {
                 continue;
             }
             if !self.config.surface_insertion.allows(ids, flags) {

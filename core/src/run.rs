@@ -333,6 +333,7 @@ impl<'s, 'a, D: Dim + FromAny<D>> Runner<'s, 'a, D> {
             fields: s.fields.iter().map(|f| f.save_state()).collect(),
             accelerators: s.accelerator_states(),
             motions: s.motions.clone(),
+            open: s.open.clone(),
             coupling: s.coupling.clone(),
             interface_history: s.interface_history.clone(),
             remeshes: s.remeshes,
@@ -374,6 +375,7 @@ impl<'s, 'a, D: Dim + FromAny<D>> Runner<'s, 'a, D> {
         }
         s.load_accelerators(&ck.accelerators).map_err(|e| io(path, e))?;
         s.motions = ck.motions;
+        s.open = ck.open;
         s.coupling = ck.coupling;
         s.interface_history = ck.interface_history;
         s.remeshes = ck.remeshes;
@@ -408,7 +410,12 @@ impl<'s, 'a, D: Dim + FromAny<D>> Runner<'s, 'a, D> {
             wall_seconds: wall,
             phase_seconds: s.times,
             ms_per_step: if s.world.step > 0 { 1e3 * wall / s.world.step as f64 } else { 0.0 },
-            particles: Counts { initial: self.out.initial_particles, r#final: s.world.particles.len() },
+            particles: Counts {
+                initial: self.out.initial_particles,
+                r#final: s.world.particles.len(),
+                injected: s.open.injected(),
+                left_domain: s.open.left_domain,
+            },
             volume: VolumeSummary {
                 initial: v0,
                 r#final: v,

@@ -6,8 +6,9 @@ use crate::coupling::graph::{IteratedCoupler, Node, NodeKind, Schedule, Stage};
 use crate::field::{Coupler, CouplingKind, Field, FieldError, StepCtx, position};
 use crate::math::{Dim, Vector};
 use crate::mesh::total_measure;
+use crate::open_boundaries::OpenBoundaries;
 use crate::particles::{Attr, AttrKind, Flags, ParticleId};
-use crate::remesher::{RemeshError, RemeshReport, Remesher};
+use crate::remesher::{RemeshChange, RemeshError, RemeshReport, Remesher};
 use crate::world::World;
 use serde::{Deserialize, Serialize};
 use std::time::Instant;
@@ -184,6 +185,8 @@ pub struct Simulation<D: Dim> {
     pub time: TimeControl,
     /// Prescribed motions.
     pub motions: Vec<Motion<D::Point>>,
+    /// Inlets and the outflow domain.
+    pub open: OpenBoundaries<D>,
     /// Wall time by phase.
     pub times: PhaseTimes,
     /// Iterated couplings' counts.
@@ -271,6 +274,7 @@ impl<D: Dim> Simulation<D> {
             remesh_policy,
             time,
             motions: Vec::new(),
+            open: OpenBoundaries::default(),
             times: PhaseTimes::default(),
             interface_history: vec![None; coupling.len()],
             coupling,
@@ -351,6 +355,9 @@ impl<D: Dim> Simulation<D> {
         let dt = self.cut(free);
         let ctx = StepCtx { time: self.world.time, dt, step: self.world.step, iteration: 0 };
         self.apply_motions(ctx.time + dt);
+        for inlet in &self.open.inlets {
+            inlet.prescribe(&mut self.world.particles, dt);
+        }
         let stages = self.schedule.stages.clone();
         for st in &stages {
             match st {
@@ -366,7 +373,8 @@ impl<D: Dim> Simulation<D> {
         self.last_dt = dt;
         self.last_free_dt = free;
         self.check_finite()?;
-        if self.due_for_remesh() {
+        // Particles that entered or left change the particle set: the mesh is rebuilt over it.
+        if self.renew_open_boundaries(dt) || self.due_for_remesh() {
             self.remesh()?;
         }
         let v = self.world.mesh.total_measure(self.world.particles.positions());
@@ -516,6 +524,32 @@ impl<D: Dim> Simulation<D> {
             return self.world.mesh.quality_range(self.world.particles.positions()).0 < q;
         }
         false
+    }
+
+    /// Removes the fluid particles that left the domain and lets the inlets release and inject
+    /// theirs; tells the fields. Whether the particle set changed.
+    fn renew_open_boundaries(&mut self, dt: f64) -> bool {
+        if self.open.is_empty() {
+            return false;
+        }
+        let t0 = Instant::now();
+        let mut change = RemeshChange::default();
+        if let Some(out) = self.open.outside(&self.world.particles) {
+            let ren = self.world.particles.remove(&out);
+            self.open.left_domain += ren.removed.len() as u64;
+            change.renumbering = Some(ren);
+        }
+        for inlet in &mut self.open.inlets {
+            change.added.extend(inlet.renew(&mut self.world.particles, dt));
+        }
+        let changed = change.renumbering.is_some() || !change.added.is_empty();
+        if changed {
+            for f in self.fields.iter_mut() {
+                f.on_remesh(&change, &mut self.world);
+            }
+        }
+        self.times.remesh += t0.elapsed().as_secs_f64();
+        changed
     }
 
     /// Remeshes now.

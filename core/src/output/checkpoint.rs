@@ -59,6 +59,8 @@ pub struct Checkpoint<D: Dim> {
     pub accelerators: Vec<Vec<u8>>,
     /// Motions.
     pub motions: Vec<Motion<D::Point>>,
+    /// Inlets and the outflow domain, with their state.
+    pub open: crate::open_boundaries::OpenBoundaries<D>,
     /// Coupling counters.
     pub coupling: Vec<CouplingStats>,
     /// Interface history for the predictor.

@@ -11,6 +11,12 @@ pub struct Counts {
     pub initial: usize,
     /// At the end.
     pub r#final: usize,
+    /// Injected by inlets.
+    #[serde(default)]
+    pub injected: u64,
+    /// Removed for leaving the domain.
+    #[serde(default)]
+    pub left_domain: u64,
 }
 
 /// Domain measure (area in 2D, volume in 3D).

@@ -7,6 +7,7 @@ use super::load::Scene;
 use super::registry::FromAny;
 use super::spec::BodyKind;
 use crate::math::{Dim, Vector};
+use crate::open_boundaries::{Inlet, OpenBoundaries};
 use crate::particles::{Attr, AttrKind, Flags};
 use crate::probes::Probe;
 use crate::remesher::{RemeshConfig, Remesher};
@@ -67,6 +68,19 @@ impl Scene {
             any_velocity |= b.velocity.is_some() || b.motion.is_some();
         }
         any_velocity |= s.regions.iter().any(|r| r.velocity.is_some());
+        // Inlets: filled like fluid bodies, their particles flagged as inlet particles.
+        let mut inlets = Vec::new();
+        let mut inlet_ranges = Vec::new();
+        for inlet in &s.inlets {
+            let g = Geometry::Box { min: inlet.box_.min.clone(), max: inlet.box_.max.clone() };
+            let pts = fill::<D>(&g, s.h);
+            let material = world.material_names.iter().position(|n| *n == inlet.material).expect("checked") as u16;
+            let values = inlet.values.iter().map(|(k, v)| (k.clone(), *v)).collect();
+            let mut it = Inlet::<D>::new(&pts, D::point(&inlet.velocity), s.h, material, values);
+            inlet_ranges.push(it.fill(&mut world.particles, &pts));
+            inlets.push(it);
+            any_velocity = true;
+        }
         if s.mesh && world.particles.len() < D::V {
             return Err(self.error(
                 "bodies",
@@ -139,6 +153,17 @@ impl Scene {
                 });
             }
         }
+        for (i, (inlet, r)) in inlets.iter().zip(&inlet_ranges).enumerate() {
+            let values = &s.inlets[i].values;
+            self.set_values(&mut sim.world, &format!("inlets[{i}].values"), values, |k| r.contains(&k))?;
+            let col = sim.world.particles.get_mut(&vel).expect("registered");
+            col[r.clone()].iter_mut().for_each(|x| *x = inlet.velocity());
+        }
+        sim.open = OpenBoundaries {
+            inlets,
+            domain: s.domain.as_ref().map(|d| (D::point(&d.min), D::point(&d.max))),
+            left_domain: 0,
+        };
         for (i, reg) in s.regions.iter().enumerate() {
             let p = format!("regions[{i}]");
             let g = Geometry::from_shape(&reg.shape(), &self.base_dir())

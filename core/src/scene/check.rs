@@ -194,6 +194,7 @@ impl Scene {
                 }
             }
         }
+        self.check_open_boundaries()?;
         for (i, r) in s.regions.iter().enumerate() {
             let p = format!("regions[{i}]");
             self.check_shape(&p, &r.shape())?;
@@ -248,6 +249,57 @@ impl Scene {
         }
         for (i, c) in self.couplers.iter().enumerate() {
             c.config.validate(&ctx).map_err(|e| self.error(&plugin_path("couplers", i, &e.key), e.reason))?;
+        }
+        Ok(())
+    }
+
+    /// Inlets (material, box, velocity along one axis, room for a row of particles) and the
+    /// domain box.
+    fn check_open_boundaries(&self) -> Result<(), SceneError> {
+        let s = &self.spec;
+        let dim = s.dim as usize;
+        let as_shape = |b: &super::spec::BoxShape| Shape { box_: Some(b.clone()), ..Shape::default() };
+        if let Some(d) = &s.domain {
+            length(self, "domain.min", d.min.len(), dim)?;
+            length(self, "domain.max", d.max.len(), dim)?;
+            if let Some(k) = (0..dim).find(|&k| d.min[k].partial_cmp(&d.max[k]) != Some(std::cmp::Ordering::Less)) {
+                return Err(
+                    self.error("domain.max", format!("max[{k}] = {} is not above min[{k}] = {}", d.max[k], d.min[k]))
+                );
+            }
+        }
+        for (i, inlet) in s.inlets.iter().enumerate() {
+            let p = format!("inlets[{i}]");
+            if !s.materials.contains_key(&inlet.material) {
+                return Err(self
+                    .error(
+                        &format!("{p}.material"),
+                        format!(
+                            "no material `{}` (defined: {})",
+                            inlet.material,
+                            s.materials.keys().cloned().collect::<Vec<_>>().join(", ")
+                        ),
+                    )
+                    .suggest(closest(&inlet.material, s.materials.keys().map(String::as_str))));
+            }
+            self.check_shape(&p, &as_shape(&inlet.box_))?;
+            length(self, &format!("{p}.velocity"), inlet.velocity.len(), dim)?;
+            let along: Vec<usize> = (0..dim).filter(|&k| inlet.velocity[k] != 0.0).collect();
+            if along.len() != 1 || !inlet.velocity.iter().all(|v| v.is_finite()) {
+                return Err(self.error(
+                    &format!("{p}.velocity"),
+                    "the velocity must be finite and along one axis (one non-zero component)",
+                ));
+            }
+            for k in 0..dim {
+                let ext = inlet.box_.max[k] - inlet.box_.min[k];
+                if ext < s.h {
+                    return Err(self.error(
+                        &format!("{p}.box"),
+                        format!("the inlet is {ext} m long along {}, less than h = {} m", ["x", "y", "z"][k], s.h),
+                    ));
+                }
+            }
         }
         Ok(())
     }

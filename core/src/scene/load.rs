@@ -379,6 +379,8 @@ fn dummy_spec() -> SceneSpec {
         materials: BTreeMap::new(),
         bodies: Vec::new(),
         regions: Vec::new(),
+        inlets: Vec::new(),
+        domain: None,
         probes: Vec::new(),
     }
 }

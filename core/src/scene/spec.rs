@@ -41,6 +41,14 @@ pub struct SceneSpec {
     /// Regions that set initial attribute values of the particles inside them.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub regions: Vec<RegionSpec>,
+    /// Inlets: boxes of fluid particles moving at a prescribed velocity, renewed at their
+    /// upstream face, released at the downstream one.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub inlets: Vec<InletSpec>,
+    /// Outflow: fluid particles that leave this box are removed after each step (walls are
+    /// never removed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub domain: Option<BoxShape>,
     /// Probes: the columns of `probes.csv`.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub probes: Vec<ProbeSpec>,
@@ -250,6 +258,24 @@ impl BodySpec {
             mesh: self.mesh.clone(),
         }
     }
+}
+
+/// An inlet: fluid enters through this box at a prescribed velocity.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct InletSpec {
+    /// Material of the fluid that enters.
+    pub material: String,
+    /// The inlet box, filled on the scene's lattice like a body; the fluid enters through its
+    /// upstream face and leaves the inlet through the downstream one (its length along the
+    /// flow: at least h; 2-3 h is usual).
+    #[serde(rename = "box")]
+    pub box_: BoxShape,
+    /// Velocity of the entering fluid in m/s, along one axis (e.g. `[0.5, 0.0]`).
+    pub velocity: Vec<f64>,
+    /// Values of scalar attributes of the entering particles, e.g. `{ temperature = 300.0 }`.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub values: BTreeMap<String, f64>,
 }
 
 /// A region setting initial values of the particles inside it.

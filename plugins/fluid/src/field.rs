@@ -35,6 +35,9 @@ const PRESSURE_PREVIOUS: Attr<f64> = Attr::new("pressure_previous");
 /// Particles the flow does not move: walls (fixed or with a prescribed motion) and solid bodies
 /// (which only conduct heat, say); both are no-slip for the fluid.
 const RIGID: Flags = Flags::WALL.union(Flags::SOLID);
+/// Particles whose velocity is prescribed: rigid ones and fluid particles still in an inlet
+/// (which the core moves, as it moves walls).
+const PRESCRIBED: Flags = RIGID.union(Flags::INLET);
 
 /// Why one attempt at a step failed (it is then retried as two half steps).
 #[derive(Debug)]
@@ -228,7 +231,7 @@ impl<D: Dim> Fluid<D> {
         let walls: Vec<(usize, f64, f64)> = self.c.free_slip.iter().filter_map(|p| p.axis()).collect();
         (0..x.len())
             .map(|i| {
-                if !flags[i].intersects(RIGID) {
+                if !flags[i].intersects(PRESCRIBED) {
                     return planes.iter().find(|(k, o, _)| (x[i][*k] - o).abs() <= 0.25 * h).map(|p| p.0);
                 }
                 if !flags[i].contains(Flags::WALL) {
@@ -286,7 +289,7 @@ impl<D: Dim> Fluid<D> {
         let (flags, mats) = (p.flags(), p.materials());
         // Rigid particles do not move with the flow; their velocity is prescribed whole, or only
         // along the normal of a free-slip wall.
-        let rigid: Vec<bool> = flags.iter().map(|f| f.intersects(RIGID)).collect();
+        let rigid: Vec<bool> = flags.iter().map(|f| f.intersects(PRESCRIBED)).collect();
         let fixed: Vec<bool> = rigid.iter().zip(&self.on_plane).map(|(&r, k)| r && k.is_none()).collect();
         let stale = self.elements.len() != elements.len();
         if stale || self.system.as_ref().is_none_or(|c| c.mesh_version != world.mesh_version) {
@@ -524,7 +527,7 @@ impl<D: Dim> Fluid<D> {
         dt: f64,
     ) -> Result<(State, usize), Failure> {
         let pt = &world.particles;
-        let fixed: Vec<bool> = pt.flags().iter().map(|f| f.intersects(RIGID)).collect();
+        let fixed: Vec<bool> = pt.flags().iter().map(|f| f.intersects(PRESCRIBED)).collect();
         let meshed = meshed_nodes::<D>(elements, pt.len());
         let bulk_viscosity = self.c.bulk_viscosity;
         let stepper = crate::explicit::Explicit::<D> { elements, fixed: &fixed, meshed: &meshed, bulk_viscosity };
@@ -881,9 +884,10 @@ impl<D: Dim> Field<D> for Fluid<D> {
             history: None,
             slip: None,
         };
-        // Moving walls are already at the end of the step: start them where they were.
+        // Moving walls and inlets are already at the end of the step: start them where they
+        // were.
         for (i, f) in p.flags().iter().enumerate() {
-            if f.contains(Flags::WALL) {
+            if f.intersects(Flags::WALL | Flags::INLET) {
                 for k in 0..D::N {
                     s0.x[i][k] -= ctx.dt * s0.v[i][k];
                 }
@@ -901,7 +905,7 @@ impl<D: Dim> Field<D> for Fluid<D> {
         // Particles on a symmetry plane: no velocity across it.
         self.on_plane = self.on_planes(&s0.x, p.flags(), world.h);
         for (i, k) in self.on_plane.iter().enumerate() {
-            if let Some(k) = k.filter(|_| !p.flags()[i].intersects(RIGID)) {
+            if let Some(k) = k.filter(|_| !p.flags()[i].intersects(PRESCRIBED)) {
                 s0.v[i][k] = 0.0;
                 if let Some(h) = s0.history.as_mut() {
                     h.d[i][k] = 0.0;
@@ -911,35 +915,41 @@ impl<D: Dim> Field<D> for Fluid<D> {
         if !self.c.free_slip.is_empty() {
             s0.slip = Some(self.slip_history(world, &s0.v));
         }
-        // Elements of walls and solids alone carry no flow.
+        // Elements whose velocities are all prescribed (walls, solids, an inlet's inside) carry
+        // no flow; without them the pressure of an inlet's inside is not sought (with no free
+        // particle yet it would be undetermined).
         let flags = world.particles.flags();
         let mut active: Vec<D::Simplex> = world
             .mesh
             .elements
             .iter()
-            .filter(|s| s.as_ref().iter().any(|&v| !flags[v as usize].intersects(RIGID)))
+            .filter(|s| s.as_ref().iter().any(|&v| !flags[v as usize].intersects(PRESCRIBED)))
             .copied()
             .collect();
         let asm0 = self.assemble_seconds;
-        let (s, iterations) =
-            self.advance_from(world, &mut active, &s0, ctx.dt, self.c.max_cuts).map_err(|f| FieldError::Diverged {
-                field: self.name.clone(),
-                step: ctx.step,
-                time: ctx.time,
-                reason: format!(
-                    "{f} {} dt = {:.3e} s{}{}",
-                    match f {
-                        Failure::Unstable(_) => "(no halving can help) at".to_string(),
-                        _ => format!("after {} halvings of", self.c.max_cuts),
-                    },
-                    ctx.dt,
-                    match f {
-                        Failure::Inverted(e) => describe_element::<D>(world, &active, &s0, e),
-                        _ => String::new(),
-                    },
-                    self.hint(world, &s0, ctx.dt)
-                ),
-            })?;
+        let solved = if active.is_empty() {
+            Ok((s0.clone(), 0)) // nothing flows in the mesh: all particles fly or are prescribed
+        } else {
+            self.advance_from(world, &mut active, &s0, ctx.dt, self.c.max_cuts)
+        };
+        let (s, iterations) = solved.map_err(|f| FieldError::Diverged {
+            field: self.name.clone(),
+            step: ctx.step,
+            time: ctx.time,
+            reason: format!(
+                "{f} {} dt = {:.3e} s{}{}",
+                match f {
+                    Failure::Unstable(_) => "(no halving can help) at".to_string(),
+                    _ => format!("after {} halvings of", self.c.max_cuts),
+                },
+                ctx.dt,
+                match f {
+                    Failure::Inverted(e) => describe_element::<D>(world, &active, &s0, e),
+                    _ => String::new(),
+                },
+                self.hint(world, &s0, ctx.dt)
+            ),
+        })?;
         self.iterations += iterations as u64;
         self.last_iterations = iterations;
         self.steps += 1;
@@ -955,23 +965,23 @@ impl<D: Dim> Field<D> for Fluid<D> {
         }
         let mut vel: Vec<D::Point> = world.particles.get(&Self::velocity_attr()).expect("registered").to_vec();
         let reach = self.c.wall_contact * world.h;
-        let walls: Vec<D::Point> = if reach > 0.0 && meshed.iter().zip(&flags).any(|(m, f)| !m && !f.intersects(RIGID))
-        {
-            world
-                .particles
-                .positions()
-                .iter()
-                .zip(&flags)
-                .filter(|(_, f)| f.intersects(RIGID))
-                .map(|(x, _)| *x)
-                .collect()
-        } else {
-            Vec::new()
-        };
+        let walls: Vec<D::Point> =
+            if reach > 0.0 && meshed.iter().zip(&flags).any(|(m, f)| !m && !f.intersects(PRESCRIBED)) {
+                world
+                    .particles
+                    .positions()
+                    .iter()
+                    .zip(&flags)
+                    .filter(|(_, f)| f.intersects(RIGID))
+                    .map(|(x, _)| *x)
+                    .collect()
+            } else {
+                Vec::new()
+            };
         let planes = self.planes();
         let pos = world.particles.positions_mut();
         for i in 0..pos.len() {
-            if flags[i].intersects(RIGID) {
+            if flags[i].intersects(PRESCRIBED) {
                 continue;
             }
             if meshed[i] {
