@@ -97,8 +97,8 @@ fn hydrostatic_tank(extra: &str) {
 
 #[test]
 fn unavailable_options_are_refused_with_the_key() {
-    let e = parse(&tank(0.2, 0.1, 0.01, "nonlinear = \"newton\"")).unwrap_err();
-    assert!(e.contains("nonlinear") && e.contains("not available yet"), "{e}");
+    let e = parse(&tank(0.2, 0.1, 0.01, "scheme = \"fractional-step\"\nnonlinear = \"newton\"")).unwrap_err();
+    assert!(e.contains("nonlinear") && e.contains("monolithic"), "{e}");
     let e = parse(&tank(0.2, 0.1, 0.01, "scheme = \"explicit\"")).unwrap_err();
     assert!(e.contains("bulk_modulus"), "the explicit scheme needs a bulk modulus: {e}");
     let e = parse(&tank(0.2, 0.1, 0.01, "tolerance = 2.0")).unwrap_err();
@@ -198,7 +198,9 @@ type = "fluid"
 }
 
 /// Positions and pressures of the dam break after `end` seconds with `extra` in the fluid table.
-fn dam_break_state(extra: &str, end: f64) -> (Vec<[f64; 2]>, Vec<f64>) {
+/// Positions, pressures and nonlinear iterations per step of the default dam break after
+/// `end` seconds, with `extra` in the fluid table.
+fn dam_break_state(extra: &str, end: f64) -> (Vec<[f64; 2]>, Vec<f64>, f64) {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/dam_break.toml");
     let text = std::fs::read_to_string(&path)
         .unwrap()
@@ -211,7 +213,8 @@ fn dam_break_state(extra: &str, end: f64) -> (Vec<[f64; 2]>, Vec<f64>) {
     }
     let p = &b.sim.world.particles;
     let x = p.positions().iter().map(|q| [q.x, q.y]).collect();
-    (x, p.get(&Attr::<f64>::new("pressure")).unwrap().to_vec())
+    let iterations = b.sim.fields[0].figures()["nonlinear_iterations_per_step"];
+    (x, p.get(&Attr::<f64>::new("pressure")).unwrap().to_vec(), iterations)
 }
 
 #[test]
@@ -220,14 +223,72 @@ fn the_fractional_step_converges_to_the_monolithic_solution() {
     // tolerance), so over the first 20 steps of the dam break they must agree to about the
     // nonlinear tolerance (1e-6): measured 6e-11 m in positions and 3e-9 of rho g 2L in
     // pressure.
-    let (xm, pm) = dam_break_state("", 0.04);
-    let (xf, pf) = dam_break_state("scheme = \"fractional-step\"", 0.04);
+    let (xm, pm, _) = dam_break_state("", 0.04);
+    let (xf, pf, _) = dam_break_state("scheme = \"fractional-step\"", 0.04);
     assert_eq!(xm.len(), xf.len(), "the remeshes diverged");
     let dx = xm.iter().zip(&xf).map(|(a, b)| (a[0] - b[0]).hypot(a[1] - b[1])).fold(0.0, f64::max);
     let dp = pm.iter().zip(&pf).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max) / (998.2 * 9.81 * 0.292);
     println!("fractional vs monolithic after 0.04 s: positions {dx:.2e} m, pressure {dp:.2e} of rho g 2L");
     assert!(dx < 1e-6, "positions differ by {dx} m");
     assert!(dp < 1e-3, "pressures differ by {dp} of rho g 2L");
+}
+
+#[test]
+fn newton_converges_to_the_picard_solution_in_fewer_iterations() {
+    // Same discrete equations, same tolerance (1e-6): over the first 20 steps of the dam break
+    // the two agree to about the tolerance, and Newton's quadratic convergence (measured in one
+    // step: changes 2.7e-2, 7.2e-6, 3.6e-11) takes fewer iterations than Picard's linear one.
+    let (xp, pp, ip) = dam_break_state("", 0.04);
+    let (xn, pn, inw) = dam_break_state("nonlinear = \"newton\"", 0.04);
+    assert_eq!(xp.len(), xn.len(), "the remeshes diverged");
+    let dx = xp.iter().zip(&xn).map(|(a, b)| (a[0] - b[0]).hypot(a[1] - b[1])).fold(0.0, f64::max);
+    let dp = pp.iter().zip(&pn).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max) / (998.2 * 9.81 * 0.292);
+    eprintln!(
+        "newton vs picard after 0.04 s: positions {dx:.2e} m, pressure {dp:.2e} of rho g 2L; iterations per step {inw:.2} vs {ip:.2}"
+    );
+    // Measured: 4.6e-9 m, 1.1e-7 of rho g 2L; 3.00 against 3.69 iterations per step.
+    assert!(dx < 1e-6, "positions differ by {dx} m");
+    assert!(dp < 1e-3, "pressures differ by {dp} of rho g 2L");
+    assert!(inw <= 3.0 + 1e-12 && inw < ip, "newton {inw} iterations per step, picard {ip}");
+}
+
+#[test]
+fn newton_falls_back_to_picard_where_a_yield_stress_makes_the_residual_rough() {
+    // A Bingham mud at rest: the strain-rate norm is not differentiable at zero strain, so
+    // Newton's updates can grow; the step then goes on with Picard from the iterate before the
+    // growing update, and ends at Picard's solution.
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/bingham_collapse.toml");
+    let run = |extra: &str| {
+        let text = std::fs::read_to_string(&path)
+            .unwrap()
+            .replace("tolerance = 1e-4\nmax_iterations = 60", "tolerance = 1e-8\nmax_iterations = 300")
+            .replace("type = \"fluid\"", &format!("type = \"fluid\"\n{extra}"));
+        let mut b = parse(&text).unwrap().build::<D2>(None).unwrap();
+        for _ in 0..5 {
+            b.sim.step().unwrap();
+        }
+        let x: Vec<[f64; 2]> = b.sim.world.particles.positions().iter().map(|q| [q.x, q.y]).collect();
+        (x, b.sim.fields[0].figures())
+    };
+    // A tight tolerance: Picard's linear convergence stops farther from the solution than the
+    // change it tests.
+    let (xp, fp) = run("");
+    let (xn, fig) = run("nonlinear = \"newton\"");
+    assert_eq!(xp.len(), xn.len(), "the remeshes diverged");
+    let dx = xp.iter().zip(&xn).map(|(a, b)| (a[0] - b[0]).hypot(a[1] - b[1])).fold(0.0, f64::max);
+    let per_step = |f: &std::collections::BTreeMap<String, f64>| f["nonlinear_iterations_per_step"];
+    eprintln!(
+        "bingham, newton vs picard after 5 steps: positions {dx:.2e} m, newton fell back in {} steps; iterations per step {:.1} vs {:.1}",
+        fig["newton_fallbacks"],
+        per_step(&fig),
+        per_step(&fp)
+    );
+    // Measured (tolerance 1e-8): 2.4e-9 m; Newton fell back in 3 of the 5 steps and took 69.6
+    // iterations per step against Picard's 128.6 (7 against 145 in the last step, where it did
+    // not fall back); neither halved a step.
+    assert_eq!((fig["step_halvings"], fp["step_halvings"]), (0.0, 0.0));
+    assert!(fig["newton_fallbacks"] > 0.0);
+    assert!(dx < 1e-6, "positions differ by {dx} m");
 }
 
 #[test]

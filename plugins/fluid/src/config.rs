@@ -20,8 +20,9 @@ pub struct FluidConfig {
     #[serde(default)]
     pub time_integration: TimeIntegration,
     /// Nonlinear iterations of the monolithic scheme: `picard` (the system is rebuilt on the
-    /// last iterate's geometry and viscosity) or `newton` (exact Jacobian, including how the
-    /// geometry and the apparent viscosity depend on the velocity).
+    /// last iterate's geometry and viscosity) or `newton` (the Jacobian of the residual,
+    /// including how the geometry and the apparent viscosity depend on the velocity, by
+    /// element-wise finite differences).
     #[serde(default)]
     pub nonlinear: Nonlinear,
     /// Convergence test of the nonlinear iterations: stop when
@@ -133,7 +134,7 @@ pub enum Nonlinear {
     /// Fixed point on geometry and viscosity.
     #[default]
     Picard,
-    /// Newton with the exact Jacobian.
+    /// Newton with the residual's Jacobian (element-wise finite differences).
     Newton,
 }
 

@@ -2,10 +2,10 @@
 //! of isolated particles, and the volume bookkeeping.
 
 use crate::config::FluidConfig;
-use crate::config::{Scheme, TimeIntegration};
+use crate::config::{Nonlinear, Scheme, TimeIntegration};
 use crate::element::{self, ElementInput};
 use crate::fractional::Fractional;
-use crate::monolithic::{Dofs, FIXED, Local, NONE, System};
+use crate::monolithic::{Dofs, FIXED, Iterate, Local, NONE, System};
 use crate::rheology::Law;
 use pfem_core::field::{Access, Field, FieldError, StepCtx, StepInfo, position};
 use pfem_core::math::{Dim, Vector};
@@ -144,6 +144,8 @@ pub struct Fluid<D: Dim> {
     pressure_iterations: u64,
     assemble_seconds: f64,
     contacts: u64,
+    /// Steps whose Newton iterations fell back to Picard.
+    newton_fallbacks: u64,
     /// Counters.
     steps: u64,
     iterations: u64,
@@ -177,6 +179,7 @@ impl<D: Dim> Fluid<D> {
             pressure_iterations: 0,
             assemble_seconds: 0.0,
             contacts: 0,
+            newton_fallbacks: 0,
             steps: 0,
             iterations: 0,
             last_iterations: 0,
@@ -332,42 +335,62 @@ impl<D: Dim> Fluid<D> {
         let (body, stab) = (self.body, self.c.stabilisation);
         let tau_time = self.c.tau_time.unwrap_or(dt);
         let (laws, inv_bulk, nodal) = (&self.laws, &self.inv_bulk, self.nodal_body.as_deref());
-        for it in 1..=self.c.max_iterations {
-            let props = |e: usize, g: &element::Geometry| -> ElementInput {
-                let ids = elements[e].as_ref();
-                let mut v_hist = [[0.0; 3]; 4];
-                let mut motion = [None; 4];
-                let mut p_hist = [0.0; 4];
-                let mut vk = [[0.0; 3]; 4];
-                let mut pm = 0.0;
-                let mut d_hist = [[0.0; 3]; 4];
-                for (a, &v) in ids.iter().enumerate() {
-                    let v = v as usize;
-                    v_hist[a] = s0.v[v];
-                    p_hist[a] = s0.p[v];
-                    if let Some(h) = hist {
-                        for k in 0..3 {
-                            v_hist[a][k] = bdf.now * s0.v[v][k] - bdf.c * h.v[v][k];
-                            d_hist[a][k] = bdf.c * h.d[v][k] / dt;
-                        }
-                        p_hist[a] = bdf.now * s0.p[v] - bdf.c * h.p[v];
+        let props = |e: usize, g: &element::Geometry, vk: &[[f64; 3]], pm: f64| -> ElementInput {
+            let ids = elements[e].as_ref();
+            let mut v_hist = [[0.0; 3]; 4];
+            let mut motion = [None; 4];
+            let mut p_hist = [0.0; 4];
+            let mut d_hist = [[0.0; 3]; 4];
+            for (a, &v) in ids.iter().enumerate() {
+                let v = v as usize;
+                v_hist[a] = s0.v[v];
+                p_hist[a] = s0.p[v];
+                if let Some(h) = hist {
+                    for k in 0..3 {
+                        v_hist[a][k] = bdf.now * s0.v[v][k] - bdf.c * h.v[v][k];
+                        d_hist[a][k] = bdf.c * h.d[v][k] / dt;
                     }
-                    if let Some(slip) = s0.slip.as_ref().filter(|_| rigid[v] && !fixed[v]) {
-                        // The fluid sliding over a wall particle: its own history (BDF2 takes
-                        // it as constant over the step before, first order there).
-                        v_hist[a] = slip[v].map(|c| (bdf.now - bdf.c) * c);
-                        motion[a] = Some(s0.v[v]);
-                    }
-                    vk[a] = s.v[v];
-                    pm += s.p[v] / D::V as f64;
+                    p_hist[a] = bdf.now * s0.p[v] - bdf.c * h.p[v];
                 }
-                let (rho, mu, inv_bulk) =
-                    element_material::<D>(laws, inv_bulk, ids, flags, mats, visc.view(), g, &vk[..D::V], pm);
-                let body = element_body(body, nodal, ids, flags);
-                ElementInput { dt, a0: bdf.a0, rho, mu, inv_bulk, body, stab, tau_time, v_hist, motion, p_hist, d_hist }
-            };
+                if let Some(slip) = s0.slip.as_ref().filter(|_| rigid[v] && !fixed[v]) {
+                    // The fluid sliding over a wall particle: its own history (BDF2 takes
+                    // it as constant over the step before, first order there).
+                    v_hist[a] = slip[v].map(|c| (bdf.now - bdf.c) * c);
+                    motion[a] = Some(s0.v[v]);
+                }
+            }
+            let (rho, mu, inv_bulk) = element_material::<D>(laws, inv_bulk, ids, flags, mats, visc.view(), g, vk, pm);
+            let body = element_body(body, nodal, ids, flags);
+            ElementInput { dt, a0: bdf.a0, rho, mu, inv_bulk, body, stab, tau_time, v_hist, motion, p_hist, d_hist }
+        };
+        // Where a node ends the step at velocity `v` (Newton's Jacobian differentiates it).
+        let position = |i: usize, v: &[f64; 3]| -> [f64; 3] {
+            let mut x = s0.x[i];
+            for k in 0..D::N {
+                x[k] += if rigid[i] {
+                    dt * s0.v[i][k]
+                } else {
+                    (dt * v[k] + s0.history.as_ref().map_or(0.0, |h| bdf.c * h.d[i][k])) / bdf.a0
+                };
+            }
+            x
+        };
+        let mut newton = self.c.nonlinear == Nonlinear::Newton;
+        // Newton's difference steps: velocities against the convergence test's scale,
+        // pressures against rho |b| h.
+        let pressure_scale = self.laws.iter().map(|l| l.density).fold(1.0, f64::max)
+            * body.iter().map(|b| b * b).sum::<f64>().sqrt().max(1.0)
+            * world.h;
+        let scale = [self.velocity_scale, pressure_scale];
+        for it in 1..=self.c.max_iterations {
             let ta = Instant::now();
-            local.assemble::<D, _>(elements, &s.x, &s0.x, dofs, &s0.v, props).map_err(Failure::Inverted)?;
+            let iterate = Iterate { x0: &s0.x, x: &s.x, v: &s.v, p: &s.p };
+            if newton {
+                local.assemble_newton::<D, _, _>(elements, dofs, &iterate, scale, position, props)
+            } else {
+                local.assemble::<D, _>(elements, dofs, &s0.v, &iterate, props)
+            }
+            .map_err(Failure::Inverted)?;
             assemble_seconds += ta.elapsed().as_secs_f64();
             gather_unknowns::<D>(dofs, &s, &mut x);
             match &mut cache.linear {
@@ -381,6 +404,11 @@ impl<D: Dim> Fluid<D> {
                 }
             }
             .map_err(|e| Failure::Solver(e.to_string()))?;
+            let before = newton.then(|| (s.v.clone(), s.p.clone()));
+            if newton {
+                // The solve gave the update.
+                add_unknowns::<D>(dofs, &s, &mut x);
+            }
             let (mut dv2, mut v2) = (0.0, 0.0);
             for i in 0..n {
                 let idx = dofs.index[i];
@@ -404,6 +432,17 @@ impl<D: Dim> Fluid<D> {
             if it >= 3 && last > 1.0 && last > previous {
                 // Diverging: no use iterating on.
                 break;
+            }
+            if newton && it >= 2 && last > previous {
+                // Newton's update grew: the residual is not smooth enough here (a yield stress
+                // at rest, say). Back to the iterate before it, and Picard for the rest of the
+                // step.
+                (s.v, s.p) = before.expect("kept");
+                move_nodes::<D>(&mut s, s0, &meshed, &rigid, dt, bdf);
+                last = previous;
+                newton = false;
+                self.newton_fallbacks += 1;
+                continue;
             }
             if last <= self.c.tolerance {
                 // The geometry the converged velocity gives must be valid too.
@@ -672,6 +711,21 @@ fn meshed_nodes<D: Dim>(elements: &[D::Simplex], n: usize) -> Vec<bool> {
         }
     }
     m
+}
+
+/// Adds the unknowns of state `s` to `x` (a Newton update becomes the new iterate).
+fn add_unknowns<D: Dim>(dofs: &Dofs, s: &State, x: &mut [f64]) {
+    for (i, idx) in dofs.index.iter().enumerate() {
+        if idx[D::N] == NONE {
+            continue;
+        }
+        for k in 0..D::N {
+            if idx[k] < FIXED {
+                x[idx[k] as usize] += s.v[i][k];
+            }
+        }
+        x[idx[D::N] as usize] += s.p[i];
+    }
 }
 
 /// The unknowns of state `s` in the numbering `dofs`.
@@ -1039,6 +1093,9 @@ impl<D: Dim> Field<D> for Fluid<D> {
         }
         m.insert("iterations_last_step".into(), self.last_iterations as f64);
         m.insert("step_halvings".into(), self.cuts as f64);
+        if self.c.nonlinear == Nonlinear::Newton {
+            m.insert("newton_fallbacks".into(), self.newton_fallbacks as f64);
+        }
         if self.c.scheme == Scheme::FractionalStep {
             let per = |x: u64| x as f64 / self.iterations.max(1) as f64;
             m.insert("cg_iterations_per_iteration".into(), per(self.cg_iterations));

@@ -25,20 +25,12 @@ pub mod rheology;
 pub use config::FluidConfig;
 pub use field::Fluid;
 
-use config::Nonlinear;
 use pfem_core::field::Field;
 use pfem_core::math::Dim;
 use pfem_core::scene::{BuildCtx, ConfigError, FieldSpec};
 
 impl FieldSpec for FluidConfig {
     fn validate(&self, ctx: &BuildCtx) -> Result<(), ConfigError> {
-        // Parts of the configuration whose numerics are not in this build yet are refused
-        // rather than silently ignored.
-        let missing =
-            |key: &str, what: &str| Err(ConfigError::new(key, format!("{what} is not available yet in this build")));
-        if self.nonlinear != Nonlinear::Picard {
-            return missing("nonlinear", "`newton`");
-        }
         self.check(ctx)
     }
 

@@ -13,6 +13,18 @@ use pfem_core::node_graph::Graph;
 use pfem_core::sparse::{Pattern, SparseError};
 use rayon::prelude::*;
 
+/// The current nonlinear iterate: positions, velocities and pressures per particle.
+pub struct Iterate<'a> {
+    /// Positions at the start of the step.
+    pub x0: &'a [[f64; 3]],
+    /// End-of-step positions.
+    pub x: &'a [[f64; 3]],
+    /// Velocities.
+    pub v: &'a [[f64; 3]],
+    /// Pressures.
+    pub p: &'a [f64],
+}
+
 /// Unknown numbering of one mesh.
 pub struct Dofs {
     /// Per particle and component (`N` velocity components, then pressure): the unknown, or
@@ -81,36 +93,36 @@ impl Local {
         Self { k: vec![0.0; elements * s * s], f: vec![0.0; elements * s], rhs: vec![0.0; unknowns] }
     }
 
-    /// Computes every element's Picard matrix and vector at positions `x` (`x0` at the start of
-    /// the step) in parallel, eliminates prescribed velocities and assembles the right-hand side.
-    /// `props(e)` gives element `e`'s input; `prescribed[i]` the velocity of fixed nodes.
-    /// Fails with the first element whose measure is not positive.
-    #[allow(clippy::too_many_arguments)] // the inputs of one assembly, each used once
+    /// Computes every element's Picard matrix and vector at the iterate's positions in parallel, eliminates prescribed velocities and assembles the
+    /// right-hand side. `props(e, geometry, nodal velocities, mean pressure)` gives element
+    /// `e`'s input; `prescribed[i]` the velocity of fixed nodes. Fails with the first element
+    /// whose measure is not positive.
     pub fn assemble<D: Dim, F>(
         &mut self,
         elements: &[D::Simplex],
-        x: &[[f64; 3]],
-        x0: &[[f64; 3]],
         dofs: &Dofs,
         prescribed: &[[f64; 3]],
+        it: &Iterate<'_>,
         props: F,
     ) -> Result<(), usize>
     where
-        F: Fn(usize, &element::Geometry) -> ElementInput + Sync,
+        F: Fn(usize, &element::Geometry, &[[f64; 3]], f64) -> ElementInput + Sync,
     {
         let s = (D::N + 1) * D::V;
         let bad = std::sync::atomic::AtomicUsize::new(usize::MAX);
         self.k.par_chunks_mut(s * s).zip(self.f.par_chunks_mut(s)).enumerate().for_each(|(e, (k, f))| {
             let ids = elements[e].as_ref();
-            let xe = element::gather::<D>(ids, x);
-            let xm = element::midpoints(&xe, &element::gather::<D>(ids, x0));
+            let xe = element::gather::<D>(ids, it.x);
+            let xm = element::midpoints(&xe, &element::gather::<D>(ids, it.x0));
             let g = element::geometry::<D>(&xe[..D::V]);
             let mid = element::geometry::<D>(&xm[..D::V]);
             if g.measure.is_nan() || g.measure <= 0.0 {
                 bad.fetch_min(e, std::sync::atomic::Ordering::Relaxed);
                 return;
             }
-            let inp = props(e, &g);
+            let ve = element::gather::<D>(ids, it.v);
+            let pm = ids.iter().map(|&v| it.p[v as usize]).sum::<f64>() / D::V as f64;
+            let inp = props(e, &g, &ve[..D::V], pm);
             element::picard::<D>(&g, &mid, &inp, k, f);
             // Eliminate prescribed velocities.
             for (a, &v) in ids.iter().enumerate() {
@@ -127,7 +139,111 @@ impl Local {
                 }
             }
         });
-        let bad = bad.into_inner();
+        self.finish::<D>(elements, dofs, bad.into_inner())
+    }
+
+    /// Newton: every element's Jacobian of its residual `R(u) = K(u) u - f(u)` (the Picard
+    /// matrix and vector at the geometry and viscosity of `u`) by forward differences in its own
+    /// unknowns, into `k`, and `-R` into the right-hand side: the solve then gives the update.
+    /// `position(i, v)` is where node `i` ends the step moving at velocity `v` (for prescribed
+    /// nodes, their own motion). Differences rather than a derived Jacobian: the residual
+    /// depends on the velocity through the geometry (the element's end position) and the
+    /// apparent viscosity of every rheology, and one routine covers all of them; the step,
+    /// sqrt(eps) relative, leaves an error of about 1e-8 in the Jacobian, well below the
+    /// convergence tolerance's effect.
+    pub fn assemble_newton<D: Dim, F, P>(
+        &mut self,
+        elements: &[D::Simplex],
+        dofs: &Dofs,
+        it: &Iterate<'_>,
+        scale: [f64; 2],
+        position: P,
+        props: F,
+    ) -> Result<(), usize>
+    where
+        F: Fn(usize, &element::Geometry, &[[f64; 3]], f64) -> ElementInput + Sync,
+        P: Fn(usize, &[f64; 3]) -> [f64; 3] + Sync,
+    {
+        let (n, nv) = (D::N, D::V);
+        let s = (n + 1) * nv;
+        let bad = std::sync::atomic::AtomicUsize::new(usize::MAX);
+        self.k.par_chunks_mut(s * s).zip(self.f.par_chunks_mut(s)).enumerate().for_each(|(e, (jac, f))| {
+            let ids = elements[e].as_ref();
+            let xs = element::gather::<D>(ids, it.x0);
+            let residual = |u: &[f64], r: &mut [f64]| -> bool {
+                let (mut xe, mut ve, mut pm) = ([[0.0; 3]; 4], [[0.0; 3]; 4], 0.0);
+                for a in 0..nv {
+                    for c in 0..n {
+                        ve[a][c] = u[a * (n + 1) + c];
+                    }
+                    xe[a] = position(ids[a] as usize, &ve[a]);
+                    pm += u[a * (n + 1) + n] / nv as f64;
+                }
+                let g = element::geometry::<D>(&xe[..nv]);
+                if g.measure.is_nan() || g.measure <= 0.0 {
+                    return false;
+                }
+                let mid = element::geometry::<D>(&element::midpoints(&xe, &xs)[..nv]);
+                let inp = props(e, &g, &ve[..nv], pm);
+                let (mut k, mut fe) = ([0.0; element::MAX_LOCAL * element::MAX_LOCAL], [0.0; element::MAX_LOCAL]);
+                element::picard::<D>(&g, &mid, &inp, &mut k, &mut fe);
+                for i in 0..s {
+                    r[i] = (0..s).map(|j| k[i * s + j] * u[j]).sum::<f64>() - fe[i];
+                }
+                true
+            };
+            let mut u = [0.0; element::MAX_LOCAL];
+            for (a, &v) in ids.iter().enumerate() {
+                for c in 0..n {
+                    u[a * (n + 1) + c] = it.v[v as usize][c];
+                }
+                u[a * (n + 1) + n] = it.p[v as usize];
+            }
+            let (mut r0, mut r1) = ([0.0; element::MAX_LOCAL], [0.0; element::MAX_LOCAL]);
+            if !residual(&u[..s], &mut r0[..s]) {
+                bad.fetch_min(e, std::sync::atomic::Ordering::Relaxed);
+                return;
+            }
+            jac.iter_mut().for_each(|x| *x = 0.0);
+            for (a, &v) in ids.iter().enumerate() {
+                for c in 0..=n {
+                    if dofs.index[v as usize][c] >= FIXED {
+                        continue;
+                    }
+                    let j = a * (n + 1) + c;
+                    let typical = if c < n { scale[0] } else { scale[1] };
+                    let h = 1.5e-8 * u[j].abs().max(typical);
+                    let keep = u[j];
+                    u[j] = keep + h;
+                    let step = u[j] - keep; // the step as represented
+                    if !residual(&u[..s], &mut r1[..s]) {
+                        // The perturbed geometry inverted: the other side.
+                        u[j] = keep - h;
+                        if !residual(&u[..s], &mut r1[..s]) {
+                            bad.fetch_min(e, std::sync::atomic::Ordering::Relaxed);
+                            return;
+                        }
+                        for i in 0..s {
+                            jac[i * s + j] = (r0[i] - r1[i]) / step;
+                        }
+                    } else {
+                        for i in 0..s {
+                            jac[i * s + j] = (r1[i] - r0[i]) / step;
+                        }
+                    }
+                    u[j] = keep;
+                }
+            }
+            for i in 0..s {
+                f[i] = -r0[i];
+            }
+        });
+        self.finish::<D>(elements, dofs, bad.into_inner())
+    }
+
+    /// Assembles the right-hand side from the element vectors (or reports the bad element).
+    fn finish<D: Dim>(&mut self, elements: &[D::Simplex], dofs: &Dofs, bad: usize) -> Result<(), usize> {
+        let s = (D::N + 1) * D::V;
         if bad != usize::MAX {
             return Err(bad);
         }
