@@ -236,10 +236,11 @@ fn the_fractional_step_converges_to_the_monolithic_solution() {
 #[test]
 fn newton_converges_to_the_picard_solution_in_fewer_iterations() {
     // Same discrete equations, same tolerance (1e-6): over the first 20 steps of the dam break
-    // the two agree to about the tolerance, and Newton's quadratic convergence (measured in one
-    // step: changes 2.7e-2, 7.2e-6, 3.6e-11) takes fewer iterations than Picard's linear one.
-    let (xp, pp, ip) = dam_break_state("", 0.04);
-    let (xn, pn, inw) = dam_break_state("nonlinear = \"newton\"", 0.04);
+    // the two agree to about the tolerance. Factorising every iteration (`chord = false`),
+    // Newton converges quadratically (measured in one step: changes 2.7e-2, 7.2e-6, 3.6e-11)
+    // and takes fewer iterations than Picard's linear convergence.
+    let (xp, pp, ip) = dam_break_state("chord = false", 0.04);
+    let (xn, pn, inw) = dam_break_state("chord = false\nnonlinear = \"newton\"", 0.04);
     assert_eq!(xp.len(), xn.len(), "the remeshes diverged");
     let dx = xp.iter().zip(&xn).map(|(a, b)| (a[0] - b[0]).hypot(a[1] - b[1])).fold(0.0, f64::max);
     let dp = pp.iter().zip(&pn).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max) / (998.2 * 9.81 * 0.292);
@@ -250,6 +251,14 @@ fn newton_converges_to_the_picard_solution_in_fewer_iterations() {
     assert!(dx < 1e-6, "positions differ by {dx} m");
     assert!(dp < 1e-3, "pressures differ by {dp} of rho g 2L");
     assert!(inw <= 3.0 + 1e-12 && inw < ip, "newton {inw} iterations per step, picard {ip}");
+    // Chord iterations (the default) reuse one factorisation per step and end at the same
+    // solution to the tolerance's order.
+    let (xc, _, ic) = dam_break_state("", 0.04);
+    assert_eq!(xp.len(), xc.len(), "the remeshes diverged");
+    let dc = xp.iter().zip(&xc).map(|(a, b)| (a[0] - b[0]).hypot(a[1] - b[1])).fold(0.0, f64::max);
+    eprintln!("chord vs full picard: positions {dc:.2e} m, iterations per step {ic:.2}");
+    // Measured: 6.2e-9 m, 3.92 iterations per step with 1.0 factorisations.
+    assert!(dc < 1e-6, "chord positions differ by {dc} m");
 }
 
 #[test]
@@ -283,9 +292,8 @@ fn newton_falls_back_to_picard_where_a_yield_stress_makes_the_residual_rough() {
         per_step(&fig),
         per_step(&fp)
     );
-    // Measured (tolerance 1e-8): 2.4e-9 m; Newton fell back in 3 of the 5 steps and took 69.6
-    // iterations per step against Picard's 128.6 (7 against 145 in the last step, where it did
-    // not fall back); neither halved a step.
+    // Measured (tolerance 1e-8, chord iterations): 2.8e-9 m; Newton fell back in 4 of the 5
+    // steps and took 88.2 iterations per step against Picard's 129.2; neither halved a step.
     assert_eq!((fig["step_halvings"], fp["step_halvings"]), (0.0, 0.0));
     assert!(fig["newton_fallbacks"] > 0.0);
     assert!(dx < 1e-6, "positions differ by {dx} m");

@@ -42,6 +42,18 @@ pub struct Pattern {
     /// Numeric storage kept between factorisations of the same pattern.
     lu_numeric: Option<NumericLu<usize, f64>>,
     llt_values: Vec<f64>,
+    /// Scratch memory of the factorisations and solves, kept (megabytes allocated anew at
+    /// every factorisation cost page faults).
+    scratch: Vec<std::mem::MaybeUninit<u8>>,
+}
+
+/// A stack over `scratch`, grown to `req` first.
+fn stack(scratch: &mut Vec<std::mem::MaybeUninit<u8>>, req: faer::dyn_stack::StackReq) -> &mut MemStack {
+    let need = req.unaligned_bytes_required();
+    if scratch.len() < need {
+        scratch.resize(need, std::mem::MaybeUninit::uninit());
+    }
+    MemStack::new(&mut scratch[..])
 }
 
 impl std::fmt::Debug for Pattern {
@@ -66,6 +78,7 @@ impl Pattern {
             llt: None,
             lu_numeric: None,
             llt_values: Vec::new(),
+            scratch: Vec::new(),
         })
     }
 
@@ -75,7 +88,27 @@ impl Pattern {
     pub fn from_columns(n: usize, col_ptr: Vec<usize>, rows: Vec<usize>) -> Result<Self, SparseError> {
         let entries = rows.len();
         let symbolic = SymbolicSparseColMat::new_checked(n, n, col_ptr, None, rows);
-        Ok(Self { n, symbolic, argsort: None, entries, lu: None, llt: None, lu_numeric: None, llt_values: Vec::new() })
+        Ok(Self {
+            n,
+            symbolic,
+            argsort: None,
+            entries,
+            lu: None,
+            llt: None,
+            lu_numeric: None,
+            llt_values: Vec::new(),
+            scratch: Vec::new(),
+        })
+    }
+
+    /// Takes over the numeric storage of another pattern's factorisations (a mesh's successor
+    /// reuses its predecessor's buffers instead of allocating them anew every step).
+    pub fn reuse_storage(&mut self, old: Pattern) {
+        self.lu_numeric = old.lu_numeric;
+        let mut v = old.llt_values;
+        v.clear();
+        self.llt_values = v;
+        self.scratch = old.scratch;
     }
 
     /// Matrix size.
@@ -114,13 +147,28 @@ impl Pattern {
     pub fn lu_solve(&mut self, values: &[f64], b: &mut [f64]) -> Result<(), SparseError> {
         let sym = self.lu_symbolic(values)?;
         let mut numeric = self.lu_numeric.take().unwrap_or_default();
-        self.lu_numeric_into(&sym, values, &mut numeric)?;
-        let f = Factor::Lu(Box::new(LuFactor { symbolic: sym, numeric }));
-        let out = f.solve(b);
-        if let Factor::Lu(l) = f {
-            self.lu_numeric = Some(l.numeric);
+        let done = self.lu_numeric_into(&sym, values, &mut numeric);
+        self.lu_numeric = Some(numeric);
+        done?;
+        self.lu_resolve(b).map(|_| ())
+    }
+
+    /// Solves `A x = b` in place with the last LU factorisation of this pattern (made by
+    /// [`lu_solve`](Self::lu_solve)) without factorising again: the chord iterations of a
+    /// nonlinear solver whose matrix changed little. `Ok(false)` when there is none yet.
+    pub fn lu_resolve(&mut self, b: &mut [f64]) -> Result<bool, SparseError> {
+        let (Some(sym), Some(numeric)) = (self.lu.as_ref(), self.lu_numeric.as_ref()) else {
+            return Ok(false);
+        };
+        let mut m = faer::Mat::<f64>::from_fn(b.len(), 1, |i, _| b[i]);
+        let par = Par::Seq;
+        let lu_ref = faer::sparse::linalg::lu::LuRef::new_unchecked(sym, numeric);
+        let st = stack(&mut self.scratch, sym.solve_in_place_scratch::<f64>(1, par));
+        lu_ref.solve_in_place_with_conj(Conj::No, m.as_mut(), par, st);
+        for (i, v) in b.iter_mut().enumerate() {
+            *v = m[(i, 0)];
         }
-        out
+        if b.iter().all(|v| v.is_finite()) { Ok(true) } else { Err(SparseError::NonFinite) }
     }
 
     fn lu_symbolic(&mut self, values: &[f64]) -> Result<Arc<SymbolicLu<usize>>, SparseError> {
@@ -137,16 +185,15 @@ impl Pattern {
     }
 
     fn lu_numeric_into(
-        &self,
+        &mut self,
         sym: &SymbolicLu<usize>,
         values: &[f64],
         numeric: &mut NumericLu<usize, f64>,
     ) -> Result<(), SparseError> {
         let a = self.matrix(values)?;
         let par = Par::Seq;
-        let mut buf = MemBuffer::try_new(sym.factorize_numeric_lu_scratch::<f64>(par, Default::default()))
-            .map_err(|e| SparseError::Factor(format!("{e:?}")))?;
-        sym.factorize_numeric_lu(numeric, a.as_ref(), par, MemStack::new(&mut buf), Default::default())
+        let st = stack(&mut self.scratch, sym.factorize_numeric_lu_scratch::<f64>(par, Default::default()));
+        sym.factorize_numeric_lu(numeric, a.as_ref(), par, st, Default::default())
             .map_err(|e| SparseError::Factor(format!("{e:?}")))?;
         Ok(())
     }

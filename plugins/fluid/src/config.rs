@@ -30,6 +30,13 @@ pub struct FluidConfig {
     /// unknowns, `dv` the change over the last iteration).
     #[serde(default = "default_tolerance")]
     pub tolerance: f64,
+    /// Monolithic scheme: reuse the step's first LU factorisation in the later iterations
+    /// (chord iterations: Picard as `x + K_0^-1 (f - K x)`, Newton with the first Jacobian)
+    /// while each contracts the change at least fourfold, and factorise again when one does
+    /// not. One factorisation per step instead of one per iteration; `false` factorises every
+    /// iteration (Newton then converges quadratically).
+    #[serde(default = "yes")]
+    pub chord: bool,
     /// Iteration limit per step; a step that does not converge (or inverts an element) is
     /// retried as two half steps, at most `max_cuts` times.
     #[serde(default = "default_max_iterations")]
@@ -224,6 +231,9 @@ pub enum RheologyModel {
 
 fn one() -> f64 {
     1.0
+}
+fn yes() -> bool {
+    true
 }
 fn default_tolerance() -> f64 {
     1e-6

@@ -137,6 +137,8 @@ pub struct Fluid<D: Dim> {
     on_plane: Vec<Option<usize>>,
     velocity_scale: f64,
     system: Option<Cache>,
+    /// A void cache whose buffers the next one reuses.
+    spare: Option<Cache>,
     elements: Vec<D::Simplex>,
     patterns: u64,
     /// Inner iterations of the fractional-step scheme (conjugate gradients, pressure).
@@ -146,6 +148,8 @@ pub struct Fluid<D: Dim> {
     contacts: u64,
     /// Steps whose Newton iterations fell back to Picard.
     newton_fallbacks: u64,
+    /// LU factorisations of the monolithic scheme (the other iterations reuse one).
+    factorisations: u64,
     /// Counters.
     steps: u64,
     iterations: u64,
@@ -173,6 +177,7 @@ impl<D: Dim> Fluid<D> {
             on_plane: Vec::new(),
             velocity_scale: 1e-3,
             system: None,
+            spare: None,
             elements: Vec::new(),
             patterns: 0,
             cg_iterations: 0,
@@ -180,6 +185,7 @@ impl<D: Dim> Fluid<D> {
             assemble_seconds: 0.0,
             contacts: 0,
             newton_fallbacks: 0,
+            factorisations: 0,
             steps: 0,
             iterations: 0,
             last_iterations: 0,
@@ -306,13 +312,24 @@ impl<D: Dim> Fluid<D> {
             } else {
                 let solver = |e: pfem_core::sparse::SparseError| Failure::Solver(e.to_string());
                 let graph = Graph::new::<D>(elements, p.len());
+                // The last mesh's buffers are reused.
+                let (old_local, old_system) = match self.system.take().or(self.spare.take()) {
+                    Some(Cache { local, linear: Linear::Monolithic(sys), .. }) => (Some(local), Some(*sys)),
+                    Some(Cache { local, .. }) => (Some(local), None),
+                    None => (None, None),
+                };
                 let linear = match self.c.scheme {
                     Scheme::FractionalStep => {
                         Linear::Fractional(Box::new(Fractional::new::<D>(elements, &dofs, graph).map_err(solver)?))
                     }
-                    _ => Linear::Monolithic(Box::new(System::new::<D>(elements, &dofs, &graph).map_err(solver)?)),
+                    _ => Linear::Monolithic(Box::new(
+                        System::new::<D>(elements, &dofs, &graph, old_system).map_err(solver)?,
+                    )),
                 };
-                let local = Local::new::<D>(elements.len(), dofs.count);
+                let local = match old_local {
+                    Some(l) => l.resized::<D>(elements.len(), dofs.count),
+                    None => Local::new::<D>(elements.len(), dofs.count),
+                };
                 self.system = Some(Cache { mesh_version: world.mesh_version, dofs, local, linear });
                 self.elements = elements.to_vec();
                 self.patterns += 1;
@@ -382,11 +399,14 @@ impl<D: Dim> Fluid<D> {
             * body.iter().map(|b| b * b).sum::<f64>().sqrt().max(1.0)
             * world.h;
         let scale = [self.velocity_scale, pressure_scale];
+        // The first iteration factorises; later ones reuse that factorisation (chord
+        // iterations) while they contract the change at least fourfold, else factorise again.
+        let mut refactor = true;
         for it in 1..=self.c.max_iterations {
             let ta = Instant::now();
             let iterate = Iterate { x0: &s0.x, x: &s.x, v: &s.v, p: &s.p };
             if newton {
-                local.assemble_newton::<D, _, _>(elements, dofs, &iterate, scale, position, props)
+                local.assemble_newton::<D, _, _>(elements, dofs, &iterate, scale, refactor, position, props)
             } else {
                 local.assemble::<D, _>(elements, dofs, &s0.v, &iterate, props)
             }
@@ -394,7 +414,9 @@ impl<D: Dim> Fluid<D> {
             assemble_seconds += ta.elapsed().as_secs_f64();
             gather_unknowns::<D>(dofs, &s, &mut x);
             match &mut cache.linear {
-                Linear::Monolithic(sys) => sys.solve(local, &mut x),
+                Linear::Monolithic(sys) => sys.solve(local, &mut x, refactor, newton).map(|f| {
+                    self.factorisations += u64::from(f);
+                }),
                 Linear::Fractional(fs) => {
                     let before = (fs.cg_iterations, fs.pressure_iterations);
                     let r = fs.solve::<D>(local, &mut x, cg_tolerance);
@@ -429,6 +451,7 @@ impl<D: Dim> Fluid<D> {
             let scale = v2.sqrt().max(self.velocity_scale * nvel.sqrt());
             let previous = last;
             last = dv2.sqrt() / scale;
+            refactor = !self.c.chord || last > 0.25 * previous;
             if it >= 3 && last > 1.0 && last > previous {
                 // Diverging: no use iterating on.
                 break;
@@ -1079,7 +1102,8 @@ impl<D: Dim> Field<D> for Fluid<D> {
     }
 
     fn on_remesh(&mut self, _change: &pfem_core::remesher::RemeshChange, _world: &mut World<D>) {
-        self.system = None;
+        // The numbering is void; its buffers are kept for the next one.
+        self.spare = self.system.take().or(self.spare.take());
         self.elements.clear();
     }
 
@@ -1102,6 +1126,9 @@ impl<D: Dim> Field<D> for Fluid<D> {
             m.insert("pressure_iterations_per_iteration".into(), per(self.pressure_iterations));
         }
         m.insert("sparse_patterns".into(), self.patterns as f64);
+        if self.c.scheme == Scheme::Monolithic {
+            m.insert("lu_factorisations_per_step".into(), self.factorisations as f64 / self.steps.max(1) as f64);
+        }
         m.insert("wall_contacts".into(), self.contacts as f64);
         m.insert("collapsed_elements".into(), self.collapsed as f64);
         m.insert("solver_volume_change".into(), self.solver_volume_change);

@@ -93,6 +93,16 @@ impl Local {
         Self { k: vec![0.0; elements * s * s], f: vec![0.0; elements * s], rhs: vec![0.0; unknowns] }
     }
 
+    /// The same buffers resized for another mesh (their memory reused: allocating megabytes
+    /// anew every step costs page faults).
+    pub fn resized<D: Dim>(mut self, elements: usize, unknowns: usize) -> Self {
+        let s = (D::N + 1) * D::V;
+        self.k.resize(elements * s * s, 0.0);
+        self.f.resize(elements * s, 0.0);
+        self.rhs.resize(unknowns, 0.0);
+        self
+    }
+
     /// Computes every element's Picard matrix and vector at the iterate's positions in parallel, eliminates prescribed velocities and assembles the
     /// right-hand side. `props(e, geometry, nodal velocities, mean pressure)` gives element
     /// `e`'s input; `prescribed[i]` the velocity of fixed nodes. Fails with the first element
@@ -150,13 +160,16 @@ impl Local {
     /// depends on the velocity through the geometry (the element's end position) and the
     /// apparent viscosity of every rheology, and one routine covers all of them; the step,
     /// sqrt(eps) relative, leaves an error of about 1e-8 in the Jacobian, well below the
-    /// convergence tolerance's effect.
+    /// convergence tolerance's effect. Without `jacobian` only `-R` is computed (a chord
+    /// iteration reuses the last factorised Jacobian).
+    #[allow(clippy::too_many_arguments)] // the inputs of one assembly, each used once
     pub fn assemble_newton<D: Dim, F, P>(
         &mut self,
         elements: &[D::Simplex],
         dofs: &Dofs,
         it: &Iterate<'_>,
         scale: [f64; 2],
+        jacobian: bool,
         position: P,
         props: F,
     ) -> Result<(), usize>
@@ -205,7 +218,7 @@ impl Local {
                 return;
             }
             jac.iter_mut().for_each(|x| *x = 0.0);
-            for (a, &v) in ids.iter().enumerate() {
+            for (a, &v) in ids.iter().enumerate().filter(|_| jacobian) {
                 for c in 0..=n {
                     if dofs.index[v as usize][c] >= FIXED {
                         continue;
@@ -291,7 +304,12 @@ pub struct System {
 impl System {
     /// The pattern for elements and a numbering: column `(b, c)` holds the unknowns of `b`'s
     /// neighbours, in node order (the numbering is node-major, so the rows come sorted).
-    pub fn new<D: Dim>(elements: &[D::Simplex], dofs: &Dofs, graph: &Graph) -> Result<Self, SparseError> {
+    pub fn new<D: Dim>(
+        elements: &[D::Simplex],
+        dofs: &Dofs,
+        graph: &Graph,
+        old: Option<System>,
+    ) -> Result<Self, SparseError> {
         let (n, v) = (D::N, D::V);
         let s = (n + 1) * v;
         let nodes = dofs.index.len();
@@ -322,7 +340,12 @@ impl System {
                 col_ptr.push(rows.len());
             }
         }
-        let mut pos = vec![u32::MAX; elements.len() * s * s];
+        let (mut pos, mut values, old_pattern) = match old {
+            Some(o) => (o.pos, o.values, Some(o.pattern)),
+            None => (Vec::new(), Vec::new(), None),
+        };
+        pos.clear();
+        pos.resize(elements.len() * s * s, u32::MAX);
         for (e, el) in elements.iter().enumerate() {
             let ids = el.as_ref();
             for b in 0..v {
@@ -344,20 +367,45 @@ impl System {
             }
         }
         let entries = rows.len();
-        let pattern = Pattern::from_columns(dofs.count, col_ptr, rows)?;
-        Ok(Self { pattern, pos, values: vec![0.0; entries] })
+        let mut pattern = Pattern::from_columns(dofs.count, col_ptr, rows)?;
+        if let Some(o) = old_pattern {
+            pattern.reuse_storage(o);
+        }
+        values.clear();
+        values.resize(entries, 0.0);
+        Ok(Self { pattern, pos, values })
     }
 
     /// Solves the linearised system of the element matrices in `local`: `x` receives the new
-    /// unknowns.
-    pub fn solve(&mut self, local: &Local, x: &mut [f64]) -> Result<(), SparseError> {
+    /// unknowns (Picard) or the update (Newton: `local` holds the Jacobian and `-R`). With
+    /// `refactor` false the last factorisation is reused (a chord iteration): Newton's update
+    /// comes from the old Jacobian; Picard's system is solved as `x + K_0^-1 (f - K x)`, `x` the
+    /// current unknowns (given in `x`). Returns whether it factorised.
+    pub fn solve(&mut self, local: &Local, x: &mut [f64], refactor: bool, newton: bool) -> Result<bool, SparseError> {
         self.values.iter_mut().for_each(|v| *v = 0.0);
         for (&p, &k) in self.pos.iter().zip(&local.k) {
             if p != u32::MAX {
                 self.values[p as usize] += k;
             }
         }
+        if !refactor {
+            let mut r = local.rhs.clone();
+            if !newton {
+                let mut kx = vec![0.0; r.len()];
+                self.pattern.mul(&self.values, x, &mut kx)?;
+                r.iter_mut().zip(&kx).for_each(|(r, k)| *r -= k);
+            }
+            if self.pattern.lu_resolve(&mut r)? {
+                if newton {
+                    x.copy_from_slice(&r);
+                } else {
+                    x.iter_mut().zip(&r).for_each(|(x, d)| *x += d);
+                }
+                return Ok(false);
+            }
+        }
         x.copy_from_slice(&local.rhs);
-        self.pattern.lu_solve(&self.values, x)
+        self.pattern.lu_solve(&self.values, x)?;
+        Ok(true)
     }
 }
