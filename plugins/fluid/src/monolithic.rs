@@ -297,6 +297,9 @@ pub struct System {
     pub pattern: Pattern,
     /// `values[pos[k]] += local[k]` (`u32::MAX`: a prescribed row or column).
     pos: Vec<u32>,
+    /// Per element and local unknown: the global unknown (`u32::MAX`: prescribed), for the
+    /// chord iterations' residual, computed element by element.
+    dof: Vec<u32>,
     /// Sparse values.
     pub values: Vec<f64>,
 }
@@ -340,10 +343,19 @@ impl System {
                 col_ptr.push(rows.len());
             }
         }
-        let (mut pos, mut values, old_pattern) = match old {
-            Some(o) => (o.pos, o.values, Some(o.pattern)),
-            None => (Vec::new(), Vec::new(), None),
+        let (mut pos, mut values, mut dof, old_pattern) = match old {
+            Some(o) => (o.pos, o.values, o.dof, Some(o.pattern)),
+            None => (Vec::new(), Vec::new(), Vec::new(), None),
         };
+        dof.clear();
+        for el in elements {
+            for &a in el.as_ref() {
+                for c in 0..=n {
+                    let d = dofs.index[a as usize][c];
+                    dof.push(if d < FIXED { d } else { u32::MAX });
+                }
+            }
+        }
         pos.clear();
         pos.resize(elements.len() * s * s, u32::MAX);
         for (e, el) in elements.iter().enumerate() {
@@ -373,7 +385,7 @@ impl System {
         }
         values.clear();
         values.resize(entries, 0.0);
-        Ok(Self { pattern, pos, values })
+        Ok(Self { pattern, pos, dof, values })
     }
 
     /// Solves the linearised system of the element matrices in `local`: `x` receives the new
@@ -382,18 +394,10 @@ impl System {
     /// comes from the old Jacobian; Picard's system is solved as `x + K_0^-1 (f - K x)`, `x` the
     /// current unknowns (given in `x`). Returns whether it factorised.
     pub fn solve(&mut self, local: &Local, x: &mut [f64], refactor: bool, newton: bool) -> Result<bool, SparseError> {
-        self.values.iter_mut().for_each(|v| *v = 0.0);
-        for (&p, &k) in self.pos.iter().zip(&local.k) {
-            if p != u32::MAX {
-                self.values[p as usize] += k;
-            }
-        }
         if !refactor {
             let mut r = local.rhs.clone();
             if !newton {
-                let mut kx = vec![0.0; r.len()];
-                self.pattern.mul(&self.values, x, &mut kx)?;
-                r.iter_mut().zip(&kx).for_each(|(r, k)| *r -= k);
+                self.subtract_product(local, x, &mut r);
             }
             if self.pattern.lu_resolve(&mut r)? {
                 if newton {
@@ -404,8 +408,30 @@ impl System {
                 return Ok(false);
             }
         }
+        self.values.iter_mut().for_each(|v| *v = 0.0);
+        for (&p, &k) in self.pos.iter().zip(&local.k) {
+            if p != u32::MAX {
+                self.values[p as usize] += k;
+            }
+        }
         x.copy_from_slice(&local.rhs);
         self.pattern.lu_solve(&self.values, x)?;
         Ok(true)
+    }
+
+    /// `r -= K x`, element by element from the element matrices (no scatter into the sparse
+    /// values, which a chord iteration does not factorise).
+    fn subtract_product(&self, local: &Local, x: &[f64], r: &mut [f64]) {
+        // Local size: k holds s x s values per element, f holds s.
+        let s = local.k.len().checked_div(local.f.len()).unwrap_or(0);
+        for (ke, de) in local.k.chunks(s * s).zip(self.dof.chunks(s)) {
+            let mut xe = [0.0; crate::element::MAX_LOCAL];
+            for (j, &d) in de.iter().enumerate() {
+                xe[j] = if d == u32::MAX { 0.0 } else { x[d as usize] };
+            }
+            for (i, &d) in de.iter().enumerate().filter(|(_, d)| **d != u32::MAX) {
+                r[d as usize] -= ke[i * s..(i + 1) * s].iter().zip(&xe[..s]).map(|(k, x)| k * x).sum::<f64>();
+            }
+        }
     }
 }
