@@ -71,6 +71,31 @@ fn a_tank_with_free_slip_walls_stays_at_rest() {
     );
 }
 
+#[test]
+fn a_free_slip_plane_narrowed_by_within_leaves_the_side_walls_no_slip() {
+    // A free-slip floor y = 0 under no-slip side walls: the side walls' particles reach below
+    // the plane (their two bottom rows), so without `within` they slide too. The floor body
+    // holds 2 rows of 20 particles; each side wall adds 2 x 2 below y = h/4.
+    let count = |plane: &str| {
+        let mut b = parse(&tank(0.2, 0.1, 0.01, &format!("free_slip = [{plane}]"))).unwrap().build::<D2>(None).unwrap();
+        b.sim.step().unwrap();
+        b.sim.fields[0].figures()["free_slip_particles"]
+    };
+    assert_eq!(count("{ point = [0.0, 0.0], normal = [0.0, 1.0] }"), 48.0);
+    assert_eq!(
+        count("{ point = [0.0, 0.0], normal = [0.0, 1.0], within = { min = [0.0, -0.1], max = [0.2, 0.0] } }"),
+        40.0
+    );
+    let e = parse(&tank(
+        0.2,
+        0.1,
+        0.01,
+        "free_slip = [{ point = [0.0, 0.0], normal = [0.0, 1.0], within = { min = [0.3, -0.1], max = [0.2, 0.0] } }]",
+    ))
+    .unwrap_err();
+    assert!(e.contains("free_slip[0].within.max"), "{e}");
+}
+
 fn hydrostatic_tank(extra: &str) {
     // Reference: p = rho g (y_s - y) with y_s the free surface (the top row of particles), and
     // v = 0 (issue 4: within 1 % of rho g depth and below 1e-3 m/s over 2 s). The walls rise

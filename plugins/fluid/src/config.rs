@@ -153,9 +153,28 @@ pub struct PlaneSpec {
     pub point: Vec<f64>,
     /// Its normal (any length; along an axis), pointing into the fluid.
     pub normal: Vec<f64>,
+    /// Only the particles inside this box (corners `min`, `max` in m) follow the plane: say, a
+    /// free-slip floor between no-slip side walls whose particles also reach below it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub within: Option<Limits>,
+}
+
+/// An axis-aligned box by its corners.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Limits {
+    /// Lower corner in m, one value per axis.
+    pub min: Vec<f64>,
+    /// Upper corner in m.
+    pub max: Vec<f64>,
 }
 
 impl PlaneSpec {
+    /// Whether the point `x` lies inside the plane's `within` box (everywhere without one).
+    pub fn covers(&self, x: &[f64]) -> bool {
+        self.within.as_ref().is_none_or(|b| (0..b.min.len()).all(|k| x[k] >= b.min[k] && x[k] <= b.max[k]))
+    }
+
     /// (axis, offset, sign) when the normal lies along an axis.
     pub fn axis(&self) -> Option<(usize, f64, f64)> {
         let big: Vec<usize> = (0..self.normal.len()).filter(|&k| self.normal[k] != 0.0).collect();
@@ -340,6 +359,22 @@ impl FluidConfig {
             }
             if p.normal.iter().map(|x| x * x).sum::<f64>().sqrt() == 0.0 {
                 return Err(ConfigError::new(format!("{key}[{k}].normal"), "the normal cannot be zero"));
+            }
+            if let Some(b) = &p.within {
+                if b.min.len() != ctx.dim || b.max.len() != ctx.dim {
+                    return Err(ConfigError::new(
+                        format!("{key}[{k}].within"),
+                        format!("min and max need {} values", ctx.dim),
+                    ));
+                }
+                if let Some(a) =
+                    (0..ctx.dim).find(|&a| b.min[a].partial_cmp(&b.max[a]) != Some(std::cmp::Ordering::Less))
+                {
+                    return Err(ConfigError::new(
+                        format!("{key}[{k}].within.max"),
+                        format!("max[{a}] = {} is not above min[{a}] = {}", b.max[a], b.min[a]),
+                    ));
+                }
             }
             if self.scheme != Scheme::Monolithic {
                 return Err(ConfigError::new(

@@ -150,6 +150,8 @@ pub struct Fluid<D: Dim> {
     newton_fallbacks: u64,
     /// LU factorisations of the monolithic scheme (the other iterations reuse one).
     factorisations: u64,
+    /// Wall particles of free-slip walls in the last step.
+    free_slip_particles: usize,
     /// Counters.
     steps: u64,
     iterations: u64,
@@ -186,6 +188,7 @@ impl<D: Dim> Fluid<D> {
             contacts: 0,
             newton_fallbacks: 0,
             factorisations: 0,
+            free_slip_particles: 0,
             steps: 0,
             iterations: 0,
             last_iterations: 0,
@@ -227,26 +230,31 @@ impl<D: Dim> Fluid<D> {
         self.dt_prev = h.map_or(dt, |h| h.dt);
     }
 
-    /// The symmetry planes as (axis, offset, sign of the normal into the fluid).
-    fn planes(&self) -> Vec<(usize, f64, f64)> {
-        self.c.symmetry.iter().filter_map(|p| p.axis()).collect()
+    /// The symmetry planes (or free-slip walls) that apply at `x`, as (axis, offset, sign).
+    fn planes_at<'a>(
+        specs: &'a [crate::config::PlaneSpec],
+        x: &'a [f64; 3],
+    ) -> impl Iterator<Item = (usize, f64, f64)> + 'a {
+        specs.iter().filter(|p| p.covers(x)).filter_map(|p| p.axis())
     }
 
     /// Per particle, the axis along which alone its velocity is prescribed: flowing particles
     /// on a symmetry plane (within h / 4) and wall particles of one free-slip wall (on or
     /// behind its plane); a wall particle behind two walls of different axes stays no-slip.
     fn on_planes(&self, x: &[[f64; 3]], flags: &[Flags], h: f64) -> Vec<Option<usize>> {
-        let planes = self.planes();
-        let walls: Vec<(usize, f64, f64)> = self.c.free_slip.iter().filter_map(|p| p.axis()).collect();
         (0..x.len())
             .map(|i| {
                 if !flags[i].intersects(PRESCRIBED) {
-                    return planes.iter().find(|(k, o, _)| (x[i][*k] - o).abs() <= 0.25 * h).map(|p| p.0);
+                    return Self::planes_at(&self.c.symmetry, &x[i])
+                        .find(|(k, o, _)| (x[i][*k] - o).abs() <= 0.25 * h)
+                        .map(|p| p.0);
                 }
                 if !flags[i].contains(Flags::WALL) {
                     return None;
                 }
-                let mut axes = walls.iter().filter(|(k, o, sign)| sign * (x[i][*k] - o) <= 0.25 * h).map(|p| p.0);
+                let mut axes = Self::planes_at(&self.c.free_slip, &x[i])
+                    .filter(|(k, o, sign)| sign * (x[i][*k] - o) <= 0.25 * h)
+                    .map(|p| p.0);
                 let first = axes.next()?;
                 axes.all(|k| k == first).then_some(first)
             })
@@ -981,6 +989,8 @@ impl<D: Dim> Field<D> for Fluid<D> {
         let v_before = world.mesh.total_measure(p.positions());
         // Particles on a symmetry plane: no velocity across it.
         self.on_plane = self.on_planes(&s0.x, p.flags(), world.h);
+        self.free_slip_particles =
+            self.on_plane.iter().zip(p.flags()).filter(|(k, f)| k.is_some() && f.contains(Flags::WALL)).count();
         for (i, k) in self.on_plane.iter().enumerate() {
             if let Some(k) = k.filter(|_| !p.flags()[i].intersects(PRESCRIBED)) {
                 s0.v[i][k] = 0.0;
@@ -1055,7 +1065,7 @@ impl<D: Dim> Field<D> for Fluid<D> {
             } else {
                 Vec::new()
             };
-        let planes = self.planes();
+        let symmetry = self.c.symmetry.clone();
         let pos = world.particles.positions_mut();
         for i in 0..pos.len() {
             if flags[i].intersects(PRESCRIBED) {
@@ -1084,7 +1094,8 @@ impl<D: Dim> Field<D> for Fluid<D> {
                 }
             }
             // Nothing crosses a symmetry plane: back onto it, without the crossing velocity.
-            for &(k, offset, sign) in &planes {
+            let at = to_array::<D>(&pos[i]);
+            for (k, offset, sign) in Self::planes_at(&symmetry, &at) {
                 if sign * (pos[i][k] - offset) < 0.0 {
                     pos[i][k] = offset;
                     vel[i][k] = 0.0;
@@ -1119,6 +1130,9 @@ impl<D: Dim> Field<D> for Fluid<D> {
         m.insert("step_halvings".into(), self.cuts as f64);
         if self.c.nonlinear == Nonlinear::Newton {
             m.insert("newton_fallbacks".into(), self.newton_fallbacks as f64);
+        }
+        if !self.c.free_slip.is_empty() {
+            m.insert("free_slip_particles".into(), self.free_slip_particles as f64);
         }
         if self.c.scheme == Scheme::FractionalStep {
             let per = |x: u64| x as f64 / self.iterations.max(1) as f64;
