@@ -65,10 +65,10 @@ fn a_tank_with_free_slip_walls_stays_at_rest() {
     // Walls that only hold the normal velocity (the tangential one is an unknown of the wall
     // particles) must still hold the water at rest: x = 0, x = w and y = 0 (tank of 0.2 m).
     // Measured: 2e-14 of rho g depth and 7e-15 m/s, also with the floor or the side walls
-    // alone free-slip.
-    hydrostatic_tank(
-        "free_slip = [{ point = [0.0, 0.0], normal = [1.0, 0.0] }, { point = [0.2, 0.0], normal = [-1.0, 0.0] }, { point = [0.0, 0.0], normal = [0.0, 1.0] }]",
-    );
+    // alone free-slip; fractional step 2e-8 and 3e-8 m/s (its inner tolerances).
+    let walls = "free_slip = [{ point = [0.0, 0.0], normal = [1.0, 0.0] }, { point = [0.2, 0.0], normal = [-1.0, 0.0] }, { point = [0.0, 0.0], normal = [0.0, 1.0] }]";
+    hydrostatic_tank(walls);
+    hydrostatic_tank(&format!("scheme = \"fractional-step\"\n{walls}"));
 }
 
 #[test]
@@ -748,7 +748,7 @@ type = "fluid"
 #[test]
 fn a_symmetry_plane_gives_the_half_of_a_symmetric_collapse() {
     // A column 2 L wide collapsing both ways (h = L/10), and its right half against a symmetry
-    // plane (monolithic): the fronts at 0.15 s agree, and nothing crosses the plane.
+    // plane (both implicit schemes): the fronts at 0.15 s agree, and nothing crosses the plane.
     // (The explicit scheme's half run came out 2.3 % short with the constraint applied after
     // each sub-step, and still 1.9 % short with it inside the sub-step before the continuity:
     // symmetry planes are refused for it until the cause is found.)
@@ -764,6 +764,13 @@ fn a_symmetry_plane_gives_the_half_of_a_symmetric_collapse() {
     assert!(half_left >= 0.0, "crossed the plane: {half_left}");
     let (lo, hi) = (full.min(-full_left), full.max(-full_left));
     assert!(half > 0.995 * lo && half < 1.005 * hi, "{scheme}: {half} outside the full run's [{lo}, {hi}]");
+    // The fractional step's half run (its velocity blocks hold the plane's component as an
+    // identity row) ends where the monolithic half run does, to its inner tolerances.
+    let (half_fs, half_fs_left) = symmetric_collapse(true, 0.15, "scheme = \"fractional-step\"");
+    eprintln!("fractional step: half {half_fs:.7} m against {half:.7}");
+    // Measured: the same front to the printed digits (0.32511 m).
+    assert!(half_fs_left >= 0.0, "crossed the plane: {half_fs_left}");
+    assert!((half_fs - half).abs() < 1e-4 * half, "fractional step half {half_fs} vs monolithic {half}");
 }
 
 /// Fluid velocities after 0.1 s of a block (0.1 x 0.05 m, h = 0.01) of a viscous fluid pushed
@@ -810,23 +817,24 @@ fn a_block_on_a_free_slip_floor_slides_as_a_plug() {
     // continuity sees the wall particles standing). With the default no-slip floor the viscous
     // layer holds the block back.
     let expected = 2.0 * 0.1;
-    let slip = block_on_floor("free_slip = [{ point = [0.0, 0.0], normal = [0.0, 1.0] }]");
-    let worst = slip.iter().map(|v| (v[0] - expected).abs().max(v[1].abs())).fold(0.0, f64::max);
+    let plane = "free_slip = [{ point = [0.0, 0.0], normal = [0.0, 1.0] }]";
     let stuck = block_on_floor("");
     let slowest = stuck.iter().map(|v| v[0]).fold(f64::INFINITY, f64::min);
-    eprintln!("free slip: worst deviation {worst:.3e} m/s of {expected}; no slip: slowest {slowest:.4} m/s");
-    // Measured: 1.1e-13 m/s; with the no-slip floor the bottom row moves at 0.63 g t.
-    assert!(worst <= 1e-9 * expected, "free slip is not a plug: {worst}");
+    for scheme in ["monolithic", "fractional-step"] {
+        let slip = block_on_floor(&format!("scheme = \"{scheme}\"\n{plane}"));
+        let worst = slip.iter().map(|v| (v[0] - expected).abs().max(v[1].abs())).fold(0.0, f64::max);
+        eprintln!("{scheme}, free slip: worst deviation {worst:.3e} m/s of {expected}");
+        // Measured: monolithic 1.2e-15 m/s; fractional step 3.6e-9 m/s, its inner tolerances
+        // (conjugate gradients to 1e-8, pressure to 1e-3), as for its tank at rest.
+        let tolerance = if scheme == "monolithic" { 1e-9 } else { 1e-7 };
+        assert!(worst <= tolerance * expected, "{scheme}: free slip is not a plug: {worst}");
+    }
+    eprintln!("no slip: slowest {slowest:.4} m/s");
+    // With the no-slip floor the bottom row moves at 0.63 g t.
     assert!(slowest < 0.75 * expected, "the no-slip floor should hold the block's bottom back: {slowest}");
-    // Only the monolithic scheme takes it so far.
-    let e = parse(&tank(
-        0.2,
-        0.1,
-        0.01,
-        "scheme = \"fractional-step\"\nfree_slip = [{ point = [0.0, 0.0], normal = [0.0, 1.0] }]",
-    ))
-    .unwrap_err();
-    assert!(e.contains("free_slip[0]") && e.contains("monolithic"), "{e}");
+    // The explicit scheme does not take it yet.
+    let e = parse(&tank(0.2, 0.1, 0.01, &format!("scheme = \"explicit\"\nbulk_modulus = 1e5\n{plane}"))).unwrap_err();
+    assert!(e.contains("free_slip[0]") && e.contains("implicit"), "{e}");
 }
 
 /// The free jet of `scenarios/free_jet.toml` at a fixed step `dt`: the worst height and

@@ -83,12 +83,12 @@ pub struct FluidConfig {
     /// Body force per unit mass in m/s^2 added to gravity, one value per axis.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub body_force: Option<Vec<f64>>,
-    /// Symmetry planes (monolithic scheme; planes normal to an axis, the normal pointing into
+    /// Symmetry planes (implicit schemes; planes normal to an axis, the normal pointing into
     /// the fluid): fluid particles on a plane (within h/4) keep a zero normal velocity and slide
     /// freely along it (zero tangential traction); particles that would cross it stop on it.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub symmetry: Vec<PlaneSpec>,
-    /// Free-slip walls (monolithic scheme; planes normal to an axis, the normal pointing into
+    /// Free-slip walls (implicit schemes; planes normal to an axis, the normal pointing into
     /// the fluid): wall particles on the plane or behind it (within h/4 on the fluid side, or
     /// anywhere on the other) prescribe only the normal component of the fluid's velocity (the
     /// wall's own); the tangential component is free (zero tangential traction). Wall particles
@@ -376,10 +376,10 @@ impl FluidConfig {
                     ));
                 }
             }
-            if self.scheme != Scheme::Monolithic {
+            if self.scheme == Scheme::Explicit {
                 return Err(ConfigError::new(
                     format!("{key}[{k}]"),
-                    "symmetry planes and free-slip walls are available with the `monolithic` scheme only so far (the fractional step's velocity blocks assume whole nodes; the explicit scheme's half of a symmetric collapse comes out 2 % short, cause not found yet)",
+                    "symmetry planes and free-slip walls are available with the implicit schemes only so far (the explicit scheme's half of a symmetric collapse comes out 2 % short, cause not found yet)",
                 ));
             }
             if p.axis().is_none() {

@@ -89,6 +89,8 @@ pub struct Fractional {
     scatter: [Vec<(u32, u32)>; 4],
     /// Position of each velocity unknown's diagonal in `a`.
     diag_at: Vec<u32>,
+    /// Prescribed components of the velocity blocks: identity rows of `A`.
+    held: Vec<u32>,
     /// First velocity unknown of each node (`u32::MAX`: none).
     vel_of: Vec<u32>,
     /// The nodes of the pressure unknowns.
@@ -124,14 +126,21 @@ impl Fractional {
         let mut p_node = Vec::new();
         let (mut nv, mut np) = (0u32, 0u32);
         let mut block = vec![0u32; dofs.count];
+        let mut held = Vec::new();
         for (u, idx) in dofs.index.iter().enumerate() {
             if idx[n] >= FIXED {
                 continue;
             }
-            if idx[0] < FIXED {
+            // A node with any free velocity component gets a whole block; a prescribed
+            // component in it (a symmetry plane, a free-slip wall) is an identity row.
+            if (0..n).any(|c| idx[c] < FIXED) {
                 vel_of[u] = nv;
                 for c in 0..n {
-                    block[idx[c] as usize] = nv + c as u32;
+                    if idx[c] < FIXED {
+                        block[idx[c] as usize] = nv + c as u32;
+                    } else {
+                        held.push(nv + c as u32);
+                    }
                 }
                 nv += n as u32;
             }
@@ -189,6 +198,11 @@ impl Fractional {
                     let rel = (sl - graph.ptr[ua] as usize) as u32;
                     for ci in 0..=n {
                         for cj in 0..=n {
+                            // Prescribed components' rows and columns stay out (their values
+                            // are in the right-hand side already).
+                            if dofs.index[ua][ci] == FIXED || dofs.index[ub][cj] == FIXED {
+                                continue;
+                            }
                             let k = e * s * s + (a * (n + 1) + ci) * s + b * (n + 1) + cj;
                             let (rp, cp) = (ci == n, cj == n);
                             let (blk, at) = match (rp, cp) {
@@ -278,6 +292,7 @@ impl Fractional {
             scatter,
             transpose,
             diag_at,
+            held,
             vel_of,
             p_node,
             graph,
@@ -300,6 +315,9 @@ impl Fractional {
             for &(e, p) in list {
                 m.val[p as usize] += k[e as usize];
             }
+        }
+        for &j in &self.held {
+            self.a.val[self.diag_at[j as usize] as usize] = 1.0;
         }
     }
 
