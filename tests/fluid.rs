@@ -978,3 +978,69 @@ fn bad_inlets_and_domains_are_named() {
     };
     assert!(e.contains("inlets[0].values.temperature"), "{e}");
 }
+
+#[test]
+fn the_3d_solver_holds_a_tank_at_rest_once_no_tetrahedron_climbs_a_wall() {
+    // What keeps the 3D tank of the ignored test above from resting: its first mesh has
+    // tetrahedra at the contact line that hold a wall particle above the water (81 here: 45
+    // with one fluid particle, 36 with two), whose slanted free facets cannot be in equilibrium.
+    // Removing exactly those (a test-only geometric cut, z above the top row; no remesh after)
+    // leaves the 3D element, assembly and solver at rest to round-off, as in 2D. The remesher
+    // still needs a rule that finds them (see docs/validation.md, 3D).
+    let text = r#"dim = 3
+h = 0.01
+gravity = [0.0, 0.0, -9.81]
+[time]
+end = 0.05
+dt = 0.01
+[materials.water]
+density = 998.2
+viscosity = 1.002e-3
+[[bodies]]
+kind = "fluid"
+material = "water"
+box = { min = [0.0, 0.0, 0.0], max = [0.1, 0.1, 0.05] }
+[[bodies]]
+kind = "wall"
+box = { min = [-0.02, -0.02, -0.02], max = [0.12, 0.12, 0.0] }
+[[bodies]]
+kind = "wall"
+box = { min = [-0.02, -0.02, 0.0], max = [0.0, 0.12, 0.09] }
+[[bodies]]
+kind = "wall"
+box = { min = [0.1, -0.02, 0.0], max = [0.12, 0.12, 0.09] }
+[[bodies]]
+kind = "wall"
+box = { min = [0.0, -0.02, 0.0], max = [0.1, 0.0, 0.09] }
+[[bodies]]
+kind = "wall"
+box = { min = [0.0, 0.1, 0.0], max = [0.1, 0.12, 0.09] }
+[[fields]]
+type = "fluid"
+"#;
+    let run = |cut: bool| {
+        let mut b = parse(text).unwrap().build::<D3>(None).unwrap();
+        let (x, fl) = (b.sim.world.particles.positions().to_vec(), b.sim.world.particles.flags().to_vec());
+        let before = b.sim.world.mesh.elements.len();
+        if cut {
+            let above = |v: u32| fl[v as usize].contains(Flags::WALL) && x[v as usize][2] > 0.045 + 1e-9;
+            b.sim.world.mesh.elements.retain(|s| !s.as_ref().iter().any(|&v| above(v)));
+        }
+        let (mut worst_p, mut worst_v) = (0.0f64, 0.0f64);
+        while !b.sim.finished() {
+            b.sim.step().unwrap();
+            let (p, v) = off_hydrostatic(&b.sim, 0.05);
+            (worst_p, worst_v) = (worst_p.max(p), worst_v.max(v));
+        }
+        (before - b.sim.world.mesh.elements.len(), worst_p, worst_v)
+    };
+    let (removed, p_cut, v_cut) = run(true);
+    let (_, p_all, v_all) = run(false);
+    eprintln!(
+        "3D tank, 5 steps on the first mesh: without the {removed} climbing tetrahedra p off {p_cut:.2e} of rho g H, speed {v_cut:.2e} m/s; with them {p_all:.2e}, {v_all:.2e}"
+    );
+    // Measured: 81 removed; 2.9e-13 and 9e-14 m/s without them, 3.0e-2 and 4.4e-2 m/s with.
+    assert_eq!(removed, 81);
+    assert!(p_cut < 1e-9 && v_cut < 1e-9, "the 3D solver does not hold the tank: {p_cut} {v_cut}");
+    assert!(v_all > 1e-3, "the climbing tetrahedra no longer move the tank: update the ignored test");
+}
