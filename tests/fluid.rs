@@ -609,26 +609,15 @@ rheology = {{ {rheology} }}
     }
 }
 
-#[test]
-#[ignore = "fails: the 3D fluid is not right yet. Diagnosed (2026-12-15): on a fixed mesh the \
-            tank moves at 0.018 m/s after one step; the cause is wall-contact tetrahedra climbing \
-            the side walls above the free surface (one fluid particle and three wall particles, \
-            shielded by each other, so the 2D one-pass tip rule leaves them): their sloped free \
-            facets carry hydrostatic pressure that the zero-traction condition drops. 3 minutes"]
-fn a_3d_tank_at_rest_keeps_hydrostatic_pressure_with_both_implicit_schemes() {
-    // The 3D path end to end (tetrahedra, 4 unknowns per node, the same remeshing rules): a
-    // 0.1 x 0.1 x 0.05 m water tank, h = 0.01 m, two wall layers on the floor and the four
-    // sides, 0.5 s at dt = 0.01 s. Reference: p = rho g (z_s - z), v = 0, as in 2D.
-    let text = |scheme: &str| {
-        format!(
-            r#"dim = 3
+/// A 0.1 x 0.1 x 0.05 m water tank, h = 0.01 m, two wall layers on the floor and the four
+/// sides (rising 4 h above the water), with `time` (its `[time]` and `[remesh]` tables) and
+/// `extra` in the fluid table.
+fn tank_3d(time: &str, extra: &str) -> String {
+    format!(
+        r#"dim = 3
 h = 0.01
 gravity = [0.0, 0.0, -9.81]
-[time]
-end = 0.5
-dt = 0.01
-[remesh]
-every = 1
+{time}
 [materials.water]
 density = 998.2
 viscosity = 1.002e-3
@@ -653,10 +642,26 @@ kind = "wall"
 box = {{ min = [0.0, 0.1, 0.0], max = [0.1, 0.12, 0.09] }}
 [[fields]]
 type = "fluid"
-scheme = "{scheme}"
+{extra}
 "#
-        )
-    };
+    )
+}
+
+#[test]
+#[ignore = "fails: the 3D fluid is not right yet. Diagnosed (2026-12-15): on a fixed mesh the \
+            tank moves at 0.018 m/s after one step; the cause is wall-contact tetrahedra climbing \
+            the side walls above the free surface (45 with one fluid particle and three wall \
+            particles, shielded by each other, so the 2D one-pass tip rule leaves them, and 36 \
+            with two of each, which it does not cover): their sloped free facets carry \
+            hydrostatic pressure that the zero-traction condition drops. Without them the \
+            solver rests to round-off (the_3d_solver_holds_a_tank_at_rest_once_no_tetrahedron_\
+            climbs_a_wall). 3 minutes"]
+fn a_3d_tank_at_rest_keeps_hydrostatic_pressure_with_both_implicit_schemes() {
+    // The 3D path end to end (tetrahedra, 4 unknowns per node, the same remeshing rules): a
+    // 0.1 x 0.1 x 0.05 m water tank, h = 0.01 m, two wall layers on the floor and the four
+    // sides, 0.5 s at dt = 0.01 s. Reference: p = rho g (z_s - z), v = 0, as in 2D.
+    let text =
+        |scheme: &str| tank_3d("[time]\nend = 0.5\ndt = 0.01\n[remesh]\nevery = 1", &format!("scheme = \"{scheme}\""));
     for scheme in ["monolithic", "fractional-step"] {
         let b = settle::<D3>(&text(scheme));
         let (worst, speed) = off_hydrostatic(&b.sim, 0.05);
@@ -987,39 +992,9 @@ fn the_3d_solver_holds_a_tank_at_rest_once_no_tetrahedron_climbs_a_wall() {
     // Removing exactly those (a test-only geometric cut, z above the top row; no remesh after)
     // leaves the 3D element, assembly and solver at rest to round-off, as in 2D. The remesher
     // still needs a rule that finds them (see docs/validation.md, 3D).
-    let text = r#"dim = 3
-h = 0.01
-gravity = [0.0, 0.0, -9.81]
-[time]
-end = 0.05
-dt = 0.01
-[materials.water]
-density = 998.2
-viscosity = 1.002e-3
-[[bodies]]
-kind = "fluid"
-material = "water"
-box = { min = [0.0, 0.0, 0.0], max = [0.1, 0.1, 0.05] }
-[[bodies]]
-kind = "wall"
-box = { min = [-0.02, -0.02, -0.02], max = [0.12, 0.12, 0.0] }
-[[bodies]]
-kind = "wall"
-box = { min = [-0.02, -0.02, 0.0], max = [0.0, 0.12, 0.09] }
-[[bodies]]
-kind = "wall"
-box = { min = [0.1, -0.02, 0.0], max = [0.12, 0.12, 0.09] }
-[[bodies]]
-kind = "wall"
-box = { min = [0.0, -0.02, 0.0], max = [0.1, 0.0, 0.09] }
-[[bodies]]
-kind = "wall"
-box = { min = [0.0, 0.1, 0.0], max = [0.1, 0.12, 0.09] }
-[[fields]]
-type = "fluid"
-"#;
+    let text = tank_3d("[time]\nend = 0.05\ndt = 0.01", "");
     let run = |cut: bool| {
-        let mut b = parse(text).unwrap().build::<D3>(None).unwrap();
+        let mut b = parse(&text).unwrap().build::<D3>(None).unwrap();
         let (x, fl) = (b.sim.world.particles.positions().to_vec(), b.sim.world.particles.flags().to_vec());
         let before = b.sim.world.mesh.elements.len();
         if cut {
