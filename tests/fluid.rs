@@ -653,9 +653,10 @@ type = "fluid"
             the side walls above the free surface (45 with one fluid particle and three wall \
             particles, shielded by each other, so the 2D one-pass tip rule leaves them, and 36 \
             with two of each, which it does not cover): their sloped free facets carry \
-            hydrostatic pressure that the zero-traction condition drops. Without them the \
-            solver rests to round-off (the_3d_solver_holds_a_tank_at_rest_once_no_tetrahedron_\
-            climbs_a_wall). 3 minutes"]
+            hydrostatic pressure that the zero-traction condition drops. The alpha shape now drops \
+            them by height (a_3d_tank_rests_on_its_first_mesh_with_no_tetrahedron_climbing_a_wall: \
+            rest to round-off); with a remesh every step the tank still blows up by 0.5 s (the \
+            lattice's cube-centre insertions and later remeshes, not diagnosed). 3 minutes"]
 fn a_3d_tank_at_rest_keeps_hydrostatic_pressure_with_both_implicit_schemes() {
     // The 3D path end to end (tetrahedra, 4 unknowns per node, the same remeshing rules): a
     // 0.1 x 0.1 x 0.05 m water tank, h = 0.01 m, two wall layers on the floor and the four
@@ -985,37 +986,28 @@ fn bad_inlets_and_domains_are_named() {
 }
 
 #[test]
-fn the_3d_solver_holds_a_tank_at_rest_once_no_tetrahedron_climbs_a_wall() {
-    // What keeps the 3D tank of the ignored test above from resting: its first mesh has
-    // tetrahedra at the contact line that hold a wall particle above the water (81 here: 45
-    // with one fluid particle, 36 with two), whose slanted free facets cannot be in equilibrium.
-    // Removing exactly those (a test-only geometric cut, z above the top row; no remesh after)
-    // leaves the 3D element, assembly and solver at rest to round-off, as in 2D. The remesher
-    // still needs a rule that finds them (see docs/validation.md, 3D).
+fn a_3d_tank_rests_on_its_first_mesh_with_no_tetrahedron_climbing_a_wall() {
+    // The 3D tank of the ignored test above, on its first mesh (no remesh after). Before the
+    // alpha shape's climbing rule, that mesh had 81 tetrahedra holding a wall particle above
+    // the water (45 with one fluid particle, shielded from the one-pass tip rule by others, 36
+    // with two), whose slanted free facets cannot be in equilibrium: it moved at 1.4e-2 m/s
+    // after one step (3.0e-2 of rho g H, 4.4e-2 m/s after five). Removing exactly those by
+    // height gave rest to round-off, as the rule now does. Reference: p = rho g (z_s - z), v = 0.
     let text = tank_3d("[time]\nend = 0.05\ndt = 0.01", "");
-    let run = |cut: bool| {
-        let mut b = parse(&text).unwrap().build::<D3>(None).unwrap();
-        let (x, fl) = (b.sim.world.particles.positions().to_vec(), b.sim.world.particles.flags().to_vec());
-        let before = b.sim.world.mesh.elements.len();
-        if cut {
-            let above = |v: u32| fl[v as usize].contains(Flags::WALL) && x[v as usize][2] > 0.045 + 1e-9;
-            b.sim.world.mesh.elements.retain(|s| !s.as_ref().iter().any(|&v| above(v)));
-        }
-        let (mut worst_p, mut worst_v) = (0.0f64, 0.0f64);
-        while !b.sim.finished() {
-            b.sim.step().unwrap();
-            let (p, v) = off_hydrostatic(&b.sim, 0.05);
-            (worst_p, worst_v) = (worst_p.max(p), worst_v.max(v));
-        }
-        (before - b.sim.world.mesh.elements.len(), worst_p, worst_v)
-    };
-    let (removed, p_cut, v_cut) = run(true);
-    let (_, p_all, v_all) = run(false);
+    let mut b = parse(&text).unwrap().build::<D3>(None).unwrap();
+    let (x, fl) = (b.sim.world.particles.positions().to_vec(), b.sim.world.particles.flags().to_vec());
+    let above = |v: u32| fl[v as usize].contains(Flags::WALL) && x[v as usize][2] > 0.045 + 1e-9;
+    let climbing = b.sim.world.mesh.elements.iter().filter(|s| s.as_ref().iter().any(|&v| above(v))).count();
+    let (mut worst_p, mut worst_v) = (0.0f64, 0.0f64);
+    while !b.sim.finished() {
+        b.sim.step().unwrap();
+        let (p, v) = off_hydrostatic(&b.sim, 0.05);
+        (worst_p, worst_v) = (worst_p.max(p), worst_v.max(v));
+    }
     eprintln!(
-        "3D tank, 5 steps on the first mesh: without the {removed} climbing tetrahedra p off {p_cut:.2e} of rho g H, speed {v_cut:.2e} m/s; with them {p_all:.2e}, {v_all:.2e}"
+        "3D tank, 5 steps on the first mesh: {climbing} climbing tetrahedra, p off {worst_p:.2e} of rho g H, speed {worst_v:.2e} m/s"
     );
-    // Measured: 81 removed; 2.9e-13 and 9e-14 m/s without them, 3.0e-2 and 4.4e-2 m/s with.
-    assert_eq!(removed, 81);
-    assert!(p_cut < 1e-9 && v_cut < 1e-9, "the 3D solver does not hold the tank: {p_cut} {v_cut}");
-    assert!(v_all > 1e-3, "the climbing tetrahedra no longer move the tank: update the ignored test");
+    // Measured: none; 2.9e-13 and 9e-14 m/s.
+    assert_eq!(climbing, 0);
+    assert!(worst_p < 1e-9 && worst_v < 1e-9, "the 3D tank does not rest: {worst_p} {worst_v}");
 }

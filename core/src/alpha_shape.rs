@@ -42,6 +42,10 @@ pub struct AlphaParams<'a> {
     /// step's boundary and wall particles. Such a simplex closes a gap between two surfaces
     /// (or a surface and a wall) and adds volume that no fluid carried.
     pub alpha_bridge: Option<Bridge<'a>>,
+    /// The upward direction (against gravity, unit), if any: in 3D a tetrahedron holding a wall
+    /// particle well above every fluid particle that wall particle touches is fluid climbing a
+    /// wall above its surface, and is dropped (with `trim_wall_tips`).
+    pub up: Option<[f64; 3]>,
 }
 
 /// What the bridging test needs: the threshold, the particles' ids and last step's simplices
@@ -78,6 +82,10 @@ pub fn alpha_shape<D: Dim>(tess: &Delaunay<D>, pts: &[D::Point], flags: &[Flags]
         .map(|c| tess.is_finite_cell(c) && keeps::<D>(&tess.cell(c), pts, flags, p))
         .collect();
     let keep = if p.trim_wall_tips { trim_wall_tips(tess, flags, keep) } else { keep };
+    let keep = match p.up {
+        Some(up) if p.trim_wall_tips && D::N == 3 => trim_climbing::<D>(tess, pts, flags, keep, up, p),
+        _ => keep,
+    };
     let mut element_of = vec![NO_ELEMENT; n_cells];
     let mut mesh = Mesh::<D>::default();
     for c in 0..n_cells {
@@ -131,6 +139,45 @@ fn trim_wall_tips<D: Dim>(tess: &Delaunay<D>, flags: &[Flags], keep: Vec<bool>) 
         }
     }
     out
+}
+
+/// In 3D, drops the tetrahedra that hold a dry wall particle: one higher, against gravity, by
+/// more than three quarters of the spacing than every fluid (non-wall) particle it shares a kept
+/// tetrahedron with (a quarter also caught wetted wall particles half a spacing above a particle
+/// inserted at a lattice cube's centre). Those are fluid climbing a wall above its free surface: their slanted free
+/// facets cannot be in equilibrium under zero traction (a tank at rest moves), and the 2D tip
+/// rule cannot find them all in 3D (they shield one another, and a tetrahedron has room for two
+/// surface particles and two wall particles, one above the water). By height, not topology: the
+/// tip rule iterated until none is left also erodes the wetted contact line below the surface;
+/// and per wall particle, not per tetrahedron: below the surface, tetrahedra with one fluid
+/// particle and higher wall particles are wetted ones.
+fn trim_climbing<D: Dim>(
+    tess: &Delaunay<D>,
+    pts: &[D::Point],
+    flags: &[Flags],
+    keep: Vec<bool>,
+    up: [f64; 3],
+    p: &AlphaParams,
+) -> Vec<bool> {
+    let wall = |v: u32| flags[v as usize].contains(Flags::WALL);
+    let height = |v: u32| (0..D::N).map(|k| pts[v as usize][k] * up[k]).sum::<f64>();
+    // The highest fluid particle each wall particle shares a kept tetrahedron with.
+    let mut wet = vec![f64::NEG_INFINITY; pts.len()];
+    for (c, _) in keep.iter().enumerate().filter(|(_, k)| **k) {
+        let s = tess.cell(c as u32);
+        let ids = s.as_ref();
+        let top = ids.iter().filter(|&&v| !wall(v)).map(|&v| height(v)).fold(f64::NEG_INFINITY, f64::max);
+        for &w in ids.iter().filter(|&&v| wall(v)) {
+            wet[w as usize] = wet[w as usize].max(top);
+        }
+    }
+    let spacing = |v: u32| match p.spacing {
+        Spacing::Global(h) => h,
+        Spacing::PerNode(h) => h[v as usize],
+    };
+    let dry =
+        |v: u32| wall(v) && wet[v as usize] > f64::NEG_INFINITY && height(v) > wet[v as usize] + 0.75 * spacing(v);
+    keep.iter().enumerate().map(|(c, &k)| k && !tess.cell(c as u32).as_ref().iter().any(|&v| dry(v))).collect()
 }
 
 fn keeps<D: Dim>(s: &D::Simplex, pts: &[D::Point], flags: &[Flags], p: &AlphaParams) -> bool {
@@ -213,6 +260,7 @@ mod tests {
                 alpha_per_node: None,
                 spacing: Spacing::Global(h),
                 trim_wall_tips: false,
+                up: None,
                 alpha_bridge: None,
             },
         )
@@ -322,6 +370,7 @@ mod tests {
             alpha_per_node: None,
             spacing: Spacing::Global(h),
             trim_wall_tips: false,
+            up: None,
             alpha_bridge: None,
         };
         pts.push(D2::point(&[0.5, 1.5]));
@@ -355,6 +404,7 @@ mod tests {
                 alpha_per_node: None,
                 spacing: Spacing::Global(h),
                 trim_wall_tips: false,
+                up: None,
                 alpha_bridge: None,
             },
         );

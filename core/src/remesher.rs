@@ -254,6 +254,9 @@ pub struct Remesher<D: Dim> {
     tess: Option<Delaunay<D>>,
     ids: Vec<ParticleId>,
     previous: Vec<D::Simplex>,
+    /// Against gravity (unit), for the 3D climbing-tetrahedron rule of the alpha shape.
+    #[serde(default)]
+    up: Option<[f64; 3]>,
 }
 
 impl<D: Dim> Remesher<D> {
@@ -310,7 +313,20 @@ impl<D: Dim> Remesher<D> {
                 }
             }
         }
-        Ok(Self { config, h, tess: None, ids: Vec::new(), previous: Vec::new() })
+        Ok(Self { config, h, tess: None, ids: Vec::new(), previous: Vec::new(), up: None })
+    }
+
+    /// Sets gravity, whose opposite direction tells the alpha shape which wall particles stand
+    /// above the fluid (a zero vector: none).
+    pub fn set_gravity(&mut self, g: &D::Point) {
+        let n = g.length();
+        self.up = (n > 0.0).then(|| {
+            let mut u = [0.0; 3];
+            for k in 0..D::N {
+                u[k] = -g[k] / n;
+            }
+            u
+        });
     }
 
     /// The configuration.
@@ -461,6 +477,7 @@ impl<D: Dim> Remesher<D> {
                 ids: particles.ids(),
                 previous,
             }),
+            up: self.up,
         };
         alpha_shape::<D>(tess, particles.positions(), particles.flags(), &params)
     }

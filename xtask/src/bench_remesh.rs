@@ -128,6 +128,7 @@ fn alpha_case(n: usize, repeat: usize) -> Case {
         spacing: Spacing::Global(h),
         trim_wall_tips: false,
         alpha_bridge: None,
+        up: None,
     };
     let (secs, m) = best(repeat, || alpha_shape::<D2>(&t, &pts, &flags, &params));
     let mut seconds = BTreeMap::new();

@@ -120,7 +120,8 @@ impl Scene {
             None => (RemeshConfig::default(), None),
         };
         let policy = RemeshPolicy { every, min_quality: s.remesh.as_ref().and_then(|r| r.min_quality), mesh: s.mesh };
-        let remesher = Remesher::<D>::new(config, s.h).map_err(|e| self.error("remesh", e.to_string()))?;
+        let mut remesher = Remesher::<D>::new(config, s.h).map_err(|e| self.error("remesh", e.to_string()))?;
+        remesher.set_gravity(&world.gravity);
         let step = match (&s.time.dt, &s.time.adaptive) {
             (Some(dt), _) => StepSize::Fixed(*dt),
             (None, Some(a)) => {
