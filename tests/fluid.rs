@@ -242,6 +242,16 @@ fn dam_break_state(extra: &str, end: f64) -> (Vec<[f64; 2]>, Vec<f64>, f64) {
     (x, p.get(&Attr::<f64>::new("pressure")).unwrap().to_vec(), iterations)
 }
 
+/// The largest distance between the particles of two dam-break states (m) and the largest
+/// difference of their pressures, as a share of rho g 2L; the remeshes must have kept the same
+/// particles.
+fn state_difference(a: (&[[f64; 2]], &[f64]), b: (&[[f64; 2]], &[f64])) -> (f64, f64) {
+    assert_eq!(a.0.len(), b.0.len(), "the remeshes diverged");
+    let dx = a.0.iter().zip(b.0).map(|(p, q)| (p[0] - q[0]).hypot(p[1] - q[1])).fold(0.0, f64::max);
+    let dp = a.1.iter().zip(b.1).map(|(p, q)| (p - q).abs()).fold(0.0, f64::max) / (998.2 * 9.81 * 0.292);
+    (dx, dp)
+}
+
 #[test]
 fn the_fractional_step_converges_to_the_monolithic_solution() {
     // Both schemes solve the same discrete equations (the splitting is iterated to the same
@@ -250,9 +260,7 @@ fn the_fractional_step_converges_to_the_monolithic_solution() {
     // pressure.
     let (xm, pm, _) = dam_break_state("", 0.04);
     let (xf, pf, _) = dam_break_state("scheme = \"fractional-step\"", 0.04);
-    assert_eq!(xm.len(), xf.len(), "the remeshes diverged");
-    let dx = xm.iter().zip(&xf).map(|(a, b)| (a[0] - b[0]).hypot(a[1] - b[1])).fold(0.0, f64::max);
-    let dp = pm.iter().zip(&pf).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max) / (998.2 * 9.81 * 0.292);
+    let (dx, dp) = state_difference((&xm, &pm), (&xf, &pf));
     println!("fractional vs monolithic after 0.04 s: positions {dx:.2e} m, pressure {dp:.2e} of rho g 2L");
     assert!(dx < 1e-6, "positions differ by {dx} m");
     assert!(dp < 1e-3, "pressures differ by {dp} of rho g 2L");
@@ -266,9 +274,7 @@ fn newton_converges_to_the_picard_solution_in_fewer_iterations() {
     // and takes fewer iterations than Picard's linear convergence.
     let (xp, pp, ip) = dam_break_state("chord = false", 0.04);
     let (xn, pn, inw) = dam_break_state("chord = false\nnonlinear = \"newton\"", 0.04);
-    assert_eq!(xp.len(), xn.len(), "the remeshes diverged");
-    let dx = xp.iter().zip(&xn).map(|(a, b)| (a[0] - b[0]).hypot(a[1] - b[1])).fold(0.0, f64::max);
-    let dp = pp.iter().zip(&pn).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max) / (998.2 * 9.81 * 0.292);
+    let (dx, dp) = state_difference((&xp, &pp), (&xn, &pn));
     eprintln!(
         "newton vs picard after 0.04 s: positions {dx:.2e} m, pressure {dp:.2e} of rho g 2L; iterations per step {inw:.2} vs {ip:.2}"
     );
@@ -278,9 +284,8 @@ fn newton_converges_to_the_picard_solution_in_fewer_iterations() {
     assert!(inw <= 3.0 + 1e-12 && inw < ip, "newton {inw} iterations per step, picard {ip}");
     // Chord iterations (the default) reuse one factorisation per step and end at the same
     // solution to the tolerance's order.
-    let (xc, _, ic) = dam_break_state("", 0.04);
-    assert_eq!(xp.len(), xc.len(), "the remeshes diverged");
-    let dc = xp.iter().zip(&xc).map(|(a, b)| (a[0] - b[0]).hypot(a[1] - b[1])).fold(0.0, f64::max);
+    let (xc, pc, ic) = dam_break_state("", 0.04);
+    let (dc, _) = state_difference((&xp, &pp), (&xc, &pc));
     eprintln!("chord vs full picard: positions {dc:.2e} m, iterations per step {ic:.2}");
     // Measured: 6.2e-9 m, 3.92 iterations per step with 1.0 factorisations.
     assert!(dc < 1e-6, "chord positions differ by {dc} m");

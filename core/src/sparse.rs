@@ -160,15 +160,7 @@ impl Pattern {
         let (Some(sym), Some(numeric)) = (self.lu.as_ref(), self.lu_numeric.as_ref()) else {
             return Ok(false);
         };
-        let mut m = faer::Mat::<f64>::from_fn(b.len(), 1, |i, _| b[i]);
-        let par = Par::Seq;
-        let lu_ref = faer::sparse::linalg::lu::LuRef::new_unchecked(sym, numeric);
-        let st = stack(&mut self.scratch, sym.solve_in_place_scratch::<f64>(1, par));
-        lu_ref.solve_in_place_with_conj(Conj::No, m.as_mut(), par, st);
-        for (i, v) in b.iter_mut().enumerate() {
-            *v = m[(i, 0)];
-        }
-        if b.iter().all(|v| v.is_finite()) { Ok(true) } else { Err(SparseError::NonFinite) }
+        solve_lu(sym, numeric, b, &mut self.scratch).map(|_| true)
     }
 
     fn lu_symbolic(&mut self, values: &[f64]) -> Result<Arc<SymbolicLu<usize>>, SparseError> {
@@ -278,32 +270,44 @@ pub enum Factor {
 impl Factor {
     /// Solves `A x = b` in place.
     pub fn solve(&self, b: &mut [f64]) -> Result<(), SparseError> {
-        let n = b.len();
-        let mut m = faer::Mat::<f64>::from_fn(n, 1, |i, _| b[i]);
+        let mut scratch = Vec::new();
         match self {
-            Factor::Lu(lu) => {
-                let par = Par::Seq;
-                let req = lu.symbolic.solve_in_place_scratch::<f64>(1, par);
-                let mut buf = MemBuffer::try_new(req).map_err(|e| SparseError::Factor(format!("{e:?}")))?;
-                let lu_ref = faer::sparse::linalg::lu::LuRef::new_unchecked(&lu.symbolic, &lu.numeric);
-                lu_ref.solve_in_place_with_conj(Conj::No, m.as_mut(), par, MemStack::new(&mut buf));
-            }
+            Factor::Lu(lu) => solve_lu(&lu.symbolic, &lu.numeric, b, &mut scratch),
             Factor::Llt(l) => {
                 let req = l.symbolic.solve_in_place_scratch::<f64>(1, Par::Seq);
-                let mut buf = MemBuffer::try_new(req).map_err(|e| SparseError::Factor(format!("{e:?}")))?;
-                LltRef::new(&l.symbolic, &l.values).solve_in_place_with_conj(
-                    Conj::No,
-                    m.as_mut(),
-                    Par::Seq,
-                    MemStack::new(&mut buf),
-                );
+                solve_in_place(b, |m| {
+                    LltRef::new(&l.symbolic, &l.values).solve_in_place_with_conj(
+                        Conj::No,
+                        m,
+                        Par::Seq,
+                        stack(&mut scratch, req),
+                    )
+                })
             }
         }
-        for (i, v) in b.iter_mut().enumerate() {
-            *v = m[(i, 0)];
-        }
-        if b.iter().all(|v| v.is_finite()) { Ok(()) } else { Err(SparseError::NonFinite) }
     }
+}
+
+/// Solves with an LU factorisation in place, its scratch in `scratch`.
+fn solve_lu(
+    sym: &SymbolicLu<usize>,
+    numeric: &NumericLu<usize, f64>,
+    b: &mut [f64],
+    scratch: &mut Vec<std::mem::MaybeUninit<u8>>,
+) -> Result<(), SparseError> {
+    let req = sym.solve_in_place_scratch::<f64>(1, Par::Seq);
+    let lu_ref = faer::sparse::linalg::lu::LuRef::new_unchecked(sym, numeric);
+    solve_in_place(b, |m| lu_ref.solve_in_place_with_conj(Conj::No, m, Par::Seq, stack(scratch, req)))
+}
+
+/// `b` as a one-column matrix for `solve`, copied back; an error when the result is not finite.
+fn solve_in_place(b: &mut [f64], solve: impl FnOnce(faer::MatMut<'_, f64>)) -> Result<(), SparseError> {
+    let mut m = faer::Mat::<f64>::from_fn(b.len(), 1, |i, _| b[i]);
+    solve(m.as_mut());
+    for (i, v) in b.iter_mut().enumerate() {
+        *v = m[(i, 0)];
+    }
+    if b.iter().all(|v| v.is_finite()) { Ok(()) } else { Err(SparseError::NonFinite) }
 }
 
 #[cfg(test)]

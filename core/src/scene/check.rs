@@ -132,17 +132,7 @@ impl Scene {
                         ),
                     ));
                 }
-                (Some(m), _) if !s.materials.contains_key(m) => {
-                    return Err(self
-                        .error(
-                            &format!("{p}.material"),
-                            format!(
-                                "no material `{m}` (defined: {})",
-                                s.materials.keys().cloned().collect::<Vec<_>>().join(", ")
-                            ),
-                        )
-                        .suggest(closest(m, s.materials.keys().map(String::as_str))));
-                }
+                (Some(m), _) => self.check_material(&format!("{p}.material"), m)?,
                 _ => {}
             }
             let h = b.h.unwrap_or(s.h);
@@ -270,18 +260,7 @@ impl Scene {
         }
         for (i, inlet) in s.inlets.iter().enumerate() {
             let p = format!("inlets[{i}]");
-            if !s.materials.contains_key(&inlet.material) {
-                return Err(self
-                    .error(
-                        &format!("{p}.material"),
-                        format!(
-                            "no material `{}` (defined: {})",
-                            inlet.material,
-                            s.materials.keys().cloned().collect::<Vec<_>>().join(", ")
-                        ),
-                    )
-                    .suggest(closest(&inlet.material, s.materials.keys().map(String::as_str))));
-            }
+            self.check_material(&format!("{p}.material"), &inlet.material)?;
             self.check_shape(&p, &as_shape(&inlet.box_))?;
             length(self, &format!("{p}.velocity"), inlet.velocity.len(), dim)?;
             let along: Vec<usize> = (0..dim).filter(|&k| inlet.velocity[k] != 0.0).collect();
@@ -302,6 +281,20 @@ impl Scene {
             }
         }
         Ok(())
+    }
+
+    /// A material the scene defines, or an error at `key` listing them (with a suggestion).
+    fn check_material(&self, key: &str, m: &str) -> Result<(), SceneError> {
+        let names = &self.spec.materials;
+        if names.contains_key(m) {
+            return Ok(());
+        }
+        Err(self
+            .error(
+                key,
+                format!("no material `{m}` (defined: {})", names.keys().cloned().collect::<Vec<_>>().join(", ")),
+            )
+            .suggest(closest(m, names.keys().map(String::as_str))))
     }
 
     fn check_shape(&self, p: &str, sh: &Shape) -> Result<(), SceneError> {

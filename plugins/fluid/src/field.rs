@@ -389,17 +389,7 @@ impl<D: Dim> Fluid<D> {
             ElementInput { dt, a0: bdf.a0, rho, mu, inv_bulk, body, stab, tau_time, v_hist, motion, p_hist, d_hist }
         };
         // Where a node ends the step at velocity `v` (Newton's Jacobian differentiates it).
-        let position = |i: usize, v: &[f64; 3]| -> [f64; 3] {
-            let mut x = s0.x[i];
-            for k in 0..D::N {
-                x[k] += if rigid[i] {
-                    dt * s0.v[i][k]
-                } else {
-                    (dt * v[k] + s0.history.as_ref().map_or(0.0, |h| bdf.c * h.d[i][k])) / bdf.a0
-                };
-            }
-            x
-        };
+        let position = |i: usize, v: &[f64; 3]| end_position::<D>(s0, rigid[i], dt, bdf, i, v);
         let mut newton = self.c.nonlinear == Nonlinear::Newton;
         // Newton's difference steps: velocities against the convergence test's scale,
         // pressures against rho |b| h.
@@ -744,49 +734,50 @@ fn meshed_nodes<D: Dim>(elements: &[D::Simplex], n: usize) -> Vec<bool> {
     m
 }
 
-/// Adds the unknowns of state `s` to `x` (a Newton update becomes the new iterate).
-fn add_unknowns<D: Dim>(dofs: &Dofs, s: &State, x: &mut [f64]) {
+/// Calls `f(unknown, value)` for every unknown of state `s` in the numbering `dofs`.
+fn for_each_unknown<D: Dim>(dofs: &Dofs, s: &State, mut f: impl FnMut(usize, f64)) {
     for (i, idx) in dofs.index.iter().enumerate() {
         if idx[D::N] == NONE {
             continue;
         }
         for k in 0..D::N {
             if idx[k] < FIXED {
-                x[idx[k] as usize] += s.v[i][k];
+                f(idx[k] as usize, s.v[i][k]);
             }
         }
-        x[idx[D::N] as usize] += s.p[i];
+        f(idx[D::N] as usize, s.p[i]);
     }
 }
 
 /// The unknowns of state `s` in the numbering `dofs`.
 fn gather_unknowns<D: Dim>(dofs: &Dofs, s: &State, x: &mut [f64]) {
-    for (i, idx) in dofs.index.iter().enumerate() {
-        if idx[D::N] == NONE {
-            continue;
-        }
-        for k in 0..D::N {
-            if idx[k] < FIXED {
-                x[idx[k] as usize] = s.v[i][k];
-            }
-        }
-        x[idx[D::N] as usize] = s.p[i];
-    }
+    for_each_unknown::<D>(dofs, s, |d, v| x[d] = v);
+}
+
+/// Adds the unknowns of state `s` to `x` (a Newton update becomes the new iterate).
+fn add_unknowns<D: Dim>(dofs: &Dofs, s: &State, x: &mut [f64]) {
+    for_each_unknown::<D>(dofs, s, |d, v| x[d] += v);
 }
 
 /// Positions at the end of the step: meshed fluid nodes by the time integration (`bdf`),
 /// rigid nodes with their prescribed velocity (`s0` holds them at the start of the step).
 fn move_nodes<D: Dim>(s: &mut State, s0: &State, meshed: &[bool], rigid: &[bool], dt: f64, bdf: Bdf) {
     for i in (0..meshed.len()).filter(|&i| meshed[i]) {
-        for k in 0..D::N {
-            s.x[i][k] = if rigid[i] {
-                s0.x[i][k] + dt * s0.v[i][k]
-            } else {
-                let d = s0.history.as_ref().map_or(0.0, |h| bdf.c * h.d[i][k]);
-                s0.x[i][k] + (dt * s.v[i][k] + d) / bdf.a0
-            };
-        }
+        s.x[i] = end_position::<D>(s0, rigid[i], dt, bdf, i, &s.v[i]);
     }
+}
+
+/// Where node `i` ends the step from `s0` at velocity `v` (a rigid node: at its prescribed one).
+fn end_position<D: Dim>(s0: &State, rigid: bool, dt: f64, bdf: Bdf, i: usize, v: &[f64; 3]) -> [f64; 3] {
+    let mut x = s0.x[i];
+    for k in 0..D::N {
+        x[k] += if rigid {
+            dt * s0.v[i][k]
+        } else {
+            (dt * v[k] + s0.history.as_ref().map_or(0.0, |h| bdf.c * h.d[i][k])) / bdf.a0
+        };
+    }
+    x
 }
 
 /// Density, apparent viscosity (at nodal velocities `v` and mean pressure `pm`) and inverse
