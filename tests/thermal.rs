@@ -179,7 +179,8 @@ fn a_hot_spot_carried_over_ten_diameters_keeps_its_peak() {
 fn the_heated_cavity_at_ra_1e3_gives_de_vahl_davis_nusselt_number() {
     // ../shared/reference/03_de_vahl_davis_cavity.csv: Nu = 1.118 at Ra = 1e3 (benchmark accuracy
     // 0.1 %). h = L/40, dt = 1.58e-3 (cargo xtask validate thermal's rule), to t = 0.3 L^2/alpha.
-    // Measured: 1.1145 hot, 1.1145 cold (-0.31 %); at L/20 1.1033 (-1.3 %).
+    // Measured: 1.1167 hot, 1.1167 cold (-0.12 %); at L/20 1.1125 (-0.49 %). (Before the
+    // alpha shape kept the cavity's corner cells, 1.1145 and 1.1033.)
     pfem::link_plugins();
     let c =
         pfem::cases::thermal::cavity(1e3, 40, 0.5 / (40.0 * 0.25 * 1e3f64.sqrt()), 0.3, "monolithic", None).unwrap();
@@ -464,8 +465,8 @@ reference_temperature = 300.0
 fn the_strongly_coupled_cavity_iterates_the_thermo_fluid_cycle() {
     // `after_motion = true` makes thermal -> buoyancy -> fluid -> thermal a cycle, closed by the
     // core's iterated coupler on the temperature (Aitken): each step converges, and the Nusselt
-    // number agrees with the staggered scheme's (L/20, Ra = 1e3; staggered 1.1033). Measured: 2
-    // iterations per step, Nu 1.1037.
+    // number agrees with the staggered scheme's (L/20, Ra = 1e3; staggered 1.1125). Measured: 2
+    // iterations per step, Nu 1.1127.
     pfem::link_plugins();
     let n = 20;
     let dt = 0.5 / (n as f64 * 0.25 * 1e3f64.sqrt());
@@ -484,7 +485,7 @@ fn the_strongly_coupled_cavity_iterates_the_thermo_fluid_cycle() {
     assert_eq!(c.unconverged, 0);
     let nu = b.sim.fields.iter().find(|f| f.name() == "thermal").unwrap().figures()["heat_flow.hot"];
     eprintln!("Nu {nu}");
-    assert!((nu / 1.1033 - 1.0).abs() < 2e-3, "{nu}");
+    assert!((nu / 1.1125 - 1.0).abs() < 2e-3, "{nu}");
 }
 
 #[test]

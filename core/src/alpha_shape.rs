@@ -4,7 +4,8 @@
 //! `h_e` the characteristic spacing (one global `h`, or the mean of its nodes' `h(x)`). Simplices
 //! touching last step's boundary may use their own, usually smaller, alpha (seed: "a lower value
 //! for the elements whose nodes belonged to the boundaries in the previous time step"), and
-//! simplices made only of wall particles are dropped: walls are not part of the domain.
+//! simplices made only of wall particles are dropped: walls are not part of the domain (except
+//! where a wall corner's cell is equally Delaunay with the fluid, see [`alpha_shape`]).
 //! Bridging simplices (new since last step and made only of its boundary particles) may use a
 //! stricter alpha: they close gaps between surfaces, which adds volume no fluid carried.
 //! Boundary facets are the facets between a kept simplex and a dropped one (or the hull).
@@ -86,6 +87,7 @@ pub fn alpha_shape<D: Dim>(tess: &Delaunay<D>, pts: &[D::Point], flags: &[Flags]
         Some(up) if p.trim_wall_tips && D::N == 3 => trim_climbing::<D>(tess, pts, flags, keep, up, p),
         _ => keep,
     };
+    let keep = fill_wall_corners::<D>(tess, pts, flags, p.alpha_bridge.as_ref(), keep);
     let mut element_of = vec![NO_ELEMENT; n_cells];
     let mut mesh = Mesh::<D>::default();
     for c in 0..n_cells {
@@ -139,6 +141,110 @@ fn trim_wall_tips<D: Dim>(tess: &Delaunay<D>, flags: &[Flags], keep: Vec<bool>) 
         }
     }
     out
+}
+
+/// Keeps the wall-only simplices at a concave wall corner that the domain covers: those next to
+/// a kept simplex (across a facet) that either lie on its circumsphere (the vertex opposite
+/// their shared facet within 1e-9 of the radius) or were covered by last step's mesh (the
+/// simplex itself, or its centroid inside one of last step's simplices). At a concave wall corner
+/// of a lattice (the particle fill of most scenes) the corner cell's two diagonals are equally
+/// Delaunay: one makes two simplices with the fluid particle, the other a wall-only simplex that
+/// the wall rule drops with its measure, and which one round-off (or the flow's first motion)
+/// picks changes from remesh to remesh: a tank at rest gained h^2/2 at its corner after 0.1 s,
+/// which the fluid's volume correction then gave back by lowering the surface, and a heated
+/// cavity lost its four corners once its flow began. Kept, the corner stays meshed; it carries no
+/// flow (its velocities are all prescribed). The layers of a straight wall are neither
+/// co-spherical with the fluid next to them nor ever covered, so they stay out.
+fn fill_wall_corners<D: Dim>(
+    tess: &Delaunay<D>,
+    pts: &[D::Point],
+    flags: &[Flags],
+    last: Option<&Bridge>,
+    keep: Vec<bool>,
+) -> Vec<bool> {
+    let wall = |v: u32| flags[v as usize].contains(Flags::WALL);
+    let mut r: [&D::Point; 4] = [&pts[0]; 4];
+    // Wall-only cells next to a kept cell: co-spherical with it, or candidates for coverage.
+    let mut out = keep.clone();
+    let mut candidates = Vec::new();
+    for (c, &k) in keep.iter().enumerate() {
+        if k || !tess.is_finite_cell(c as u32) {
+            continue;
+        }
+        let s = tess.cell(c as u32);
+        if !s.as_ref().iter().all(|&v| wall(v)) {
+            continue;
+        }
+        let kept: Vec<u32> = (0..D::V).map(|i| tess.neighbor(c as u32, i)).filter(|&n| keep[n as usize]).collect();
+        if kept.is_empty() {
+            continue;
+        }
+        gather::<D>(pts, s.as_ref(), &mut r);
+        let centre = D::circumcenter(&r[..D::V]);
+        let radius = (*r[0] - centre).length();
+        let on_sphere = kept.iter().any(|&n| {
+            let other = tess.cell(n).as_ref().iter().copied().find(|v| !s.as_ref().contains(v));
+            other.is_some_and(|v| ((pts[v as usize] - centre).length() - radius).abs() <= 1e-9 * radius)
+        });
+        if on_sphere {
+            out[c] = true;
+        } else if last.is_some() {
+            candidates.push(c);
+        }
+    }
+    let Some(last) = last.filter(|_| !candidates.is_empty()) else { return out };
+    let key = |s: &D::Simplex| id_key(last.ids, s.as_ref());
+    // Last step's simplices through the candidates' vertices.
+    let mut around: std::collections::HashMap<u64, Vec<[u64; 4]>> = std::collections::HashMap::new();
+    for &c in &candidates {
+        for &v in tess.cell(c as u32).as_ref() {
+            around.entry(last.ids[v as usize]).or_default();
+        }
+    }
+    for k in last.previous.iter() {
+        for id in k.iter().take(D::V) {
+            if let Some(list) = around.get_mut(id) {
+                list.push(*k);
+            }
+        }
+    }
+    let index = |id: u64| last.ids.binary_search(&id).ok();
+    for c in candidates {
+        let s = tess.cell(c as u32);
+        if last.previous.contains(&key(&s)) {
+            out[c] = true;
+            continue;
+        }
+        gather::<D>(pts, s.as_ref(), &mut r);
+        let mut centroid = D::Point::zero();
+        for p in &r[..D::V] {
+            centroid += **p;
+        }
+        centroid = centroid * (1.0 / D::V as f64);
+        let covered = s.as_ref().iter().flat_map(|&v| &around[&last.ids[v as usize]]).any(|k| {
+            let Some(nodes) = k.iter().take(D::V).map(|&id| index(id)).collect::<Option<Vec<usize>>>() else {
+                return false;
+            };
+            contains::<D>(&nodes.iter().map(|&i| &pts[i]).collect::<Vec<_>>(), &centroid)
+        });
+        if covered {
+            out[c] = true;
+        }
+    }
+    out
+}
+
+/// Whether `q` lies inside the simplex `p` (on its boundary counts).
+fn contains<D: Dim>(p: &[&D::Point], q: &D::Point) -> bool {
+    let whole = D::signed_measure(p);
+    if whole == 0.0 {
+        return false;
+    }
+    (0..p.len()).all(|i| {
+        let mut sub = p.to_vec();
+        sub[i] = q;
+        D::signed_measure(&sub) * whole.signum() >= 0.0
+    })
 }
 
 /// In 3D, drops the tetrahedra that hold a dry wall particle: one higher, against gravity, by

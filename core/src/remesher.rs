@@ -447,10 +447,12 @@ impl<D: Dim> Remesher<D> {
         Ok(Remeshed { mesh, report, change })
     }
 
-    /// Last step's simplices as id tuples, when the bridging test needs them (not on the first
-    /// remesh, which has no last step).
+    /// Last step's simplices as id tuples, for the bridging and wall-corner tests (not on the
+    /// first remesh, which has no last step).
     fn previous_keys(&self) -> Option<HashSet<[u64; 4]>> {
-        self.config.alpha_bridge.filter(|_| !self.ids.is_empty())?;
+        if self.ids.is_empty() {
+            return None;
+        }
         Some(self.previous.iter().map(|s| crate::alpha_shape::id_key(&self.ids, s.as_ref())).collect())
     }
 
@@ -472,8 +474,9 @@ impl<D: Dim> Remesher<D> {
             trim_wall_tips: self.config.trim_wall_tips,
             alpha_per_node: alphas,
             spacing,
-            alpha_bridge: self.config.alpha_bridge.zip(previous).map(|(alpha, previous)| Bridge {
-                alpha,
+            // Without `alpha_bridge` the last step still serves the wall-corner rule.
+            alpha_bridge: previous.map(|previous| Bridge {
+                alpha: self.config.alpha_bridge.unwrap_or(f64::INFINITY),
                 ids: particles.ids(),
                 previous,
             }),
