@@ -141,7 +141,7 @@ fn a_fluid_material_without_viscosity_is_named() {
 fn the_dam_break_front_runs_ahead_of_martin_and_moyce_within_the_band() {
     // Reference: ../shared/reference/01b_martin_moyce_n2_2_a2.25in.csv, (T, Z) = (0.832, 1.217)
     // and (1.219, 1.474), T = t sqrt(2 g / L), Z = front / L. Band from issue 4: at most 20 %
-    // ahead, at most 5 % behind. Measured at h = L/20 (this scene): +15.1 % and +14.3 %.
+    // ahead, at most 5 % behind. Measured at h = L/20 (this scene): +15.1 % and +14.9 %.
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/dam_break.toml");
     let text = std::fs::read_to_string(&path).unwrap().replace("end = 0.6 ", "end = 0.11 ");
     pfem::link_plugins();
@@ -222,6 +222,53 @@ type = "fluid"
     assert!(contacts > 0.0);
 }
 
+/// The default dam break to t = 0.25 s with `extra` in the fluid table: the largest volume
+/// change (share of the first mesh's) and the front (m) at t = 0.05, 0.1, ..., 0.25 s.
+fn dam_break_volume(extra: &str) -> (f64, Vec<f64>) {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/dam_break.toml");
+    let text = std::fs::read_to_string(&path)
+        .unwrap()
+        .replace("end = 0.6 ", "end = 0.25 ")
+        .replace("type = \"fluid\"", &format!("type = \"fluid\"\n{extra}"));
+    pfem::link_plugins();
+    let mut b = Scene::parse(&path, &text).unwrap().build::<D2>(None).unwrap();
+    let mut fronts = Vec::new();
+    while !b.sim.finished() {
+        b.sim.step().unwrap();
+        // The output times (every 5 ms) are stepped on exactly.
+        if b.sim.world.time >= 0.05 * (fronts.len() + 1) as f64 - 1e-9 {
+            fronts.push(pfem::core::probes::front(&b.sim.world, 0, None));
+        }
+    }
+    (b.sim.max_volume_change, fronts)
+}
+
+#[test]
+fn the_dam_break_keeps_its_volume_within_a_percent_by_giving_back_what_remeshing_creates() {
+    // Issue 4: at h = L/20 the volume changes by at most 1 % up to t = 0.25 s. Remeshing alone
+    // creates more (measured: 2.2 %, mostly the front's tip wetting the floor under it);
+    // given back by a potential displacement of the particles, the largest change is about
+    // that of one remesh (measured 0.20 %; up to t = 4 s see docs/validation.md). The fronts
+    // are printed, not compared: a maximum over particles, the front jumps when its tip
+    // particle changes, and two runs whose steps differ in the least differ by 2-5 % by 0.25 s
+    // (with and without: 0.546 and 0.578 m here; 0.5774 and 0.5774 m with probes every 1 ms).
+    // The band against the experiment is checked with the correction on (the default) by
+    // `the_dam_break_front_runs_ahead_of_martin_and_moyce_within_the_band`.
+    let (with, fronts) = dam_break_volume("");
+    let (without, fronts_without) = dam_break_volume("volume_correction = false");
+    let gaps: Vec<f64> = fronts.iter().zip(&fronts_without).map(|(a, b)| (a / b - 1.0).abs()).collect();
+    let mean = gaps.iter().sum::<f64>() / gaps.len() as f64;
+    println!(
+        "largest volume change to 0.25 s: {:.2} %, {:.2} % without; fronts {fronts:.4?} m vs {fronts_without:.4?} m, mean gap {:.2} %",
+        100.0 * with,
+        100.0 * without,
+        100.0 * mean
+    );
+    assert!(with <= 0.01, "volume changed by {with}");
+    assert!(without > 0.01, "without the correction the volume changed by only {without}: the test shows nothing");
+    assert_eq!(gaps.len(), 5);
+}
+
 /// Positions and pressures of the dam break after `end` seconds with `extra` in the fluid table.
 /// Positions, pressures and nonlinear iterations per step of the default dam break after
 /// `end` seconds, with `extra` in the fluid table.
@@ -271,9 +318,11 @@ fn newton_converges_to_the_picard_solution_in_fewer_iterations() {
     // Same discrete equations, same tolerance (1e-6): over the first 20 steps of the dam break
     // the two agree to about the tolerance. Factorising every iteration (`chord = false`),
     // Newton converges quadratically (measured in one step: changes 2.7e-2, 7.2e-6, 3.6e-11)
-    // and takes fewer iterations than Picard's linear convergence.
-    let (xp, pp, ip) = dam_break_state("chord = false", 0.04);
-    let (xn, pn, inw) = dam_break_state("chord = false\nnonlinear = \"newton\"", 0.04);
+    // and takes fewer iterations than Picard's linear convergence. Without the volume
+    // correction: a step after it gave volume back starts from moved particles and takes one
+    // more iteration with either solver (3.08 per step for Newton here), which is not theirs.
+    let (xp, pp, ip) = dam_break_state("chord = false\nvolume_correction = false", 0.04);
+    let (xn, pn, inw) = dam_break_state("chord = false\nvolume_correction = false\nnonlinear = \"newton\"", 0.04);
     let (dx, dp) = state_difference((&xp, &pp), (&xn, &pn));
     eprintln!(
         "newton vs picard after 0.04 s: positions {dx:.2e} m, pressure {dp:.2e} of rho g 2L; iterations per step {inw:.2} vs {ip:.2}"
@@ -284,7 +333,7 @@ fn newton_converges_to_the_picard_solution_in_fewer_iterations() {
     assert!(inw <= 3.0 + 1e-12 && inw < ip, "newton {inw} iterations per step, picard {ip}");
     // Chord iterations (the default) reuse one factorisation per step and end at the same
     // solution to the tolerance's order.
-    let (xc, pc, ic) = dam_break_state("", 0.04);
+    let (xc, pc, ic) = dam_break_state("volume_correction = false", 0.04);
     let (dc, _) = state_difference((&xp, &pp), (&xc, &pc));
     eprintln!("chord vs full picard: positions {dc:.2e} m, iterations per step {ic:.2}");
     // Measured: 6.2e-9 m, 3.92 iterations per step with 1.0 factorisations.
@@ -828,7 +877,11 @@ fn a_block_on_a_free_slip_floor_slides_as_a_plug() {
     // continuity sees the wall particles standing). With the default no-slip floor the viscous
     // layer holds the block back.
     let expected = 2.0 * 0.1;
-    let plane = "free_slip = [{ point = [0.0, 0.0], normal = [0.0, 1.0] }]";
+    // The volume correction is off: the block's leading corner wets the floor each time it
+    // passes a wall particle and its trailing corner dries it, so remeshing creates and destroys
+    // a few thousandths of the block's volume in turn, and giving each back by moving the
+    // particles leaves the plug exact to 6e-4 only (1.3e-4 m/s, measured).
+    let plane = "volume_correction = false\nfree_slip = [{ point = [0.0, 0.0], normal = [0.0, 1.0] }]";
     let stuck = block_on_floor("");
     let slowest = stuck.iter().map(|v| v[0]).fold(f64::INFINITY, f64::min);
     for scheme in ["monolithic", "fractional-step"] {

@@ -340,7 +340,8 @@ impl<'s, 'a, D: Dim + FromAny<D>> Runner<'s, 'a, D> {
             last_remesh: s.last_remesh.clone(),
             initial_volume: s.initial_volume,
             max_volume_change: s.max_volume_change,
-            remesh_volume_change: s.remesh_volume_change,
+            remesh_volume_change: s.world.remeshed_volume,
+            unmeasured_remeshes: s.world.unmeasured_remeshes,
             last_dt: s.last_dt,
             last_free_dt: s.last_free_dt,
             times: s.times,
@@ -383,7 +384,8 @@ impl<'s, 'a, D: Dim + FromAny<D>> Runner<'s, 'a, D> {
         s.initial_volume = ck.initial_volume;
         s.volume_now = s.volume();
         s.max_volume_change = ck.max_volume_change;
-        s.remesh_volume_change = ck.remesh_volume_change;
+        s.world.remeshed_volume = ck.remesh_volume_change;
+        s.world.unmeasured_remeshes = ck.unmeasured_remeshes;
         s.last_dt = ck.last_dt;
         s.last_free_dt = ck.last_free_dt;
         s.times = ck.times;
@@ -420,7 +422,7 @@ impl<'s, 'a, D: Dim + FromAny<D>> Runner<'s, 'a, D> {
                 initial: v0,
                 r#final: v,
                 max_rel_change: s.max_volume_change,
-                remesh_rel_change: if v0 > 0.0 { s.remesh_volume_change / v0 } else { 0.0 },
+                remesh_rel_change: if v0 > 0.0 { s.world.remeshed_volume / v0 } else { 0.0 },
             },
             fields: s.fields.iter().map(|f| (f.name().to_string(), f.figures())).collect(),
             couplings: s

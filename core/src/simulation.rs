@@ -204,8 +204,6 @@ pub struct Simulation<D: Dim> {
     pub volume_now: f64,
     /// Largest |V - V0| / V0 seen.
     pub max_volume_change: f64,
-    /// Volume created or destroyed by remeshing, summed (signed).
-    pub remesh_volume_change: f64,
     /// Last step size.
     pub last_dt: f64,
     /// A time the next step must not pass (an output time), if any.
@@ -283,7 +281,6 @@ impl<D: Dim> Simulation<D> {
             initial_volume: 0.0,
             volume_now: 0.0,
             max_volume_change: 0.0,
-            remesh_volume_change: 0.0,
             last_dt,
             stop_at: None,
             last_free_dt: last_dt,
@@ -563,8 +560,10 @@ impl<D: Dim> Simulation<D> {
         self.world.mesh = out.mesh;
         self.world.mesh_version += 1;
         self.remeshes += 1;
-        if let Some(dv) = out.report.volume_change() {
-            self.remesh_volume_change += dv;
+        match out.report.volume_change() {
+            Some(dv) => self.world.remeshed_volume += dv,
+            None if self.remeshes > 1 => self.world.unmeasured_remeshes += 1,
+            None => {}
         }
         if !out.change.added.is_empty() || out.change.renumbering.is_some() {
             for f in self.fields.iter_mut() {

@@ -64,6 +64,13 @@ pub struct World<D: Dim> {
     pub h: f64,
     /// Incremented whenever the mesh changes.
     pub mesh_version: u64,
+    /// Domain measure created (positive) or destroyed by remeshing since the start, summed over
+    /// the remeshes whose particle set is that of the step before (inlets and outflow change
+    /// the volume for real). A field that keeps the volume of its material reads it.
+    pub remeshed_volume: f64,
+    /// Remeshes after the first whose share of the volume change is not known (particles
+    /// entered or left in the same step, or were added or removed outside the remesher).
+    pub unmeasured_remeshes: u64,
 }
 
 impl<D: Dim> World<D> {
@@ -79,6 +86,8 @@ impl<D: Dim> World<D> {
             material_names: Vec::new(),
             h,
             mesh_version: 0,
+            remeshed_volume: 0.0,
+            unmeasured_remeshes: 0,
         }
     }
 

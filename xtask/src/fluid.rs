@@ -238,21 +238,26 @@ pub fn validate(out: &Path, long: bool) -> Result<(), String> {
     println!("largest front difference between L/20 and L/40: {:.1} %", 100.0 * worst_conv);
     json.insert("convergence_l20_l40".into(), serde_json::json!(worst_conv));
     if long {
-        println!("\nvolume to t = 4 s at h = L/20 ...");
-        let r = run_scene(&dam_break_scene(20, "fractional-step", 4.0, 0.5))?;
-        let at = |t: f64| r.volume_change_until(t);
-        println!(
-            "  {}: largest volume change to 1 s {:.1} %, to 2 s {:.1} %, to 4 s {:.1} % ({:.0} s wall)",
-            r.status,
-            100.0 * at(1.0),
-            100.0 * at(2.0),
-            100.0 * at(4.0),
-            r.seconds
-        );
-        json.insert(
-            "volume_4s".into(),
-            serde_json::json!({"to_1s": at(1.0), "to_2s": at(2.0), "to_4s": at(4.0), "status": r.status}),
-        );
+        // With the volume correction (the default) and without it: the share remeshing makes.
+        for (key, extra) in [("volume_4s", ""), ("volume_4s_uncorrected", "volume_correction = false\n")] {
+            println!("\nvolume to t = 4 s at h = L/20 {extra}...");
+            let r = run_scene(&(dam_break_scene(20, "fractional-step", 4.0, 0.5) + extra))?;
+            let at = |t: f64| r.volume_change_until(t);
+            println!(
+                "  {}: largest volume change to 0.25 s {:.2} %, to 1 s {:.2} %, to 2 s {:.2} %, to 4 s {:.2} % ({} steps, {:.0} s wall)",
+                r.status,
+                100.0 * at(0.25),
+                100.0 * at(1.0),
+                100.0 * at(2.0),
+                100.0 * at(4.0),
+                r.steps,
+                r.seconds
+            );
+            json.insert(
+                key.into(),
+                serde_json::json!({"to_0.25s": at(0.25), "to_1s": at(1.0), "to_2s": at(2.0), "to_4s": at(4.0), "steps": r.steps, "status": r.status}),
+            );
+        }
     }
     let png = out.join("dam-break-front.png");
     let named: Vec<(String, &Run)> = runs.iter().map(|(n, r)| (format!("pfem, h = L/{n}"), r)).collect();

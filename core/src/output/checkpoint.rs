@@ -75,6 +75,8 @@ pub struct Checkpoint<D: Dim> {
     pub max_volume_change: f64,
     /// Remeshing volume change.
     pub remesh_volume_change: f64,
+    /// Remeshes whose volume change is not known.
+    pub unmeasured_remeshes: u64,
     /// Last dt.
     pub last_dt: f64,
     /// Last dt before landing on an output time.

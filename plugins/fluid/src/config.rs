@@ -108,6 +108,18 @@ pub struct FluidConfig {
     /// velocity towards the wall (0 turns it off).
     #[serde(default = "default_wall_contact")]
     pub wall_contact: f64,
+    /// Give back the volume remeshing creates or destroys. The alpha shape adds elements no
+    /// particle carried (a front's tip wetting the floor under it, a gap closing) and drops
+    /// others, while the particles still carry the first mesh's volume. With this on, once the
+    /// volume remeshing has created (and not yet given back) exceeds 5e-4 of the fluid's, the
+    /// fluid particles are moved by the smooth potential displacement that changes the volume
+    /// of each body with a free surface uniformly back by that amount, at most 0.1 h per step;
+    /// velocities and pressures are untouched. The remeshing's own share stays reported
+    /// (`remesh_rel_change` in the summary), the volume given back is the figure
+    /// `volume_given_back`. It stops once particles enter or leave through inlets or the
+    /// outflow domain: at those steps the remeshing's share is not known.
+    #[serde(default = "yes")]
+    pub volume_correction: bool,
 }
 
 /// Velocity-pressure scheme.

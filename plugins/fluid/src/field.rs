@@ -7,8 +7,10 @@ use crate::element::{self, ElementInput};
 use crate::fractional::Fractional;
 use crate::monolithic::{Dofs, FIXED, Iterate, Local, NONE, System};
 use crate::rheology::Law;
+use crate::volume;
 use pfem_core::field::{Access, Field, FieldError, StepCtx, StepInfo, position};
 use pfem_core::math::{Dim, Vector};
+use pfem_core::mesh::total_measure;
 use pfem_core::node_graph::Graph;
 use pfem_core::particles::{Attr, Flags};
 use pfem_core::world::World;
@@ -159,6 +161,10 @@ pub struct Fluid<D: Dim> {
     last_iterations: usize,
     cuts: u64,
     solver_volume_change: f64,
+    /// Volume the correction has given back (removed, when positive) since the start.
+    corrected_volume: f64,
+    /// Wall time of the volume correction, s.
+    correction_seconds: f64,
     /// Elements left out of a step because they collapsed.
     collapsed: u64,
     /// Size of the last step (BDF2).
@@ -194,6 +200,8 @@ impl<D: Dim> Fluid<D> {
             last_iterations: 0,
             cuts: 0,
             solver_volume_change: 0.0,
+            corrected_volume: 0.0,
+            correction_seconds: 0.0,
             collapsed: 0,
             dt_prev: 0.0,
             _d: std::marker::PhantomData,
@@ -487,6 +495,27 @@ impl<D: Dim> Fluid<D> {
         Err(Failure::NotConverged(last))
     }
 
+    /// Moves the fluid particles to give back the volume remeshing has created and not yet been
+    /// given back (see [`crate::volume`]).
+    fn give_back_volume(&mut self, world: &mut World<D>) {
+        let debt = world.remeshed_volume - self.corrected_volume;
+        // Once particles entered or left with a remesh, the remeshing's share is not known
+        // whole: giving back part of it would drift.
+        if debt == 0.0 || world.unmeasured_remeshes > 0 {
+            return;
+        }
+        let t0 = Instant::now();
+        let flags = world.particles.flags().to_vec();
+        let active = active_elements::<D>(&world.mesh.elements, &flags);
+        if debt.abs() < volume::TOLERANCE * total_measure::<D>(world.particles.positions(), &active) {
+            return;
+        }
+        let free = |i: usize| !flags[i].intersects(PRESCRIBED);
+        let made = volume::give_back::<D>(&active, world.particles.positions_mut(), &flags, free, -debt, world.h);
+        self.corrected_volume -= made;
+        self.correction_seconds += t0.elapsed().as_secs_f64();
+    }
+
     /// What a failed step suggests: too long a step for the mesh to follow, or a viscosity the
     /// fractional step's splitting cannot handle.
     fn hint(&self, world: &World<D>, s0: &State, dt: f64) -> String {
@@ -657,6 +686,12 @@ impl<D: Dim> Fluid<D> {
             };
         }
     }
+}
+
+/// The elements with a velocity to solve for: those with a particle whose velocity is not
+/// prescribed.
+fn active_elements<D: Dim>(elements: &[D::Simplex], flags: &[Flags]) -> Vec<D::Simplex> {
+    elements.iter().filter(|s| s.as_ref().iter().any(|&v| !flags[v as usize].intersects(PRESCRIBED))).copied().collect()
 }
 
 /// Quality (smallest height over longest edge) below which an element counts as collapsed.
@@ -952,6 +987,9 @@ impl<D: Dim> Field<D> for Fluid<D> {
             ),
             None => None,
         };
+        if self.c.volume_correction {
+            self.give_back_volume(world);
+        }
         let p = &world.particles;
         let mut s0 = State {
             x: p.positions().iter().map(to_array::<D>).collect(),
@@ -996,14 +1034,7 @@ impl<D: Dim> Field<D> for Fluid<D> {
         // Elements whose velocities are all prescribed (walls, solids, an inlet's inside) carry
         // no flow; without them the pressure of an inlet's inside is not sought (with no free
         // particle yet it would be undetermined).
-        let flags = world.particles.flags();
-        let mut active: Vec<D::Simplex> = world
-            .mesh
-            .elements
-            .iter()
-            .filter(|s| s.as_ref().iter().any(|&v| !flags[v as usize].intersects(PRESCRIBED)))
-            .copied()
-            .collect();
+        let mut active = active_elements::<D>(&world.mesh.elements, world.particles.flags());
         let asm0 = self.assemble_seconds;
         let solved = if active.is_empty() {
             Ok((s0.clone(), 0)) // nothing flows in the mesh: all particles fly or are prescribed
@@ -1137,20 +1168,32 @@ impl<D: Dim> Field<D> for Fluid<D> {
         m.insert("wall_contacts".into(), self.contacts as f64);
         m.insert("collapsed_elements".into(), self.collapsed as f64);
         m.insert("solver_volume_change".into(), self.solver_volume_change);
+        if self.c.volume_correction {
+            m.insert("volume_given_back".into(), self.corrected_volume);
+            m.insert("volume_correction_seconds".into(), self.correction_seconds);
+        }
         m
     }
 
     fn save_state(&self) -> Vec<f64> {
-        vec![self.steps as f64, self.iterations as f64, self.cuts as f64, self.solver_volume_change, self.dt_prev]
+        vec![
+            self.steps as f64,
+            self.iterations as f64,
+            self.cuts as f64,
+            self.solver_volume_change,
+            self.dt_prev,
+            self.corrected_volume,
+        ]
     }
 
     fn load_state(&mut self, s: &[f64]) -> Result<(), FieldError> {
-        if let [a, b, c, d, e] = s {
+        if let [a, b, c, d, e, rest @ ..] = s {
             self.steps = *a as u64;
             self.iterations = *b as u64;
             self.cuts = *c as u64;
             self.solver_volume_change = *d;
             self.dt_prev = *e;
+            self.corrected_volume = rest.first().copied().unwrap_or(0.0);
         }
         Ok(())
     }

@@ -28,10 +28,10 @@ use rayon::prelude::*;
 const PARALLEL_ENTRIES: usize = 200_000;
 
 /// A compressed-row block.
-struct Csr {
-    row_ptr: Vec<u32>,
-    col: Vec<u32>,
-    val: Vec<f64>,
+pub(crate) struct Csr {
+    pub(crate) row_ptr: Vec<u32>,
+    pub(crate) col: Vec<u32>,
+    pub(crate) val: Vec<f64>,
 }
 
 impl Csr {
@@ -459,7 +459,7 @@ impl Fractional {
 
 /// Jacobi-preconditioned conjugate gradients for `A x = b` from the guess in `x`, until
 /// `|r| <= tol |b|`; the iterations taken, or `None` after `max` without converging.
-fn pcg(a: &Csr, diag: &[f64], b: &[f64], x: &mut [f64], tol: f64, max: usize) -> Option<usize> {
+pub(crate) fn pcg(a: &Csr, diag: &[f64], b: &[f64], x: &mut [f64], tol: f64, max: usize) -> Option<usize> {
     let n = b.len();
     let dot = |u: &[f64], w: &[f64]| u.iter().zip(w).map(|(a, b)| a * b).sum::<f64>();
     let bn = dot(b, b).sqrt();

@@ -21,6 +21,7 @@ pub mod field;
 pub mod fractional;
 pub mod monolithic;
 pub mod rheology;
+pub mod volume;
 
 pub use config::FluidConfig;
 pub use field::Fluid;
