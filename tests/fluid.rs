@@ -141,7 +141,7 @@ fn a_fluid_material_without_viscosity_is_named() {
 fn the_dam_break_front_runs_ahead_of_martin_and_moyce_within_the_band() {
     // Reference: ../shared/reference/01b_martin_moyce_n2_2_a2.25in.csv, (T, Z) = (0.832, 1.217)
     // and (1.219, 1.474), T = t sqrt(2 g / L), Z = front / L. Band from issue 4: at most 20 %
-    // ahead, at most 5 % behind. Measured at h = L/20 (this scene): +15.1 % and +14.9 %.
+    // ahead, at most 5 % behind. Measured at h = L/20 (this scene): +14.4 % and +14.4 %.
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/dam_break.toml");
     let text = std::fs::read_to_string(&path).unwrap().replace("end = 0.6 ", "end = 0.11 ");
     pfem::link_plugins();
@@ -248,10 +248,10 @@ fn the_dam_break_keeps_its_volume_within_a_percent_by_giving_back_what_remeshing
     // Issue 4: at h = L/20 the volume changes by at most 1 % up to t = 0.25 s. Remeshing alone
     // creates more (measured: 2.2 %, mostly the front's tip wetting the floor under it);
     // given back by a potential displacement of the particles, the largest change is about
-    // that of one remesh (measured 0.20 %; up to t = 4 s see docs/validation.md). The fronts
+    // that of one remesh (measured 0.27 %; up to t = 4 s see docs/validation.md). The fronts
     // are printed, not compared: a maximum over particles, the front jumps when its tip
     // particle changes, and two runs whose steps differ in the least differ by 2-5 % by 0.25 s
-    // (with and without: 0.546 and 0.578 m here; 0.5774 and 0.5774 m with probes every 1 ms).
+    // (with and without: 0.551 and 0.578 m here; 0.5774 and 0.5774 m with probes every 1 ms).
     // The band against the experiment is checked with the correction on (the default) by
     // `the_dam_break_front_runs_ahead_of_martin_and_moyce_within_the_band`.
     let (with, fronts) = dam_break_volume("");
