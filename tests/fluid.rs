@@ -269,6 +269,30 @@ fn the_dam_break_keeps_its_volume_within_a_percent_by_giving_back_what_remeshing
     assert_eq!(gaps.len(), 5);
 }
 
+#[test]
+fn the_explicit_scheme_steps_over_a_meshed_wall_corner() {
+    // The dam break's lattice corner at the origin is meshed with a wall-only triangle (the
+    // alpha shape keeps a wall corner's cell, core/src/alpha_shape.rs); such an element has no
+    // fluid material, and the explicit scheme's stable step once took it in and came out 0
+    // (every explicit run of `cargo xtask study dam_break` stopped at t = 0.02 s).
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/dam_break.toml");
+    let text = std::fs::read_to_string(&path)
+        .unwrap()
+        .replace("end = 0.6 ", "end = 0.01 ")
+        .replace("type = \"fluid\"", "type = \"fluid\"\nscheme = \"explicit\"\nbulk_modulus = 3.4e5");
+    pfem::link_plugins();
+    let mut b = Scene::parse(&path, &text).unwrap().build::<D2>(None).unwrap();
+    let walls_only = |b: &pfem::core::scene::build::Built<D2>| {
+        let f = b.sim.world.particles.flags();
+        b.sim.world.mesh.elements.iter().filter(|e| e.iter().all(|&v| f[v as usize].contains(Flags::WALL))).count()
+    };
+    assert!(walls_only(&b) > 0, "the scene should have a meshed wall corner");
+    while !b.sim.finished() {
+        b.sim.step().unwrap();
+    }
+    assert!(b.sim.world.time >= 0.01 - 1e-12);
+}
+
 /// Positions and pressures of the dam break after `end` seconds with `extra` in the fluid table.
 /// Positions, pressures and nonlinear iterations per step of the default dam break after
 /// `end` seconds, with `extra` in the fluid table.
@@ -991,6 +1015,25 @@ fn a_waterfall_reaches_a_steady_state_where_as_much_leaves_as_enters() {
     let entered = (in2 - in1) as f64;
     assert!(out2 - out1 > 0, "nothing left the domain");
     assert!((n2 as f64 - n1 as f64).abs() < 0.15 * entered, "not steady: {n1} fluid particles at 2 s, {n2} at 3 s");
+}
+
+#[test]
+fn a_drop_leaving_the_domain_leaves_the_remeshing_volume_known_and_meshed_outflow_does_not() {
+    // A tank at rest and one particle falling outside it: when the drop leaves the domain it
+    // takes no volume from the mesh, so the remesh's own share stays measured and the volume
+    // correction goes on; in the waterfall, meshed fluid leaves and the share is unknown.
+    let text = tank(0.2, 0.1, 0.01, "").replace("end = 2.0", "end = 0.5").replace(
+        "gravity = [0.0, -9.81]\n",
+        "gravity = [0.0, -9.81]\ndomain = { min = [-0.05, -0.1], max = [0.3, 0.5] }\n",
+    ) + "[[bodies]]\nkind = \"fluid\"\nmaterial = \"water\"\nbox = { min = [0.25, 0.05], max = [0.2601, 0.0601] }\n";
+    let b = settle::<D2>(&text);
+    assert_eq!(b.sim.open.left_domain, 1, "the drop falls out of the domain");
+    assert_eq!(b.sim.world.unmeasured_remeshes, 0);
+    let text = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/waterfall.toml"))
+        .unwrap()
+        .replace("end = 3.0", "end = 1.5");
+    let b = settle::<D2>(&text);
+    assert!(b.sim.open.left_domain > 0 && b.sim.world.unmeasured_remeshes > 0);
 }
 
 #[test]

@@ -211,6 +211,10 @@ pub struct Simulation<D: Dim> {
     /// The last step size before it was cut to land on an output or end time (the adaptive
     /// growth limit refers to it, so a cut step does not slow the following ones).
     pub last_free_dt: f64,
+    /// The mesh's measure before this step's remesh when the remesher cannot know it (the
+    /// particle set changed since the last mesh) but the change took no volume with it: only
+    /// particles in no element left the domain and none entered.
+    pending_volume: Option<f64>,
 }
 
 impl<D: Dim> Simulation<D> {
@@ -284,6 +288,7 @@ impl<D: Dim> Simulation<D> {
             last_dt,
             stop_at: None,
             last_free_dt: last_dt,
+            pending_volume: None,
         };
         Ok(sim)
     }
@@ -371,7 +376,10 @@ impl<D: Dim> Simulation<D> {
         self.last_free_dt = free;
         self.check_finite()?;
         // Particles that entered or left change the particle set: the mesh is rebuilt over it.
-        if self.renew_open_boundaries(dt) || self.due_for_remesh() {
+        let before = (!self.open.is_empty()).then(|| self.world.mesh.total_measure(self.world.particles.positions()));
+        let (renewed, neutral) = self.renew_open_boundaries(dt);
+        self.pending_volume = before.filter(|_| renewed && neutral);
+        if renewed || self.due_for_remesh() {
             self.remesh()?;
         }
         let v = self.world.mesh.total_measure(self.world.particles.positions());
@@ -524,14 +532,18 @@ impl<D: Dim> Simulation<D> {
     }
 
     /// Removes the fluid particles that left the domain and lets the inlets release and inject
-    /// theirs; tells the fields. Whether the particle set changed.
-    fn renew_open_boundaries(&mut self, dt: f64) -> bool {
+    /// theirs; tells the fields. Whether the particle set changed, and whether that took no
+    /// volume from the mesh (only particles in no element left, none entered).
+    fn renew_open_boundaries(&mut self, dt: f64) -> (bool, bool) {
         if self.open.is_empty() {
-            return false;
+            return (false, true);
         }
         let t0 = Instant::now();
         let mut change = RemeshChange::default();
+        let mut neutral = true;
         if let Some(out) = self.open.outside(&self.world.particles) {
+            let flags = self.world.particles.flags();
+            neutral = out.iter().zip(flags).all(|(&o, f)| !o || f.contains(Flags::ISOLATED));
             let ren = self.world.particles.remove(&out);
             self.open.left_domain += ren.removed.len() as u64;
             change.renumbering = Some(ren);
@@ -546,7 +558,7 @@ impl<D: Dim> Simulation<D> {
             }
         }
         self.times.remesh += t0.elapsed().as_secs_f64();
-        changed
+        (changed, neutral && change.added.is_empty())
     }
 
     /// Remeshes now.
@@ -560,7 +572,8 @@ impl<D: Dim> Simulation<D> {
         self.world.mesh = out.mesh;
         self.world.mesh_version += 1;
         self.remeshes += 1;
-        match out.report.volume_change() {
+        let before = self.pending_volume.take();
+        match out.report.volume_change().or(before.map(|v| out.report.volume_after - v)) {
             Some(dv) => self.world.remeshed_volume += dv,
             None if self.remeshes > 1 => self.world.unmeasured_remeshes += 1,
             None => {}

@@ -48,12 +48,19 @@ pub struct Pattern {
 }
 
 /// A stack over `scratch`, grown to `req` first.
-fn stack(scratch: &mut Vec<std::mem::MaybeUninit<u8>>, req: faer::dyn_stack::StackReq) -> &mut MemStack {
+fn stack(
+    scratch: &mut Vec<std::mem::MaybeUninit<u8>>,
+    req: faer::dyn_stack::StackReq,
+) -> Result<&mut MemStack, SparseError> {
     let need = req.unaligned_bytes_required();
     if scratch.len() < need {
+        // An allocation that fails is an error of the solve, not an abort of the run.
+        scratch
+            .try_reserve_exact(need - scratch.len())
+            .map_err(|_| SparseError::Factor(format!("out of memory for {need} bytes of scratch")))?;
         scratch.resize(need, std::mem::MaybeUninit::uninit());
     }
-    MemStack::new(&mut scratch[..])
+    Ok(MemStack::new(&mut scratch[..]))
 }
 
 impl std::fmt::Debug for Pattern {
@@ -184,7 +191,7 @@ impl Pattern {
     ) -> Result<(), SparseError> {
         let a = self.matrix(values)?;
         let par = Par::Seq;
-        let st = stack(&mut self.scratch, sym.factorize_numeric_lu_scratch::<f64>(par, Default::default()));
+        let st = stack(&mut self.scratch, sym.factorize_numeric_lu_scratch::<f64>(par, Default::default()))?;
         sym.factorize_numeric_lu(numeric, a.as_ref(), par, st, Default::default())
             .map_err(|e| SparseError::Factor(format!("{e:?}")))?;
         Ok(())
@@ -274,14 +281,9 @@ impl Factor {
         match self {
             Factor::Lu(lu) => solve_lu(&lu.symbolic, &lu.numeric, b, &mut scratch),
             Factor::Llt(l) => {
-                let req = l.symbolic.solve_in_place_scratch::<f64>(1, Par::Seq);
+                let st = stack(&mut scratch, l.symbolic.solve_in_place_scratch::<f64>(1, Par::Seq))?;
                 solve_in_place(b, |m| {
-                    LltRef::new(&l.symbolic, &l.values).solve_in_place_with_conj(
-                        Conj::No,
-                        m,
-                        Par::Seq,
-                        stack(&mut scratch, req),
-                    )
+                    LltRef::new(&l.symbolic, &l.values).solve_in_place_with_conj(Conj::No, m, Par::Seq, st)
                 })
             }
         }
@@ -295,9 +297,9 @@ fn solve_lu(
     b: &mut [f64],
     scratch: &mut Vec<std::mem::MaybeUninit<u8>>,
 ) -> Result<(), SparseError> {
-    let req = sym.solve_in_place_scratch::<f64>(1, Par::Seq);
+    let st = stack(scratch, sym.solve_in_place_scratch::<f64>(1, Par::Seq))?;
     let lu_ref = faer::sparse::linalg::lu::LuRef::new_unchecked(sym, numeric);
-    solve_in_place(b, |m| lu_ref.solve_in_place_with_conj(Conj::No, m, Par::Seq, stack(scratch, req)))
+    solve_in_place(b, |m| lu_ref.solve_in_place_with_conj(Conj::No, m, Par::Seq, st))
 }
 
 /// `b` as a one-column matrix for `solve`, copied back; an error when the result is not finite.

@@ -65,11 +65,12 @@ pub struct World<D: Dim> {
     /// Incremented whenever the mesh changes.
     pub mesh_version: u64,
     /// Domain measure created (positive) or destroyed by remeshing since the start, summed over
-    /// the remeshes whose particle set is that of the step before (inlets and outflow change
-    /// the volume for real). A field that keeps the volume of its material reads it.
+    /// the remeshes whose volume before is known: the particle set is that of the step before,
+    /// or only particles in no element left the domain (inlets and meshed outflow change the
+    /// volume for real). A field that keeps the volume of its material reads it.
     pub remeshed_volume: f64,
     /// Remeshes after the first whose share of the volume change is not known (particles
-    /// entered or left in the same step, or were added or removed outside the remesher).
+    /// entered, or particles of the mesh left, in the same step).
     pub unmeasured_remeshes: u64,
 }
 

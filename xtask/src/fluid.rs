@@ -30,6 +30,7 @@ pub fn dam_break_scene(n: u32, scheme: &str, end: f64, safety: f64) -> String {
         r#"dim = 2
 h = {h}
 gravity = [0.0, -9.81]
+domain = {{ min = [{mb}, {mb}], max = [{rr}, 2.0] }}
 [time]
 end = {end}
 adaptive = {{ initial = {dt0}, min = 1e-8, max = 5e-3, safety = {safety} }}

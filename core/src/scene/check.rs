@@ -225,11 +225,7 @@ impl Scene {
                 }
             }
             if let Some(m) = &pr.material {
-                if !s.materials.contains_key(m) {
-                    return Err(self
-                        .error(&format!("{p}.material"), format!("no material `{m}`"))
-                        .suggest(closest(m, s.materials.keys().map(String::as_str))));
-                }
+                self.check_material(&format!("{p}.material"), m)?;
             }
         }
         // Plugins.

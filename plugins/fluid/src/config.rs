@@ -116,8 +116,9 @@ pub struct FluidConfig {
     /// of each body with a free surface uniformly back by that amount, at most 0.1 h per step;
     /// velocities and pressures are untouched. The remeshing's own share stays reported
     /// (`remesh_rel_change` in the summary), the volume given back is the figure
-    /// `volume_given_back`. It stops once particles enter or leave through inlets or the
-    /// outflow domain: at those steps the remeshing's share is not known.
+    /// `volume_given_back`. It stops once particles enter through an inlet or meshed fluid
+    /// leaves the outflow domain: at those steps the remeshing's share is not known (isolated
+    /// drops leaving take no volume and do not stop it).
     #[serde(default = "yes")]
     pub volume_correction: bool,
 }

@@ -499,8 +499,8 @@ impl<D: Dim> Fluid<D> {
     /// given back (see [`crate::volume`]).
     fn give_back_volume(&mut self, world: &mut World<D>) {
         let debt = world.remeshed_volume - self.corrected_volume;
-        // Once particles entered or left with a remesh, the remeshing's share is not known
-        // whole: giving back part of it would drift.
+        // Once particles entered, or meshed fluid left, with a remesh, the remeshing's share is
+        // not known whole: giving back part of it would drift.
         if debt == 0.0 || world.unmeasured_remeshes > 0 {
             return;
         }
@@ -960,7 +960,9 @@ impl<D: Dim> Field<D> for Fluid<D> {
         let x: Vec<[f64; 3]> = world.particles.positions().iter().map(to_array::<D>).collect();
         let p = world.particles.get(&PRESSURE).ok()?;
         let visc = self.viscosity(world);
-        let lim = self.explicit_limit(world, &world.mesh.elements, &x, p, visc.view(), vmax, 1.0);
+        // Elements of walls only (a wall corner's cell) carry no flow and no material.
+        let active = active_elements::<D>(&world.mesh.elements, world.particles.flags());
+        let lim = self.explicit_limit(world, &active, &x, p, visc.view(), vmax, 1.0);
         Some(transport.map_or(lim, |t| t.min(lim)))
     }
 
