@@ -142,11 +142,7 @@ fn the_dam_break_front_runs_ahead_of_martin_and_moyce_within_the_band() {
     // Reference: ../shared/reference/01b_martin_moyce_n2_2_a2.25in.csv, (T, Z) = (0.832, 1.217)
     // and (1.219, 1.474), T = t sqrt(2 g / L), Z = front / L. Band from issue 4: at most 20 %
     // ahead, at most 5 % behind. Measured at h = L/20 (this scene): +14.4 % and +14.4 %.
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/dam_break.toml");
-    let text = std::fs::read_to_string(&path).unwrap().replace("end = 0.6 ", "end = 0.11 ");
-    pfem::link_plugins();
-    let s = Scene::parse(&path, &text).unwrap();
-    let mut b = s.build::<D2>(None).unwrap();
+    let mut b = dam_break("", 0.11);
     let (l, g): (f64, f64) = (0.146, 9.81);
     let scale = (2.0 * g / l).sqrt();
     // The issue's front: the largest x of fluid in the bulk (the largest meshed component), as
@@ -222,16 +218,22 @@ type = "fluid"
     assert!(contacts > 0.0);
 }
 
-/// The default dam break to t = 0.25 s with `extra` in the fluid table: the largest volume
-/// change (share of the first mesh's) and the front (m) at t = 0.05, 0.1, ..., 0.25 s.
-fn dam_break_volume(extra: &str) -> (f64, Vec<f64>) {
+/// The default dam break (`scenarios/dam_break.toml`), built, to run until `end` seconds with
+/// `extra` in the fluid table.
+fn dam_break(extra: &str, end: f64) -> pfem::core::scene::build::Built<D2> {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/dam_break.toml");
     let text = std::fs::read_to_string(&path)
         .unwrap()
-        .replace("end = 0.6 ", "end = 0.25 ")
+        .replace("end = 0.6 ", &format!("end = {end} "))
         .replace("type = \"fluid\"", &format!("type = \"fluid\"\n{extra}"));
     pfem::link_plugins();
-    let mut b = Scene::parse(&path, &text).unwrap().build::<D2>(None).unwrap();
+    Scene::parse(&path, &text).unwrap().build::<D2>(None).unwrap()
+}
+
+/// The default dam break to t = 0.25 s with `extra` in the fluid table: the largest volume
+/// change (share of the first mesh's) and the front (m) at t = 0.05, 0.1, ..., 0.25 s.
+fn dam_break_volume(extra: &str) -> (f64, Vec<f64>) {
+    let mut b = dam_break(extra, 0.25);
     let mut fronts = Vec::new();
     while !b.sim.finished() {
         b.sim.step().unwrap();
@@ -275,13 +277,7 @@ fn the_explicit_scheme_steps_over_a_meshed_wall_corner() {
     // alpha shape keeps a wall corner's cell, core/src/alpha_shape.rs); such an element has no
     // fluid material, and the explicit scheme's stable step once took it in and came out 0
     // (every explicit run of `cargo xtask study dam_break` stopped at t = 0.02 s).
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/dam_break.toml");
-    let text = std::fs::read_to_string(&path)
-        .unwrap()
-        .replace("end = 0.6 ", "end = 0.01 ")
-        .replace("type = \"fluid\"", "type = \"fluid\"\nscheme = \"explicit\"\nbulk_modulus = 3.4e5");
-    pfem::link_plugins();
-    let mut b = Scene::parse(&path, &text).unwrap().build::<D2>(None).unwrap();
+    let mut b = dam_break("scheme = \"explicit\"\nbulk_modulus = 3.4e5", 0.01);
     let walls_only = |b: &pfem::core::scene::build::Built<D2>| {
         let f = b.sim.world.particles.flags();
         b.sim.world.mesh.elements.iter().filter(|e| e.iter().all(|&v| f[v as usize].contains(Flags::WALL))).count()
@@ -297,13 +293,7 @@ fn the_explicit_scheme_steps_over_a_meshed_wall_corner() {
 /// Positions, pressures and nonlinear iterations per step of the default dam break after
 /// `end` seconds, with `extra` in the fluid table.
 fn dam_break_state(extra: &str, end: f64) -> (Vec<[f64; 2]>, Vec<f64>, f64) {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/dam_break.toml");
-    let text = std::fs::read_to_string(&path)
-        .unwrap()
-        .replace("end = 0.6 ", &format!("end = {end} "))
-        .replace("type = \"fluid\"", &format!("type = \"fluid\"\n{extra}"));
-    pfem::link_plugins();
-    let mut b = Scene::parse(&path, &text).unwrap().build::<D2>(None).unwrap();
+    let mut b = dam_break(extra, end);
     while !b.sim.finished() {
         b.sim.step().unwrap();
     }

@@ -11,7 +11,7 @@
 //! Boundary facets are the facets between a kept simplex and a dropped one (or the hull).
 
 use crate::delaunay::Delaunay;
-use crate::math::{Dim, Vector, circumradius, gather};
+use crate::math::{Dim, Vector, barycentric, centroid, circumradius, gather};
 use crate::mesh::{BoundaryFacet, FacetKind, Mesh, NO_ELEMENT, facet_of};
 use crate::particles::Flags;
 use rayon::prelude::*;
@@ -216,35 +216,19 @@ fn fill_wall_corners<D: Dim>(
             continue;
         }
         gather::<D>(pts, s.as_ref(), &mut r);
-        let mut centroid = D::Point::zero();
-        for p in &r[..D::V] {
-            centroid += **p;
-        }
-        centroid = centroid * (1.0 / D::V as f64);
+        let centre = centroid::<D>(&r[..D::V]);
         let covered = s.as_ref().iter().flat_map(|&v| &around[&last.ids[v as usize]]).any(|k| {
             let Some(nodes) = k.iter().take(D::V).map(|&id| index(id)).collect::<Option<Vec<usize>>>() else {
                 return false;
             };
-            contains::<D>(&nodes.iter().map(|&i| &pts[i]).collect::<Vec<_>>(), &centroid)
+            let w = barycentric::<D>(&nodes.iter().map(|&i| &pts[i]).collect::<Vec<_>>(), &centre);
+            w[..D::V].iter().all(|&x| x >= 0.0)
         });
         if covered {
             out[c] = true;
         }
     }
     out
-}
-
-/// Whether `q` lies inside the simplex `p` (on its boundary counts).
-fn contains<D: Dim>(p: &[&D::Point], q: &D::Point) -> bool {
-    let whole = D::signed_measure(p);
-    if whole == 0.0 {
-        return false;
-    }
-    (0..p.len()).all(|i| {
-        let mut sub = p.to_vec();
-        sub[i] = q;
-        D::signed_measure(&sub) * whole.signum() >= 0.0
-    })
 }
 
 /// In 3D, drops the tetrahedra that hold a dry wall particle: one higher, against gravity, by

@@ -539,6 +539,29 @@ pub fn gather<'a, D: Dim>(pts: &'a [D::Point], ids: &[u32], out: &mut [&'a D::Po
     }
 }
 
+/// Centroid of a simplex given by its points.
+pub fn centroid<D: Dim>(p: &[&D::Point]) -> D::Point {
+    let mut c = D::Point::zero();
+    for q in p {
+        c += **q;
+    }
+    c * (1.0 / p.len() as f64)
+}
+
+/// Barycentric coordinates of `q` in the simplex given by its points (`N_i(q)`; not finite when
+/// the simplex is degenerate).
+pub fn barycentric<D: Dim>(p: &[&D::Point], q: &D::Point) -> [f64; 4] {
+    let mut g = [D::Point::zero(); 4];
+    D::shape_gradients(p, &mut g[..p.len()]);
+    // N_i(q) = delta_i0 + grad N_i . (q - x_0).
+    let d = *q - *p[0];
+    let mut w = [0.0; 4];
+    for (i, wi) in w.iter_mut().enumerate().take(p.len()) {
+        *wi = if i == 0 { 1.0 } else { 0.0 } + g[i].dot_with(&d);
+    }
+    w
+}
+
 /// Circumradius of a simplex given by its points.
 pub fn circumradius<D: Dim>(p: &[&D::Point]) -> f64 {
     let c = D::circumcenter(p);

@@ -1,6 +1,6 @@
 //! Probes: the scalar time series of `probes.csv`.
 
-use crate::math::{Dim, Vector, gather};
+use crate::math::{Dim, Vector, barycentric, gather};
 use crate::mesh::{Mesh, NO_ELEMENT};
 use crate::particles::{Attr, AttrKind, Flags};
 use crate::scene::spec::{ProbeKind, ProbeSpec};
@@ -168,15 +168,11 @@ pub fn lumped_mass<D: Dim>(world: &World<D>) -> Vec<f64> {
 /// The element containing `q` and its barycentric weights (brute force over elements).
 pub fn locate<D: Dim>(mesh: &Mesh<D>, pts: &[D::Point], q: &D::Point) -> Option<(usize, Vec<f64>)> {
     let mut r: [&D::Point; 4] = [&pts[0]; 4];
-    let mut g = [D::Point::zero(); 4];
     for (e, s) in mesh.elements.iter().enumerate() {
         gather::<D>(pts, s.as_ref(), &mut r);
-        D::shape_gradients(&r[..D::V], &mut g[..D::V]);
-        // N_i(q) = 1/(D+1)-free form: N_i = delta_i0 + grad N_i . (q - x_0).
-        let d = *q - *r[0];
-        let w: Vec<f64> = (0..D::V).map(|i| if i == 0 { 1.0 } else { 0.0 } + g[i].dot_with(&d)).collect();
-        if w.iter().all(|&x| x >= -1e-12) {
-            return Some((e, w));
+        let w = barycentric::<D>(&r[..D::V], q);
+        if w[..D::V].iter().all(|&x| x >= -1e-12) {
+            return Some((e, w[..D::V].to_vec()));
         }
     }
     None

@@ -10,7 +10,7 @@ use crate::delaunay::{Delaunay, DelaunayError, Options, RepairReport};
 /// move, and frame cells (circumradius of the order of the margin times the extent) are far
 /// beyond any alpha times h.
 const FRAME_MARGIN: f64 = 2.0;
-use crate::math::{Dim, Vector, gather};
+use crate::math::{Dim, Vector, centroid, gather};
 use crate::mesh::{Mesh, total_measure};
 use crate::particles::{Flags, ParticleId, Particles, Renumbering};
 use schemars::JsonSchema;
@@ -590,11 +590,9 @@ impl<D: Dim> Remesher<D> {
             let pts = particles.positions();
             let (p, weights): (D::Point, Vec<(usize, f64)>) = match self.config.insert_at {
                 InsertAt::Centroid => {
-                    let mut c = D::Point::zero();
-                    for &v in ids {
-                        c += pts[v as usize];
-                    }
-                    (c * (1.0 / D::V as f64), ids.iter().map(|&v| (v as usize, 1.0 / D::V as f64)).collect())
+                    let mut r: [&D::Point; 4] = [&pts[0]; 4];
+                    gather::<D>(pts, ids, &mut r);
+                    (centroid::<D>(&r[..D::V]), ids.iter().map(|&v| (v as usize, 1.0 / D::V as f64)).collect())
                 }
                 InsertAt::LongestEdge => {
                     let mut best = (0.0, 0, 1);

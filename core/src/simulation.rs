@@ -211,10 +211,6 @@ pub struct Simulation<D: Dim> {
     /// The last step size before it was cut to land on an output or end time (the adaptive
     /// growth limit refers to it, so a cut step does not slow the following ones).
     pub last_free_dt: f64,
-    /// The mesh's measure before this step's remesh when the remesher cannot know it (the
-    /// particle set changed since the last mesh) but the change took no volume with it: only
-    /// particles in no element left the domain and none entered.
-    pending_volume: Option<f64>,
 }
 
 impl<D: Dim> Simulation<D> {
@@ -288,7 +284,6 @@ impl<D: Dim> Simulation<D> {
             last_dt,
             stop_at: None,
             last_free_dt: last_dt,
-            pending_volume: None,
         };
         Ok(sim)
     }
@@ -376,11 +371,9 @@ impl<D: Dim> Simulation<D> {
         self.last_free_dt = free;
         self.check_finite()?;
         // Particles that entered or left change the particle set: the mesh is rebuilt over it.
-        let before = (!self.open.is_empty()).then(|| self.world.mesh.total_measure(self.world.particles.positions()));
-        let (renewed, neutral) = self.renew_open_boundaries(dt);
-        self.pending_volume = before.filter(|_| renewed && neutral);
+        let (renewed, before) = self.renew_open_boundaries(dt);
         if renewed || self.due_for_remesh() {
-            self.remesh()?;
+            self.remesh_from(before)?;
         }
         let v = self.world.mesh.total_measure(self.world.particles.positions());
         self.volume_now = v;
@@ -532,18 +525,21 @@ impl<D: Dim> Simulation<D> {
     }
 
     /// Removes the fluid particles that left the domain and lets the inlets release and inject
-    /// theirs; tells the fields. Whether the particle set changed, and whether that took no
-    /// volume from the mesh (only particles in no element left, none entered).
-    fn renew_open_boundaries(&mut self, dt: f64) -> (bool, bool) {
+    /// theirs; tells the fields. Whether the particle set changed, and when that took no volume
+    /// from the mesh (only particles in no element left, none entered) the mesh's measure
+    /// before it.
+    fn renew_open_boundaries(&mut self, dt: f64) -> (bool, Option<f64>) {
         if self.open.is_empty() {
-            return (false, true);
+            return (false, None);
         }
         let t0 = Instant::now();
         let mut change = RemeshChange::default();
-        let mut neutral = true;
+        let mut before = None;
         if let Some(out) = self.open.outside(&self.world.particles) {
             let flags = self.world.particles.flags();
-            neutral = out.iter().zip(flags).all(|(&o, f)| !o || f.contains(Flags::ISOLATED));
+            if out.iter().zip(flags).all(|(&o, f)| !o || f.contains(Flags::ISOLATED)) {
+                before = Some(self.world.mesh.total_measure(self.world.particles.positions()));
+            }
             let ren = self.world.particles.remove(&out);
             self.open.left_domain += ren.removed.len() as u64;
             change.renumbering = Some(ren);
@@ -558,11 +554,18 @@ impl<D: Dim> Simulation<D> {
             }
         }
         self.times.remesh += t0.elapsed().as_secs_f64();
-        (changed, neutral && change.added.is_empty())
+        (changed, before.filter(|_| change.added.is_empty()))
     }
 
     /// Remeshes now.
     pub fn remesh(&mut self) -> Result<(), SimError> {
+        self.remesh_from(None)
+    }
+
+    /// Remeshes; `before` is the mesh's measure before the particle set changed, when the
+    /// remesher cannot know it but the change took no volume with it (only particles in no
+    /// element left the domain, none entered).
+    fn remesh_from(&mut self, before: Option<f64>) -> Result<(), SimError> {
         let t0 = Instant::now();
         let out = self.remesher.remesh(&mut self.world.particles).map_err(|source| SimError::Remesh {
             step: self.world.step,
@@ -572,7 +575,6 @@ impl<D: Dim> Simulation<D> {
         self.world.mesh = out.mesh;
         self.world.mesh_version += 1;
         self.remeshes += 1;
-        let before = self.pending_volume.take();
         match out.report.volume_change().or(before.map(|v| out.report.volume_after - v)) {
             Some(dv) => self.world.remeshed_volume += dv,
             None if self.remeshes > 1 => self.world.unmeasured_remeshes += 1,

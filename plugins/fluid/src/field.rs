@@ -10,7 +10,6 @@ use crate::rheology::Law;
 use crate::volume;
 use pfem_core::field::{Access, Field, FieldError, StepCtx, StepInfo, position};
 use pfem_core::math::{Dim, Vector};
-use pfem_core::mesh::total_measure;
 use pfem_core::node_graph::Graph;
 use pfem_core::particles::{Attr, Flags};
 use pfem_core::world::World;
@@ -507,9 +506,6 @@ impl<D: Dim> Fluid<D> {
         let t0 = Instant::now();
         let flags = world.particles.flags().to_vec();
         let active = active_elements::<D>(&world.mesh.elements, &flags);
-        if debt.abs() < volume::TOLERANCE * total_measure::<D>(world.particles.positions(), &active) {
-            return;
-        }
         let free = |i: usize| !flags[i].intersects(PRESCRIBED);
         let made = volume::give_back::<D>(&active, world.particles.positions_mut(), &flags, free, -debt, world.h);
         self.corrected_volume -= made;
@@ -752,7 +748,7 @@ fn point<D: Dim>(a: &[f64; 3]) -> D::Point {
 }
 
 /// A point as three coordinates (zero beyond the dimension).
-fn to_array<D: Dim>(q: &D::Point) -> [f64; 3] {
+pub(crate) fn to_array<D: Dim>(q: &D::Point) -> [f64; 3] {
     let mut a = [0.0; 3];
     a[..D::N].copy_from_slice(q.coords());
     a

@@ -14,7 +14,8 @@
 //! volume error, is the one that keeps the volume of meshfree Lagrangian methods (Suchde et
 //! al. 2023, "Volume and mass conservation in Lagrangian meshfree methods").
 
-use crate::element;
+use crate::element::{self, Geometry};
+use crate::field::to_array;
 use crate::fractional::{Csr, pcg};
 use pfem_core::math::Dim;
 use pfem_core::mesh::total_measure;
@@ -24,14 +25,15 @@ use pfem_core::particles::Flags;
 /// Volume error, as a share of the fluid's volume, below which nothing is given back: the
 /// remeshing of a step creates about 1e-4 of it (dam break), so the correction runs every few
 /// steps, each time a few thousandths of a spacing.
-pub const TOLERANCE: f64 = 5e-4;
+const TOLERANCE: f64 = 5e-4;
 
 /// Largest displacement of one correction, in particle spacings: a larger volume error is
 /// given back over several steps.
 const MAX_SHIFT: f64 = 0.1;
 
 /// Moves the particles `free` selects so that the measure of `elements` changes by `change`
-/// (at most [`MAX_SHIFT`] spacings per particle); returns the change made.
+/// (at most [`MAX_SHIFT`] spacings per particle; nothing below [`TOLERANCE`] of the measure);
+/// returns the change made.
 pub fn give_back<D: Dim>(
     elements: &[D::Simplex],
     pos: &mut [D::Point],
@@ -41,12 +43,14 @@ pub fn give_back<D: Dim>(
     h: f64,
 ) -> f64 {
     let before = total_measure::<D>(pos, elements);
-    if change == 0.0 || before <= 0.0 || elements.is_empty() {
+    if before <= 0.0 || elements.is_empty() || change.abs() < TOLERANCE * before {
         return 0.0;
     }
-    let x: Vec<[f64; 3]> = pos.iter().map(|p| std::array::from_fn(|k| if k < D::N { p[k] } else { 0.0 })).collect();
-    let phi = potential::<D>(elements, &x, flags, change / before);
-    let d = nodal_gradient::<D>(elements, &x, &phi, &free);
+    let x: Vec<[f64; 3]> = pos.iter().map(to_array::<D>).collect();
+    let geo: Vec<Geometry> =
+        elements.iter().map(|e| element::geometry::<D>(&element::gather::<D>(e.as_ref(), &x)[..D::V])).collect();
+    let phi = potential::<D>(elements, &geo, flags, x.len(), change / before);
+    let d = nodal_gradient::<D>(elements, &geo, &phi, &free);
     let largest = d.iter().map(|v| v.iter().map(|c| c * c).sum::<f64>().sqrt()).fold(0.0, f64::max);
     if largest == 0.0 {
         return 0.0;
@@ -70,8 +74,7 @@ pub fn give_back<D: Dim>(
     let mut scale = (change / trial).min(cap);
     for _ in 0..4 {
         let out = moved(scale);
-        let arrays: Vec<[f64; 3]> =
-            out.iter().map(|p| std::array::from_fn(|k| if k < D::N { p[k] } else { 0.0 })).collect();
+        let arrays: Vec<[f64; 3]> = out.iter().map(to_array::<D>).collect();
         if !elements.iter().any(|e| element::inverted::<D>(e.as_ref(), &arrays)) {
             let made = total_measure::<D>(&out, elements) - before;
             pos.copy_from_slice(&out);
@@ -82,18 +85,16 @@ pub fn give_back<D: Dim>(
     0.0
 }
 
-/// `phi` with `lap phi = s` on the bodies that have a free surface (`phi = 0` there and on the
-/// others), by Jacobi-preconditioned conjugate gradients.
-fn potential<D: Dim>(elements: &[D::Simplex], x: &[[f64; 3]], flags: &[Flags], s: f64) -> Vec<f64> {
-    let n = x.len();
+/// `phi` (over `n` particles) with `lap phi = s` on the bodies that have a free surface
+/// (`phi = 0` there and on the others), by Jacobi-preconditioned conjugate gradients.
+fn potential<D: Dim>(elements: &[D::Simplex], geo: &[Geometry], flags: &[Flags], n: usize, s: f64) -> Vec<f64> {
     let held = held_nodes::<D>(elements, flags, n);
     let graph = Graph::new::<D>(elements, n);
     let (v, vv) = (D::V, D::V * D::V);
     let mut val = vec![0.0; graph.nbr.len()];
     let mut rhs = vec![0.0; n];
-    for (e, el) in elements.iter().enumerate() {
+    for (e, (el, g)) in elements.iter().zip(geo).enumerate() {
         let ids = el.as_ref();
-        let g = element::geometry::<D>(&element::gather::<D>(ids, x)[..v]);
         let vol = g.measure.abs();
         for a in 0..v {
             let i = ids[a] as usize;
@@ -167,16 +168,15 @@ fn held_nodes<D: Dim>(elements: &[D::Simplex], flags: &[Flags], n: usize) -> Vec
 /// The element gradients of `phi` averaged at the nodes `free` selects, weighted by measure.
 fn nodal_gradient<D: Dim>(
     elements: &[D::Simplex],
-    x: &[[f64; 3]],
+    geo: &[Geometry],
     phi: &[f64],
     free: &impl Fn(usize) -> bool,
 ) -> Vec<[f64; 3]> {
-    let n = x.len();
+    let n = phi.len();
     let mut sum = vec![[0.0; 3]; n];
     let mut weight = vec![0.0; n];
-    for el in elements {
+    for (el, g) in elements.iter().zip(geo) {
         let ids = el.as_ref();
-        let g = element::geometry::<D>(&element::gather::<D>(ids, x)[..D::V]);
         let vol = g.measure.abs();
         let mut grad = [0.0; 3];
         for (a, &i) in ids.iter().enumerate() {

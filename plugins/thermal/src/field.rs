@@ -230,10 +230,7 @@ impl<D: Dim> Thermal<D> {
             let (rc, k) = (rc / count as f64, count as f64 / inv_k);
             let mut source = 0.0;
             if !self.c.sources.is_empty() {
-                let mut centroid = D::Point::zero();
-                for p in &r[..v] {
-                    centroid += **p * (1.0 / v as f64);
-                }
+                let centroid = pfem_core::math::centroid::<D>(&r[..v]);
                 for (s, reg) in self.c.sources.iter().zip(&self.source_regions) {
                     if Self::inside(reg, &centroid) {
                         source += s.power;
