@@ -716,19 +716,19 @@ type = "fluid"
 }
 
 #[test]
-#[ignore = "fails: the 3D fluid is not right yet. Diagnosed (2026-12-15): on a fixed mesh the \
-            tank moves at 0.018 m/s after one step; the cause is wall-contact tetrahedra climbing \
-            the side walls above the free surface (45 with one fluid particle and three wall \
-            particles, shielded by each other, so the 2D one-pass tip rule leaves them, and 36 \
-            with two of each, which it does not cover): their sloped free facets carry \
-            hydrostatic pressure that the zero-traction condition drops. The alpha shape now drops \
-            them by height (a_3d_tank_rests_on_its_first_mesh_with_no_tetrahedron_climbing_a_wall: \
-            rest to round-off); with a remesh every step the tank still blows up by 0.5 s (the \
-            lattice's cube-centre insertions and later remeshes, not diagnosed). 3 minutes"]
 fn a_3d_tank_at_rest_keeps_hydrostatic_pressure_with_both_implicit_schemes() {
-    // The 3D path end to end (tetrahedra, 4 unknowns per node, the same remeshing rules): a
-    // 0.1 x 0.1 x 0.05 m water tank, h = 0.01 m, two wall layers on the floor and the four
-    // sides, 0.5 s at dt = 0.01 s. Reference: p = rho g (z_s - z), v = 0, as in 2D.
+    // The 3D path end to end (tetrahedra, 4 unknowns per node, the same remeshing rules, a
+    // remesh every step): a 0.1 x 0.1 x 0.05 m water tank, h = 0.01 m, two wall layers on the
+    // floor and the four sides, 0.5 s at dt = 0.01 s. Reference: p = rho g (z_s - z), v = 0, as
+    // in 2D. It used to blow up (10 rho g H, 4 m/s by 0.5 s) on faults each of which alone
+    // still moves it: flat tetrahedra (the lattice's co-circular faces) removed from the step
+    // when round-off inverted them, and dropped by the alpha shape for their undefined
+    // circumsphere, leaving non-conforming cracks; cells of the tank's vertical edges dropped as
+    // climbing a wall; a failed tessellation repair losing vertices (particles falling through
+    // the water as isolated ones); the wall-only cells of the edges' cubes filled one per cube
+    // (the volume correction then moved the surface); and particles inserted at cube centres.
+    // Measured: 1e-13 of rho g H and 5e-14 m/s (monolithic), 3e-7 and 3e-6 m/s (fractional
+    // step, its CG tolerance); no particle inserted or removed.
     let text =
         |scheme: &str| tank_3d("[time]\nend = 0.5\ndt = 0.01\n[remesh]\nevery = 1", &format!("scheme = \"{scheme}\""));
     for scheme in ["monolithic", "fractional-step"] {
@@ -740,6 +740,7 @@ fn a_3d_tank_at_rest_keeps_hydrostatic_pressure_with_both_implicit_schemes() {
         );
         assert!(worst < 0.01, "{scheme}: pressure error {worst}");
         assert!(speed < 1e-3, "{scheme}: speed {speed}");
+        assert_eq!(b.sim.world.particles.len(), 1756, "{scheme}: particles inserted or removed at rest");
     }
 }
 

@@ -11,7 +11,7 @@
 //! Boundary facets are the facets between a kept simplex and a dropped one (or the hull).
 
 use crate::delaunay::Delaunay;
-use crate::math::{Dim, Vector, barycentric, centroid, circumradius, gather};
+use crate::math::{Dim, Vector, barycentric, centroid, circumradius, gather, quality};
 use crate::mesh::{BoundaryFacet, FacetKind, Mesh, NO_ELEMENT, facet_of};
 use crate::particles::Flags;
 use rayon::prelude::*;
@@ -82,12 +82,23 @@ pub fn alpha_shape<D: Dim>(tess: &Delaunay<D>, pts: &[D::Point], flags: &[Flags]
         .with_min_len(4096)
         .map(|c| tess.is_finite_cell(c) && keeps::<D>(&tess.cell(c), pts, flags, p))
         .collect();
-    let keep = if p.trim_wall_tips { trim_wall_tips(tess, flags, keep) } else { keep };
-    let keep = match p.up {
-        Some(up) if p.trim_wall_tips && D::N == 3 => trim_climbing::<D>(tess, pts, flags, keep, up, p),
-        _ => keep,
+    let keep = if D::N == 2 {
+        let keep = if p.trim_wall_tips { trim_wall_tips(tess, flags, keep) } else { keep };
+        fill_wall_corners::<D>(tess, pts, flags, p.alpha_bridge.as_ref(), keep)
+    } else {
+        // In 3D the wall corners are filled first: a concave edge's cells hold one fluid particle
+        // and three wall particles, and with the corner's wall-only cell dropped each looked like
+        // a tip and went too, leaving holes along the tank's edges whose free faces carry
+        // pressure (a tank at rest moved at 0.12 m/s there). A corner cell left with no fluid
+        // cell beside it once the tips and climbers are gone goes as well.
+        let keep = fill_wall_corners::<D>(tess, pts, flags, p.alpha_bridge.as_ref(), keep);
+        let keep = if p.trim_wall_tips { trim_wall_tips(tess, flags, keep) } else { keep };
+        let keep = match p.up {
+            Some(up) if p.trim_wall_tips => trim_climbing::<D>(tess, pts, flags, keep, up, p),
+            _ => keep,
+        };
+        drop_lone_wall_cells(tess, flags, keep)
     };
-    let keep = fill_wall_corners::<D>(tess, pts, flags, p.alpha_bridge.as_ref(), keep);
     let mut element_of = vec![NO_ELEMENT; n_cells];
     let mut mesh = Mesh::<D>::default();
     for c in 0..n_cells {
@@ -143,6 +154,25 @@ fn trim_wall_tips<D: Dim>(tess: &Delaunay<D>, flags: &[Flags], keep: Vec<bool>) 
     out
 }
 
+/// Drops the kept wall-only cells not joined to a kept cell that holds a non-wall particle
+/// (across facets, through other kept wall-only cells: a corner cube's cells come in rows).
+fn drop_lone_wall_cells<D: Dim>(tess: &Delaunay<D>, flags: &[Flags], keep: Vec<bool>) -> Vec<bool> {
+    let wall_only = |c: u32| tess.cell(c).as_ref().iter().all(|&v| flags[v as usize].contains(Flags::WALL));
+    let mut joined = vec![false; keep.len()];
+    let mut stack: Vec<u32> = (0..keep.len() as u32).filter(|&c| keep[c as usize] && !wall_only(c)).collect();
+    stack.iter().for_each(|&c| joined[c as usize] = true);
+    while let Some(c) = stack.pop() {
+        for i in 0..D::V {
+            let n = tess.neighbor(c, i);
+            if keep[n as usize] && !joined[n as usize] {
+                joined[n as usize] = true;
+                stack.push(n);
+            }
+        }
+    }
+    joined
+}
+
 /// Keeps the wall-only simplices at a concave wall corner that the domain covers: those next to
 /// a kept simplex (across a facet) that either lie on its circumsphere (the vertex opposite
 /// their shared facet within 1e-9 of the radius) or were covered by last step's mesh (the
@@ -165,32 +195,68 @@ fn fill_wall_corners<D: Dim>(
     let wall = |v: u32| flags[v as usize].contains(Flags::WALL);
     let mut r: [&D::Point; 4] = [&pts[0]; 4];
     // Wall-only cells next to a kept cell: co-spherical with it, or candidates for coverage.
+    // In 3D a cube at a concave edge or corner can hold several wall-only cells in a row, each
+    // co-spherical with the last: the fill goes on until none is added (in 2D one pass). With
+    // one pass a 3D tank's first mesh lacked 0.36 % of its volume at its edges, which later
+    // remeshes filled, and the fluid's volume correction lowered the surface for it (1e-3 m/s
+    // at rest).
     let mut out = keep.clone();
     let mut candidates = Vec::new();
-    for (c, &k) in keep.iter().enumerate() {
-        if k || !tess.is_finite_cell(c as u32) {
-            continue;
+    loop {
+        let now = out.clone();
+        candidates.clear();
+        let mut added = false;
+        for (c, &k) in now.iter().enumerate() {
+            if k || !tess.is_finite_cell(c as u32) {
+                continue;
+            }
+            let s = tess.cell(c as u32);
+            if !s.as_ref().iter().all(|&v| wall(v)) {
+                continue;
+            }
+            let kept: Vec<u32> = (0..D::V).map(|i| tess.neighbor(c as u32, i)).filter(|&n| now[n as usize]).collect();
+            if kept.is_empty() {
+                continue;
+            }
+            gather::<D>(pts, s.as_ref(), &mut r);
+            let centre = D::circumcenter(&r[..D::V]);
+            let radius = (*r[0] - centre).length();
+            let on_sphere = kept.iter().any(|&n| {
+                let other = tess.cell(n).as_ref().iter().copied().find(|v| !s.as_ref().contains(v));
+                other.is_some_and(|v| ((pts[v as usize] - centre).length() - radius).abs() <= 1e-9 * radius)
+            });
+            if on_sphere {
+                out[c] = true;
+                added = true;
+            } else if last.is_some() {
+                candidates.push(c);
+            }
         }
-        let s = tess.cell(c as u32);
-        if !s.as_ref().iter().all(|&v| wall(v)) {
-            continue;
+        if D::N == 2 || !added {
+            break;
         }
-        let kept: Vec<u32> = (0..D::V).map(|i| tess.neighbor(c as u32, i)).filter(|&n| keep[n as usize]).collect();
-        if kept.is_empty() {
-            continue;
+    }
+    if D::N == 3 && last.is_some() {
+        // Once the particles have drifted from the lattice (1e-9 R is soon passed), the row's
+        // further cells are not next to a kept cell: the candidates for coverage are then all the
+        // wall-only cells with a vertex in a kept cell that holds a fluid particle (a 3D tank at
+        // rest under the fractional step, whose velocities are 1e-7 m/s, lost 0.05 % of its
+        // volume at its edges by 0.05 s). A straight wall's layers are never covered, so they
+        // stay out.
+        let mut touches = vec![false; pts.len()];
+        for (c, _) in out.iter().enumerate().filter(|(_, k)| **k) {
+            let s = tess.cell(c as u32);
+            if !s.as_ref().iter().all(|&v| wall(v)) {
+                s.as_ref().iter().for_each(|&v| touches[v as usize] = true);
+            }
         }
-        gather::<D>(pts, s.as_ref(), &mut r);
-        let centre = D::circumcenter(&r[..D::V]);
-        let radius = (*r[0] - centre).length();
-        let on_sphere = kept.iter().any(|&n| {
-            let other = tess.cell(n).as_ref().iter().copied().find(|v| !s.as_ref().contains(v));
-            other.is_some_and(|v| ((pts[v as usize] - centre).length() - radius).abs() <= 1e-9 * radius)
-        });
-        if on_sphere {
-            out[c] = true;
-        } else if last.is_some() {
-            candidates.push(c);
-        }
+        candidates = (0..out.len())
+            .filter(|&c| !out[c] && tess.is_finite_cell(c as u32))
+            .filter(|&c| {
+                let s = tess.cell(c as u32);
+                s.as_ref().iter().all(|&v| wall(v)) && s.as_ref().iter().any(|&v| touches[v as usize])
+            })
+            .collect();
     }
     let Some(last) = last.filter(|_| !candidates.is_empty()) else { return out };
     let key = |s: &D::Simplex| id_key(last.ids, s.as_ref());
@@ -261,6 +327,20 @@ fn trim_climbing<D: Dim>(
             wet[w as usize] = wet[w as usize].max(top);
         }
     }
+    // And the highest any wall particle beside it is wet to: a wall particle on a concave edge's
+    // diagonal may share no cell with the fluid at its own height (which face diagonals the lattice's
+    // cubes take is round-off's choice), while its wall neighbours always do.
+    let mut wet_beside = wet.clone();
+    for (c, _) in keep.iter().enumerate().filter(|(_, k)| **k) {
+        let s = tess.cell(c as u32);
+        let ids = s.as_ref();
+        for &a in ids.iter().filter(|&&v| wall(v)) {
+            for &b in ids.iter().filter(|&&v| wall(v)) {
+                wet_beside[a as usize] = wet_beside[a as usize].max(wet[b as usize]);
+            }
+        }
+    }
+    let wet = wet_beside;
     let spacing = |v: u32| match p.spacing {
         Spacing::Global(h) => h,
         Spacing::PerNode(h) => h[v as usize],
@@ -277,7 +357,7 @@ fn keeps<D: Dim>(s: &D::Simplex, pts: &[D::Point], flags: &[Flags], p: &AlphaPar
     }
     let mut r: [&D::Point; 4] = [&pts[0]; 4];
     gather::<D>(pts, ids, &mut r);
-    let radius = circumradius::<D>(&r[..D::V]);
+    let radius = size_radius::<D>(&r[..D::V]);
     if !radius.is_finite() {
         return false;
     }
@@ -301,6 +381,30 @@ fn keeps<D: Dim>(s: &D::Simplex, pts: &[D::Point], flags: &[Flags], p: &AlphaPar
         }
     }
     radius <= alpha * h
+}
+
+/// Radius-ratio quality below which a tetrahedron is flat for [`size_radius`].
+const FLAT: f64 = 1e-2;
+
+/// The radius the alpha test compares: the circumradius, except for a flat tetrahedron (four
+/// nearly coplanar particles, which a lattice fill makes at every cube face and diagonal plane,
+/// co-circular there): its circumsphere is undefined or set by round-off, so the largest
+/// circumradius of its faces stands for it (equal for co-circular points). Dropping such a cell
+/// inside the fluid would leave a crack whose two faces triangulate the same quadrilateral
+/// differently: a mesh that is not conforming (a tank at rest moved at 1.7e-2 m/s next to one).
+fn size_radius<D: Dim>(p: &[&D::Point]) -> f64 {
+    let radius = circumradius::<D>(p);
+    if D::N != 3 || (radius.is_finite() && quality::<D>(p) >= FLAT) {
+        return radius;
+    }
+    let mut largest: f64 = 0.0;
+    for skip in 0..4 {
+        let f: Vec<&D::Point> = (0..4).filter(|&k| k != skip).map(|k| p[k]).collect();
+        let (a, b, c) = ((*f[1] - *f[0]).length(), (*f[2] - *f[1]).length(), (*f[0] - *f[2]).length());
+        // R = abc / (4 area).
+        largest = largest.max(a * b * c / (4.0 * D::facet_measure(&f)));
+    }
+    largest
 }
 
 /// The seed's global `h`: mean over the elements of the initial mesh of their shortest edge.

@@ -137,7 +137,9 @@ pub struct RemeshConfig {
     /// facet, which stops fluid leaking through walls (0 disables).
     pub remove_wall_distance: f64,
     /// Insert a particle into an element whose measure exceeds `insert_size` times that of the
-    /// regular simplex with edge `h` (0 disables).
+    /// largest cell of a cubic lattice of spacing `h` (`h^2 / 2` in 2D; in 3D `h^3 / 3`, the
+    /// central tetrahedron of a cube split in five), so that no cell of a lattice fill gets one
+    /// (0 disables). The default, 1.386, is 1.6 regular triangles of edge `h` in 2D.
     pub insert_size: f64,
     /// Where inserted particles go.
     pub insert_at: InsertAt,
@@ -165,7 +167,7 @@ impl Default for RemeshConfig {
             alpha_bridge: Some(1.0),
             remove_distance: 0.3,
             remove_wall_distance: 0.3,
-            insert_size: 1.6,
+            insert_size: DEFAULT_INSERT_SIZE,
             insert_at: InsertAt::Centroid,
             surface_insertion: SurfaceInsertion::WallContact,
             constant_count: false,
@@ -552,8 +554,8 @@ impl<D: Dim> Remesher<D> {
         }
     }
 
-    /// Inserts a particle into each element larger than `insert_size` regular simplices of
-    /// its spacing (the largest first, at most `limit`). Returns the new particles' indices.
+    /// Inserts a particle into each element larger than `insert_size` lattice cells of its
+    /// spacing (the largest first, at most `limit`). Returns the new particles' indices.
     fn insert(
         &self,
         tess: &mut Delaunay<D>,
@@ -564,7 +566,7 @@ impl<D: Dim> Remesher<D> {
     ) -> Result<Vec<usize>, RemeshError> {
         let pts = particles.positions();
         let flags = particles.flags();
-        let regular = regular_measure(D::N);
+        let cell = lattice_cell_measure(D::N);
         let mut big: Vec<(f64, usize)> = Vec::new();
         for (e, s) in mesh.elements.iter().enumerate() {
             let ids = s.as_ref();
@@ -577,7 +579,7 @@ impl<D: Dim> Remesher<D> {
             }
             let h = hs.map_or(self.h, |h| ids.iter().map(|&v| h[v as usize]).sum::<f64>() / D::V as f64);
             let m = mesh.measure(pts, e);
-            if m > self.config.insert_size * regular * h.powi(D::N as i32) {
+            if m > self.config.insert_size * cell * h.powi(D::N as i32) {
                 big.push((m, e));
             }
         }
@@ -660,10 +662,18 @@ fn positive(v: f64) -> bool {
     v.is_finite() && v > 0.0
 }
 
-/// Measure of the regular simplex with unit edge: sqrt(3)/4 in 2D, 1/(6 sqrt 2) in 3D.
-pub fn regular_measure(n: usize) -> f64 {
-    if n == 2 { 3f64.sqrt() / 4.0 } else { 1.0 / (6.0 * 2f64.sqrt()) }
+/// The unit of `insert_size`: the measure of the largest Delaunay cell of a cubic lattice of
+/// unit spacing, 1/2 in 2D (half a square) and 1/3 in 3D (the central tetrahedron of a cube's
+/// five-tetrahedron split). Round-off picks the split of each co-spherical cube of a lattice
+/// fill, and against the regular tetrahedron (1/(6 sqrt 2)) the central one is 2.8 times too
+/// large: a 3D tank at rest gained 8 % particles at cube centres in 0.5 s.
+pub fn lattice_cell_measure(n: usize) -> f64 {
+    if n == 2 { 0.5 } else { 1.0 / 3.0 }
 }
+
+/// Default `insert_size`: 1.6 regular triangles of edge `h` (sqrt(3)/4 each) in 2D, the
+/// threshold the 2D figures were measured with (the same product in floating point).
+pub const DEFAULT_INSERT_SIZE: f64 = 1.385_640_646_055_101_8;
 
 #[cfg(test)]
 mod tests {
@@ -696,6 +706,39 @@ mod tests {
         let again = r.remesh(&mut p).unwrap();
         assert_eq!(again.report.volume_before, Some(again.report.volume_after));
         assert!(again.report.repair.is_some());
+    }
+
+    #[test]
+    fn a_3d_lattice_moved_by_round_off_gets_no_particle_inserted() {
+        // Round-off picks how each co-spherical cube of a lattice fill is split; a split in five
+        // has a central tetrahedron of h^3 / 3, 2.8 regular tetrahedra of edge h, which the
+        // old unit of insert_size (the regular simplex) filled with a particle at the cube's
+        // centre. Against the lattice cell nothing is inserted, while such cells are present.
+        let h = 0.1;
+        let mut p = Particles::<D3>::new();
+        let mut r = crate::point_sets::SplitMix::new(3);
+        for k in 0..6 {
+            for j in 0..6 {
+                for i in 0..6 {
+                    p.add(D3::point(&[i as f64 * h, j as f64 * h, k as f64 * h]), Flags::FLUID, 0);
+                }
+            }
+        }
+        let mut rm = Remesher::<D3>::new(RemeshConfig::default(), h).unwrap();
+        let mut central = 0;
+        for _ in 0..5 {
+            for q in p.positions_mut() {
+                for c in 0..3 {
+                    q[c] += 1e-12 * r.symmetric();
+                }
+            }
+            let out = rm.remesh(&mut p).unwrap();
+            assert_eq!(out.report.inserted, 0, "{:?}", out.report);
+            let pts = p.positions();
+            central += (0..out.mesh.len()).filter(|&e| out.mesh.measure(pts, e) > 0.3 * h.powi(3)).count();
+        }
+        assert!(central > 0, "no five-tetrahedron split: the test proves nothing");
+        assert_eq!(p.len(), 216);
     }
 
     #[test]

@@ -85,6 +85,10 @@ impl<D: Dim> Delaunay<D> {
             }
         }
         let mut report = RepairReport::default();
+        // A relocation that fails half way has taken its vertices out of the tessellation: the
+        // rebuild that follows must start from the vertex set as it was (it had lost them, and
+        // their particles flew as isolated ones through a 3D tank at rest).
+        let (was_vertex, duplicates) = (self.is_vtx.clone(), self.duplicates.len());
         if let Some((lo, hi)) = self.frame_safe {
             let outside = np[self.n_frame as usize..].iter().any(|p| (0..D::N).any(|k| p[k] < lo[k] || p[k] > hi[k]));
             if outside {
@@ -126,6 +130,8 @@ impl<D: Dim> Delaunay<D> {
             None => false,
         };
         if !ok {
+            self.is_vtx = was_vertex;
+            self.duplicates.truncate(duplicates);
             for (l, &u) in self.to_user.iter().enumerate() {
                 if u != NONE {
                     np[l] = pts[u as usize];

@@ -54,6 +54,9 @@ pub struct ElementInput {
     /// (v + d_hist) / a0` (zero for backward Euler); the continuity constrains the divergence
     /// of the whole rate.
     pub d_hist: [[f64; 3]; 4],
+    /// A flat element (see [`flat`]): only its measure's rate and its pressure's work on it
+    /// are assembled.
+    pub flat: bool,
 }
 
 /// Element geometry: shape-function gradients and measure.
@@ -62,11 +65,15 @@ pub struct Geometry {
     pub grad: [[f64; 3]; 4],
     /// Measure (area, volume), signed.
     pub measure: f64,
+    /// `measure * grad`, computed without the division, so finite for a flat simplex: the
+    /// derivative of the measure with respect to each node (a facet's area vector over N).
+    pub measure_grad: [[f64; 3]; 4],
 }
 
 /// Gradients and measure from node positions (`x[a][k]`).
 pub fn geometry<D: Dim>(x: &[[f64; 3]]) -> Geometry {
     let mut grad = [[0.0; 3]; 4];
+    let mut measure_grad = [[0.0; 3]; 4];
     let measure;
     if D::N == 2 {
         let (a, b, c) = (x[0], x[1], x[2]);
@@ -76,6 +83,9 @@ pub fn geometry<D: Dim>(x: &[[f64; 3]]) -> Geometry {
         grad[0] = [(b[1] - c[1]) * inv, (c[0] - b[0]) * inv, 0.0];
         grad[1] = [(c[1] - a[1]) * inv, (a[0] - c[0]) * inv, 0.0];
         grad[2] = [(a[1] - b[1]) * inv, (b[0] - a[0]) * inv, 0.0];
+        measure_grad[0] = [0.5 * (b[1] - c[1]), 0.5 * (c[0] - b[0]), 0.0];
+        measure_grad[1] = [0.5 * (c[1] - a[1]), 0.5 * (a[0] - c[0]), 0.0];
+        measure_grad[2] = [0.5 * (a[1] - b[1]), 0.5 * (b[0] - a[0]), 0.0];
     } else {
         let e = |i: usize| [x[i][0] - x[0][0], x[i][1] - x[0][1], x[i][2] - x[0][2]];
         let (e1, e2, e3) = (e(1), e(2), e(3));
@@ -94,9 +104,13 @@ pub fn geometry<D: Dim>(x: &[[f64; 3]]) -> Geometry {
             grad[2][k] = c31[k] * inv;
             grad[3][k] = c12[k] * inv;
             grad[0][k] = -(grad[1][k] + grad[2][k] + grad[3][k]);
+            measure_grad[1][k] = c23[k] / 6.0;
+            measure_grad[2][k] = c31[k] / 6.0;
+            measure_grad[3][k] = c12[k] / 6.0;
+            measure_grad[0][k] = -(c23[k] + c31[k] + c12[k]) / 6.0;
         }
     }
-    Geometry { grad, measure }
+    Geometry { grad, measure, measure_grad }
 }
 
 /// Positions of the nodes `ids` of an element, from the per-particle positions `x`.
@@ -161,6 +175,22 @@ pub fn quality<D: Dim>(ids: &[u32], x: &[[f64; 3]]) -> f64 {
     if longest == 0.0 { 0.0 } else { min_height::<D>(&xe[..D::V]) / longest }
 }
 
+/// Quality below which a tetrahedron is flat (see [`flat`]).
+pub const FLAT: f64 = 1e-2;
+
+/// Whether the simplex `ids` is a flat tetrahedron at positions `x`: four nearly coplanar
+/// particles, which a lattice fill makes everywhere (its cubes' faces and diagonal planes are
+/// co-circular, and round-off picks the Delaunay cells there). Its viscous and PSPG integrals
+/// grow as 1/measure and mean nothing; but it cannot be left out either: its two sides triangulate
+/// the same quadrilateral differently, so without it the mesh is not conforming and the crack's
+/// faces carry spurious pressure forces (a tank at rest moved at 0.16 m/s after one step). So a
+/// flat element keeps only the terms that stay finite as it flattens: the rate of its measure
+/// (continuity) and the pressure's work on it (momentum), through `measure_grad`. Triangles
+/// never need this (a dropped one leaves a conforming hole), so 2D is untouched.
+pub fn flat<D: Dim>(ids: &[u32], x: &[[f64; 3]]) -> bool {
+    D::N == 3 && quality::<D>(ids, x) < FLAT
+}
+
 /// Element size for tau: the diameter of the disc (2D) or ball (3D) of the element's measure.
 pub fn size<D: Dim>(measure: f64) -> f64 {
     let m = measure.abs();
@@ -222,7 +252,12 @@ pub fn picard<D: Dim>(g: &Geometry, mid: &Geometry, inp: &ElementInput, k: &mut 
     let share_mid = mid.measure.abs() / nv as f64;
     let (dt, a0) = (inp.dt, inp.a0);
     let h = size::<D>(vol);
-    let tau = tau_pspg(inp.tau_time, inp.mu / inp.rho, h, inp.stab);
+    let tau = if inp.flat { 0.0 } else { tau_pspg(inp.tau_time, inp.mu / inp.rho, h, inp.stab) };
+    // `share * grad`, and at mid-step, finite for a flat element.
+    let share_grad =
+        |a: usize, i: usize| if inp.flat { g.measure_grad[a][i] / nv as f64 } else { share * g.grad[a][i] };
+    let share_grad_mid =
+        |a: usize, i: usize| if inp.flat { mid.measure_grad[a][i] / nv as f64 } else { share_mid * mid.grad[a][i] };
     let row = |a: usize, c: usize| a * (n + 1) + c;
     let dot = |x: &[f64; 3], y: &[f64; 3]| x[0] * y[0] + x[1] * y[1] + x[2] * y[2];
     // Sum of the velocity histories (for the PSPG acceleration term).
@@ -242,7 +277,7 @@ pub fn picard<D: Dim>(g: &Geometry, mid: &Geometry, inp: &ElementInput, k: &mut 
             for b in 0..nv {
                 let gb = &g.grad[b];
                 let gab = dot(ga, gb);
-                for kk in 0..n {
+                for kk in (0..n).filter(|_| !inp.flat) {
                     let mut v = ga[kk] * gb[i] - 2.0 / 3.0 * ga[i] * gb[kk];
                     if kk == i {
                         v += gab;
@@ -253,9 +288,9 @@ pub fn picard<D: Dim>(g: &Geometry, mid: &Geometry, inp: &ElementInput, k: &mut 
                 // wall's straight edge; without the traction of a missing corner element's
                 // slanted facet, which is no part of the wall).
                 if inp.motion[a].is_some() {
-                    k[r * s + row(b, n)] += share * gb[i];
+                    k[r * s + row(b, n)] += share_grad(b, i);
                 } else {
-                    k[r * s + row(b, n)] -= share * ga[i];
+                    k[r * s + row(b, n)] -= share_grad(a, i);
                 }
             }
         }
@@ -264,8 +299,8 @@ pub fn picard<D: Dim>(g: &Geometry, mid: &Geometry, inp: &ElementInput, k: &mut 
         for b in 0..nv {
             let gb = &g.grad[b];
             for kk in 0..n {
-                let galerkin = share_mid * mid.grad[b][kk];
-                let pspg = tau * vol * ga[kk] * a0 / (nv as f64 * dt);
+                let galerkin = share_grad_mid(b, kk);
+                let pspg = if inp.flat { 0.0 } else { tau * vol * ga[kk] * a0 / (nv as f64 * dt) };
                 match inp.motion[b] {
                     Some(m) => {
                         k[r * s + row(b, kk)] += pspg;
@@ -274,16 +309,20 @@ pub fn picard<D: Dim>(g: &Geometry, mid: &Geometry, inp: &ElementInput, k: &mut 
                     None => k[r * s + row(b, kk)] += galerkin + pspg,
                 }
             }
-            k[r * s + row(b, n)] += tau * vol / inp.rho * dot(ga, gb);
+            if !inp.flat {
+                k[r * s + row(b, n)] += tau * vol / inp.rho * dot(ga, gb);
+            }
         }
-        let mut rhs = 0.0;
-        for i in 0..n {
-            rhs += ga[i] * (hist_sum[i] / (nv as f64 * dt) + inp.body[i]);
+        if !inp.flat {
+            let mut rhs = 0.0;
+            for i in 0..n {
+                rhs += ga[i] * (hist_sum[i] / (nv as f64 * dt) + inp.body[i]);
+            }
+            f[r] += tau * vol * rhs;
         }
-        f[r] += tau * vol * rhs;
         for b in 0..nv {
             for kk in 0..n {
-                f[r] -= share_mid * mid.grad[b][kk] * inp.d_hist[b][kk];
+                f[r] -= share_grad_mid(b, kk) * inp.d_hist[b][kk];
             }
         }
         if inp.inv_bulk > 0.0 {

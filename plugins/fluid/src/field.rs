@@ -306,6 +306,7 @@ impl<D: Dim> Fluid<D> {
         &mut self,
         world: &World<D>,
         elements: &[D::Simplex],
+        flat: &[bool],
         s0: &State,
         dt: f64,
     ) -> Result<(State, usize), Failure> {
@@ -393,7 +394,22 @@ impl<D: Dim> Fluid<D> {
             }
             let (rho, mu, inv_bulk) = element_material::<D>(laws, inv_bulk, ids, flags, mats, visc.view(), g, vk, pm);
             let body = element_body(body, nodal, ids, flags);
-            ElementInput { dt, a0: bdf.a0, rho, mu, inv_bulk, body, stab, tau_time, v_hist, motion, p_hist, d_hist }
+            let flat = flat[e];
+            ElementInput {
+                dt,
+                a0: bdf.a0,
+                rho,
+                mu,
+                inv_bulk,
+                body,
+                stab,
+                tau_time,
+                v_hist,
+                motion,
+                p_hist,
+                d_hist,
+                flat,
+            }
         };
         // Where a node ends the step at velocity `v` (Newton's Jacobian differentiates it).
         let position = |i: usize, v: &[f64; 3]| end_position::<D>(s0, rigid[i], dt, bdf, i, v);
@@ -409,7 +425,7 @@ impl<D: Dim> Fluid<D> {
         let mut refactor = true;
         for it in 1..=self.c.max_iterations {
             let ta = Instant::now();
-            let iterate = Iterate { x0: &s0.x, x: &s.x, v: &s.v, p: &s.p };
+            let iterate = Iterate { x0: &s0.x, x: &s.x, v: &s.v, p: &s.p, flat };
             if newton {
                 local.assemble_newton::<D, _, _>(elements, dofs, &iterate, scale, refactor, position, props)
             } else {
@@ -474,7 +490,8 @@ impl<D: Dim> Fluid<D> {
             }
             if last <= self.c.tolerance {
                 // The geometry the converged velocity gives must be valid too.
-                if let Some(e) = elements.iter().position(|el| element::inverted::<D>(el.as_ref(), &s.x)) {
+                let inverted = |(e, el): &(usize, &D::Simplex)| !flat[*e] && element::inverted::<D>(el.as_ref(), &s.x);
+                if let Some((e, _)) = elements.iter().enumerate().find(inverted) {
                     return Err(Failure::Inverted(e));
                 }
                 self.assemble_seconds += assemble_seconds;
@@ -579,6 +596,7 @@ impl<D: Dim> Fluid<D> {
             motion: [None; 4],
             p_hist: [0.0; 4],
             d_hist: [[0.0; 3]; 4],
+            flat: false,
         }
     }
 
@@ -647,11 +665,13 @@ impl<D: Dim> Fluid<D> {
 
     /// A step of `dt`, halved on failure at most `cuts_left` times. An element that inverts
     /// while already flattened at the start of the attempt (a collapse the next remesh would
-    /// flip away) is left out of the rest of the step instead: no step is short enough for it.
+    /// flip away) is left out of the rest of the step instead (a tetrahedron is kept as flat,
+    /// see [`element::flat`]): no step is short enough for it. `flat` flags the elements.
     fn advance_from(
         &mut self,
         world: &World<D>,
         elements: &mut Vec<D::Simplex>,
+        flat: &mut Vec<bool>,
         s0: &State,
         dt: f64,
         cuts_left: u32,
@@ -660,12 +680,17 @@ impl<D: Dim> Fluid<D> {
             let tried = if self.c.scheme == Scheme::Explicit {
                 self.explicit(world, elements, s0, dt)
             } else {
-                self.attempt(world, elements, s0, dt)
+                self.attempt(world, elements, flat, s0, dt)
             };
             return match tried {
                 Ok(r) => Ok(r),
                 Err(Failure::Inverted(e)) if element::quality::<D>(elements[e].as_ref(), &s0.x) < COLLAPSED => {
-                    elements.remove(e);
+                    if D::N == 3 && self.c.scheme != Scheme::Explicit {
+                        flat[e] = true;
+                    } else {
+                        elements.remove(e);
+                        flat.remove(e);
+                    }
                     self.collapsed += 1;
                     continue;
                 }
@@ -675,8 +700,8 @@ impl<D: Dim> Fluid<D> {
                 Err(e) if cuts_left == 0 => Err(e),
                 Err(_) => {
                     self.cuts += 1;
-                    let (mid, i1) = self.advance_from(world, elements, s0, 0.5 * dt, cuts_left - 1)?;
-                    let (end, i2) = self.advance_from(world, elements, &mid, 0.5 * dt, cuts_left - 1)?;
+                    let (mid, i1) = self.advance_from(world, elements, flat, s0, 0.5 * dt, cuts_left - 1)?;
+                    let (end, i2) = self.advance_from(world, elements, flat, &mid, 0.5 * dt, cuts_left - 1)?;
                     Ok((end, i1 + i2))
                 }
             };
@@ -1037,7 +1062,8 @@ impl<D: Dim> Field<D> for Fluid<D> {
         let solved = if active.is_empty() {
             Ok((s0.clone(), 0)) // nothing flows in the mesh: all particles fly or are prescribed
         } else {
-            self.advance_from(world, &mut active, &s0, ctx.dt, self.c.max_cuts)
+            let mut flat: Vec<bool> = active.iter().map(|el| element::flat::<D>(el.as_ref(), &s0.x)).collect();
+            self.advance_from(world, &mut active, &mut flat, &s0, ctx.dt, self.c.max_cuts)
         };
         let (s, iterations) = solved.map_err(|f| FieldError::Diverged {
             field: self.name.clone(),

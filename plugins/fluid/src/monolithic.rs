@@ -23,6 +23,9 @@ pub struct Iterate<'a> {
     pub v: &'a [[f64; 3]],
     /// Pressures.
     pub p: &'a [f64],
+    /// Per element: flat (see [`element::flat`]), so neither a measure of zero nor its sign
+    /// fails the assembly.
+    pub flat: &'a [bool],
 }
 
 /// Unknown numbering of one mesh.
@@ -126,7 +129,7 @@ impl Local {
             let xm = element::midpoints(&xe, &element::gather::<D>(ids, it.x0));
             let g = element::geometry::<D>(&xe[..D::V]);
             let mid = element::geometry::<D>(&xm[..D::V]);
-            if g.measure.is_nan() || g.measure <= 0.0 {
+            if !it.flat[e] && (g.measure.is_nan() || g.measure <= 0.0) {
                 bad.fetch_min(e, std::sync::atomic::Ordering::Relaxed);
                 return;
             }
@@ -193,7 +196,7 @@ impl Local {
                     pm += u[a * (n + 1) + n] / nv as f64;
                 }
                 let g = element::geometry::<D>(&xe[..nv]);
-                if g.measure.is_nan() || g.measure <= 0.0 {
+                if !it.flat[e] && (g.measure.is_nan() || g.measure <= 0.0) {
                     return false;
                 }
                 let mid = element::geometry::<D>(&element::midpoints(&xe, &xs)[..nv]);

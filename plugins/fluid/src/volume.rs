@@ -42,11 +42,14 @@ pub fn give_back<D: Dim>(
     change: f64,
     h: f64,
 ) -> f64 {
+    let x: Vec<[f64; 3]> = pos.iter().map(to_array::<D>).collect();
+    // Flat tetrahedra hold no volume, and their gradients are unbounded.
+    let solid: Vec<D::Simplex> = elements.iter().filter(|e| !element::flat::<D>(e.as_ref(), &x)).copied().collect();
+    let elements = &solid[..];
     let before = total_measure::<D>(pos, elements);
     if before <= 0.0 || elements.is_empty() || change.abs() < TOLERANCE * before {
         return 0.0;
     }
-    let x: Vec<[f64; 3]> = pos.iter().map(to_array::<D>).collect();
     let geo: Vec<Geometry> =
         elements.iter().map(|e| element::geometry::<D>(&element::gather::<D>(e.as_ref(), &x)[..D::V])).collect();
     let phi = potential::<D>(elements, &geo, flags, x.len(), change / before);
