@@ -137,32 +137,61 @@ fn a_fluid_material_without_viscosity_is_named() {
     assert!(e.contains("water") && e.contains("viscosity"), "{e}");
 }
 
+/// Steps a dam break of column width L = 0.146 m to each reference `(T, Z)` in turn and returns
+/// the front over the experiment's there, `Z_sim / Z`, the front interpolated linearly between
+/// the two steps around `T = t sqrt(2 g / L)`. The issue's front: the largest x of fluid in the
+/// bulk (the largest meshed component), as the scenes' `front` probe reports it.
+fn front_against_martin_and_moyce<D: Dim>(
+    sim: &mut pfem::core::simulation::Simulation<D>,
+    checks: &[(f64, f64)],
+) -> Vec<f64> {
+    let (l, g): (f64, f64) = (0.146, 9.81);
+    let scale = (2.0 * g / l).sqrt();
+    let front = |sim: &pfem::core::simulation::Simulation<D>| pfem::core::probes::front(&sim.world, 0, None);
+    let mut ratios = Vec::new();
+    let mut prev = (0.0, front(sim) / l);
+    while ratios.len() < checks.len() {
+        sim.step().unwrap();
+        let now = (sim.world.time * scale, front(sim) / l);
+        let (tt, z) = checks[ratios.len()];
+        if now.0 >= tt {
+            let zs = prev.1 + (now.1 - prev.1) * (tt - prev.0) / (now.0 - prev.0);
+            println!("T = {tt}: Z = {zs:.3} vs {z}, ahead by {:+.1} %", 100.0 * (zs / z - 1.0));
+            ratios.push(zs / z);
+        }
+        prev = now;
+    }
+    ratios
+}
+
+#[test]
+fn the_3d_dam_break_front_runs_ahead_of_martin_and_moyce_within_the_band() {
+    // scenarios/dam_break_3d.toml: the column in a slice 0.4 L deep between no-slip side walls,
+    // h = L/10, tetrahedra, remeshed every step. Reference and band as in 2D (above):
+    // ../shared/reference/01b_martin_moyce_n2_2_a2.25in.csv, (T, Z) = (0.832, 1.217) and
+    // (1.219, 1.474); at most 20 % ahead, at most 5 % behind. Measured: +15.5 % and +16.9 %
+    // (+14.8 % at T = 2.0 with `pfem run`), the largest volume change 0.75 % to T = 1.22 (the
+    // issue's 1 % for the 2D case at L/20).
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/dam_break_3d.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    pfem::link_plugins();
+    let mut b = Scene::parse(&path, &text).unwrap().build::<D3>(None).unwrap();
+    for ratio in front_against_martin_and_moyce(&mut b.sim, &[(0.832, 1.217), (1.219, 1.474)]) {
+        assert!((0.95..=1.20).contains(&ratio), "3D front {ratio} x the experiment");
+    }
+    println!("largest volume change {:.2} %", 100.0 * b.sim.max_volume_change);
+    assert!(b.sim.max_volume_change < 0.01, "volume change {}", b.sim.max_volume_change);
+}
+
 #[test]
 fn the_dam_break_front_runs_ahead_of_martin_and_moyce_within_the_band() {
     // Reference: ../shared/reference/01b_martin_moyce_n2_2_a2.25in.csv, (T, Z) = (0.832, 1.217)
     // and (1.219, 1.474), T = t sqrt(2 g / L), Z = front / L. Band from issue 4: at most 20 %
     // ahead, at most 5 % behind. Measured at h = L/20 (this scene): +14.4 % and +14.4 %.
     let mut b = dam_break("", 0.11);
-    let (l, g): (f64, f64) = (0.146, 9.81);
-    let scale = (2.0 * g / l).sqrt();
-    // The issue's front: the largest x of fluid in the bulk (the largest meshed component), as
-    // the scene's `front` probe reports it.
-    let front = |sim: &pfem::core::simulation::Simulation<D2>| pfem::core::probes::front(&sim.world, 0, None);
-    let mut checks = vec![(0.832, 1.217), (1.219, 1.474)];
     let v0 = b.sim.volume();
-    let mut prev = (0.0, front(&b.sim) / l);
-    while !checks.is_empty() {
-        b.sim.step().unwrap();
-        let now = (b.sim.world.time * scale, front(&b.sim) / l);
-        if now.0 >= checks[0].0 {
-            // Linear interpolation between the two steps around the reference time.
-            let (tt, z) = checks.remove(0);
-            let zs = prev.1 + (now.1 - prev.1) * (tt - prev.0) / (now.0 - prev.0);
-            let ratio = zs / z;
-            println!("T = {tt}: Z = {zs:.3} vs {z}, ahead by {:+.1} %", 100.0 * (ratio - 1.0));
-            assert!((0.95..=1.20).contains(&ratio), "front {ratio} x the experiment at T = {tt}");
-        }
-        prev = now;
+    for ratio in front_against_martin_and_moyce(&mut b.sim, &[(0.832, 1.217), (1.219, 1.474)]) {
+        assert!((0.95..=1.20).contains(&ratio), "front {ratio} x the experiment");
     }
     let dv = (b.sim.volume() - v0) / v0;
     println!("volume change to t = {:.3} s: {:+.2} %", b.sim.world.time, 100.0 * dv);

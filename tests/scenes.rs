@@ -7,9 +7,16 @@ use std::path::Path;
 fn the_fluid_scenes_run_and_write_front_and_volume_probes() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let tmp = std::env::temp_dir().join(format!("pfem-scenes-{}", std::process::id()));
-    for name in
-        ["dam_break", "dam_break_obstacle", "sloshing", "bingham_collapse", "drop_into_pool", "free_jet", "waterfall"]
-    {
+    for name in [
+        "dam_break",
+        "dam_break_obstacle",
+        "sloshing",
+        "bingham_collapse",
+        "drop_into_pool",
+        "free_jet",
+        "waterfall",
+        "dam_break_3d",
+    ] {
         let scene = root.join("scenarios").join(format!("{name}.toml"));
         let out = tmp.join(name);
         let o = std::process::Command::new(env!("CARGO_BIN_EXE_pfem"))
