@@ -166,7 +166,7 @@ fn front_against_martin_and_moyce<D: Dim>(
 
 #[test]
 fn the_3d_dam_break_front_runs_ahead_of_martin_and_moyce_within_the_band() {
-    // scenarios/dam_break_3d.toml: the column in a slice 0.4 L deep between no-slip side walls,
+    // scenarios/dam_break_3d.toml: the column in a slice 0.5 L deep (wall to wall) between no-slip side walls,
     // h = L/10, tetrahedra, remeshed every step. Reference and band as in 2D (above):
     // ../shared/reference/01b_martin_moyce_n2_2_a2.25in.csv, (T, Z) = (0.832, 1.217) and
     // (1.219, 1.474); at most 20 % ahead, at most 5 % behind. Measured: +15.5 % and +16.9 %
@@ -467,6 +467,25 @@ fn an_explicit_weakly_compressible_column_settles_to_hydrostatic_pressure() {
         "explicit column after 2 s ({sub} sub-steps per step): pressure off by {worst:.2e} of rho g H, speed {speed:.2e} m/s"
     );
     assert!(sub > 10.0, "the step should be sub-cycled: {sub}");
+    assert!(worst < 0.01, "pressure error {worst}");
+    assert!(speed < 1e-3, "speed {speed}");
+}
+
+#[test]
+#[ignore = "7 minutes: the 3D lattice's slivers (quality 0.01-0.05) set the acoustic limit on their \
+            heights, 2,063 sub-steps per 10 ms step. Measured 2026-12-15: 8.5e-4 of rho g H, \
+            4.8e-5 m/s after 2 s"]
+fn an_explicit_3d_column_settles_to_hydrostatic_pressure_with_a_remesh_every_step() {
+    // The 2D test above in 3D (the tank of the 3D tests, K = 1e5 Pa, c_L = 0.3, released with
+    // p = 0, a remesh every 10 ms): flat tetrahedra take part as in the implicit schemes (their
+    // volume rate and the pressure's work only) and do not limit the step. Bounds: issue 4's.
+    let extra = "scheme = \"explicit\"\nbulk_modulus = 1e5\nbulk_viscosity = 0.3";
+    let b = settle::<D3>(&tank_3d("[time]\nend = 2.0\ndt = 0.01\n[remesh]\nevery = 1", extra));
+    let (worst, speed) = off_hydrostatic(&b.sim, 0.05);
+    let sub = b.sim.fields[0].figures()["substeps_per_step"];
+    println!(
+        "explicit 3D tank after 2 s ({sub} sub-steps per step): pressure off by {worst:.2e} of rho g H, speed {speed:.2e} m/s"
+    );
     assert!(worst < 0.01, "pressure error {worst}");
     assert!(speed < 1e-3, "speed {speed}");
 }

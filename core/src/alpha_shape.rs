@@ -11,7 +11,7 @@
 //! Boundary facets are the facets between a kept simplex and a dropped one (or the hull).
 
 use crate::delaunay::Delaunay;
-use crate::math::{Dim, Vector, barycentric, centroid, circumradius, gather, quality};
+use crate::math::{Dim, Vector, barycentric, centroid, circumradius, flat_tetrahedron, gather};
 use crate::mesh::{BoundaryFacet, FacetKind, Mesh, NO_ELEMENT, facet_of};
 use crate::particles::Flags;
 use rayon::prelude::*;
@@ -89,8 +89,9 @@ pub fn alpha_shape<D: Dim>(tess: &Delaunay<D>, pts: &[D::Point], flags: &[Flags]
         // In 3D the wall corners are filled first: a concave edge's cells hold one fluid particle
         // and three wall particles, and with the corner's wall-only cell dropped each looked like
         // a tip and went too, leaving holes along the tank's edges whose free faces carry
-        // pressure (a tank at rest moved at 0.12 m/s there). A corner cell left with no fluid
-        // cell beside it once the tips and climbers are gone goes as well.
+        // pressure (a tank at rest moved at 0.12 m/s there). Corner cells no longer joined to a
+        // fluid cell (across facets, through other kept wall-only cells) once the tips and
+        // climbers are gone go as well.
         let keep = fill_wall_corners::<D>(tess, pts, flags, p.alpha_bridge.as_ref(), keep);
         let keep = if p.trim_wall_tips { trim_wall_tips(tess, flags, keep) } else { keep };
         let keep = match p.up {
@@ -184,7 +185,9 @@ fn drop_lone_wall_cells<D: Dim>(tess: &Delaunay<D>, flags: &[Flags], keep: Vec<b
 /// which the fluid's volume correction then gave back by lowering the surface, and a heated
 /// cavity lost its four corners once its flow began. Kept, the corner stays meshed; it carries no
 /// flow (its velocities are all prescribed). The layers of a straight wall are neither
-/// co-spherical with the fluid next to them nor ever covered, so they stay out.
+/// co-spherical with the fluid next to them nor ever covered, so they stay out. In 3D the
+/// co-spherical fill repeats (next to the cells it added), and every wall-only cell with a vertex
+/// in a kept cell holding a fluid particle is a candidate for the coverage test.
 fn fill_wall_corners<D: Dim>(
     tess: &Delaunay<D>,
     pts: &[D::Point],
@@ -306,7 +309,9 @@ fn fill_wall_corners<D: Dim>(
 /// surface particles and two wall particles, one above the water). By height, not topology: the
 /// tip rule iterated until none is left also erodes the wetted contact line below the surface;
 /// and per wall particle, not per tetrahedron: below the surface, tetrahedra with one fluid
-/// particle and higher wall particles are wetted ones.
+/// particle and higher wall particles are wetted ones. A wall particle's wet level is also that
+/// of the wall particles it shares a kept cell with (one hop): on a concave edge's diagonal it
+/// may share no cell with the fluid at its own height.
 fn trim_climbing<D: Dim>(
     tess: &Delaunay<D>,
     pts: &[D::Point],
@@ -383,9 +388,6 @@ fn keeps<D: Dim>(s: &D::Simplex, pts: &[D::Point], flags: &[Flags], p: &AlphaPar
     radius <= alpha * h
 }
 
-/// Radius-ratio quality below which a tetrahedron is flat for [`size_radius`].
-const FLAT: f64 = 1e-2;
-
 /// The radius the alpha test compares: the circumradius, except for a flat tetrahedron (four
 /// nearly coplanar particles, which a lattice fill makes at every cube face and diagonal plane,
 /// co-circular there): its circumsphere is undefined or set by round-off, so the largest
@@ -394,7 +396,7 @@ const FLAT: f64 = 1e-2;
 /// differently: a mesh that is not conforming (a tank at rest moved at 1.7e-2 m/s next to one).
 fn size_radius<D: Dim>(p: &[&D::Point]) -> f64 {
     let radius = circumradius::<D>(p);
-    if D::N != 3 || (radius.is_finite() && quality::<D>(p) >= FLAT) {
+    if D::N != 3 || (radius.is_finite() && !flat_tetrahedron::<D>(p)) {
         return radius;
     }
     let mut largest: f64 = 0.0;

@@ -568,6 +568,17 @@ pub fn circumradius<D: Dim>(p: &[&D::Point]) -> f64 {
     (c - *p[0]).length()
 }
 
+/// Radius-ratio quality below which a tetrahedron is flat (see [`flat_tetrahedron`]).
+pub const FLAT_QUALITY: f64 = 1e-2;
+
+/// Whether a simplex is a flat tetrahedron: four nearly coplanar points, as a lattice fill has
+/// at every cube face and diagonal plane (co-circular there). It holds next to no volume and its
+/// shape gradients grow without bound, yet the mesh needs it to stay conforming. Never true in
+/// 2D.
+pub fn flat_tetrahedron<D: Dim>(p: &[&D::Point]) -> bool {
+    D::N == 3 && quality::<D>(p) < FLAT_QUALITY
+}
+
 /// Radius-ratio quality `N r_in / R` of a simplex: 1 for the regular simplex, 0 when degenerate.
 pub fn quality<D: Dim>(p: &[&D::Point]) -> f64 {
     let vol = D::signed_measure(p);

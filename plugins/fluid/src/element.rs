@@ -175,10 +175,8 @@ pub fn quality<D: Dim>(ids: &[u32], x: &[[f64; 3]]) -> f64 {
     if longest == 0.0 { 0.0 } else { min_height::<D>(&xe[..D::V]) / longest }
 }
 
-/// Quality below which a tetrahedron is flat (see [`flat`]).
-pub const FLAT: f64 = 1e-2;
-
-/// Whether the simplex `ids` is a flat tetrahedron at positions `x`: four nearly coplanar
+/// Whether the simplex `ids` is a flat tetrahedron at positions `x`
+/// ([`pfem_core::math::flat_tetrahedron`], radius ratio below 1e-2): four nearly coplanar
 /// particles, which a lattice fill makes everywhere (its cubes' faces and diagonal planes are
 /// co-circular, and round-off picks the Delaunay cells there). Its viscous and PSPG integrals
 /// grow as 1/measure and mean nothing; but it cannot be left out either: its two sides triangulate
@@ -188,7 +186,11 @@ pub const FLAT: f64 = 1e-2;
 /// (continuity) and the pressure's work on it (momentum), through `measure_grad`. Triangles
 /// never need this (a dropped one leaves a conforming hole), so 2D is untouched.
 pub fn flat<D: Dim>(ids: &[u32], x: &[[f64; 3]]) -> bool {
-    D::N == 3 && quality::<D>(ids, x) < FLAT
+    if D::N != 3 {
+        return false;
+    }
+    let p: [D::Point; 4] = std::array::from_fn(|a| D::point(&x[ids[a] as usize][..D::N]));
+    pfem_core::math::flat_tetrahedron::<D>(&[&p[0], &p[1], &p[2], &p[3]])
 }
 
 /// Element size for tau: the diameter of the disc (2D) or ball (3D) of the element's measure.

@@ -24,6 +24,9 @@ use rayon::prelude::*;
 pub struct Explicit<'a, D: Dim> {
     /// Elements of the mesh.
     pub elements: &'a [D::Simplex],
+    /// Per element: flat (see [`element::flat`]): only its volume rate and the pressure's work
+    /// on it count, and neither its measure's sign nor its height limits the step.
+    pub flat: &'a [bool],
     /// Velocity prescribed (wall particles).
     pub fixed: &'a [bool],
     /// Whether each particle belongs to the mesh.
@@ -33,13 +36,14 @@ pub struct Explicit<'a, D: Dim> {
 }
 
 /// Largest stable step over the elements (`props(e)` gives the element's material).
-pub fn limit<D: Dim, F>(elements: &[D::Simplex], x: &[[f64; 3]], vmax: f64, props: F) -> f64
+pub fn limit<D: Dim, F>(elements: &[D::Simplex], flat: &[bool], x: &[[f64; 3]], vmax: f64, props: F) -> f64
 where
     F: Fn(usize) -> ElementInput + Sync,
 {
     elements
         .par_iter()
         .enumerate()
+        .filter(|(e, _)| !flat[*e])
         .map(|(e, ids)| {
             let xe = element::gather::<D>(ids.as_ref(), x);
             let h = element::min_height::<D>(&xe[..D::V]);
@@ -78,7 +82,8 @@ impl<D: Dim> Explicit<'_, D> {
                 let ids = ids.as_ref();
                 let xe = element::gather::<D>(ids, x);
                 let g = element::geometry::<D>(&xe[..nv]);
-                if g.measure.is_nan() || g.measure <= 0.0 {
+                let flat = self.flat[e];
+                if !flat && (g.measure.is_nan() || g.measure <= 0.0) {
                     return Err(e);
                 }
                 let mut ve = [[0.0; 3]; 4];
@@ -96,9 +101,18 @@ impl<D: Dim> Explicit<'_, D> {
                 } else {
                     0.0
                 };
-                let sv = viscous_stress::<D>(&g, &ve[..nv], inp.mu, zeta);
                 let vol = g.measure;
                 let mut f = [[0.0; 3]; 4];
+                if flat {
+                    let m = vol.abs() / nv as f64;
+                    for a in 0..nv {
+                        for i in 0..n {
+                            f[a][i] = pm * g.measure_grad[a][i] + inp.rho * m * inp.body[i];
+                        }
+                    }
+                    return Ok((f, inp.rho * m, inp));
+                }
+                let sv = viscous_stress::<D>(&g, &ve[..nv], inp.mu, zeta);
                 for a in 0..nv {
                     for i in 0..n {
                         let mut s = pm * g.grad[a][i];
@@ -146,6 +160,15 @@ impl<D: Dim> Explicit<'_, D> {
                 let mid = element::geometry::<D>(&xm[..nv]);
                 let inp = per[e].as_ref().expect("checked").2;
                 let vol = g.measure;
+                if self.flat[e] {
+                    let mut rate = [0.0; 4];
+                    let div: f64 = (0..nv)
+                        .map(|a| (0..n).map(|i| v1[ids[a] as usize][i] * mid.measure_grad[a][i]).sum::<f64>())
+                        .sum();
+                    rate[..nv].iter_mut().for_each(|r| *r = div / nv as f64);
+                    let c = vol.abs() / nv as f64 * inp.inv_bulk;
+                    return (rate, [c; 4]);
+                }
                 let h = element::size::<D>(vol);
                 let tau = element::tau_pspg(inp.tau_time, inp.mu / inp.rho, h, inp.stab);
                 let (mut div, mut r) = (0.0, [0.0; 3]);

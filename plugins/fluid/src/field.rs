@@ -607,13 +607,14 @@ impl<D: Dim> Fluid<D> {
         &self,
         world: &World<D>,
         elements: &[D::Simplex],
+        flat: &[bool],
         x: &[[f64; 3]],
         p: &[f64],
         visc: NodalRef<'_>,
         vmax: f64,
         dt: f64,
     ) -> f64 {
-        crate::explicit::limit::<D, _>(elements, x, vmax, |e| {
+        crate::explicit::limit::<D, _>(elements, flat, x, vmax, |e| {
             let ids = elements[e].as_ref();
             let g = element::geometry::<D>(&element::gather::<D>(ids, x)[..D::V]);
             self.explicit_input(world, visc, ids, &g, &[[0.0; 3]; 4][..D::V], p, dt)
@@ -626,6 +627,7 @@ impl<D: Dim> Fluid<D> {
         &mut self,
         world: &World<D>,
         elements: &[D::Simplex],
+        flat: &[bool],
         s0: &State,
         dt: f64,
     ) -> Result<(State, usize), Failure> {
@@ -633,12 +635,12 @@ impl<D: Dim> Fluid<D> {
         let fixed: Vec<bool> = pt.flags().iter().map(|f| f.intersects(PRESCRIBED)).collect();
         let meshed = meshed_nodes::<D>(elements, pt.len());
         let bulk_viscosity = self.c.bulk_viscosity;
-        let stepper = crate::explicit::Explicit::<D> { elements, fixed: &fixed, meshed: &meshed, bulk_viscosity };
+        let stepper = crate::explicit::Explicit::<D> { elements, flat, fixed: &fixed, meshed: &meshed, bulk_viscosity };
         let mut s = s0.clone();
         let visc = self.viscosity(world);
         let visc = visc.view();
         let vmax = s0.v.iter().map(|v| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()).fold(0.0, f64::max);
-        let lim = self.explicit_limit(world, elements, &s.x, &s.p, visc, vmax, dt);
+        let lim = self.explicit_limit(world, elements, flat, &s.x, &s.p, visc, vmax, dt);
         let count = if lim.is_finite() && lim > 0.0 { (dt / lim).ceil().max(1.0) as usize } else { 1 };
         if count > MAX_SUBSTEPS {
             return Err(Failure::Unstable(format!(
@@ -652,7 +654,8 @@ impl<D: Dim> Fluid<D> {
                     self.explicit_input(world, visc, elements[e].as_ref(), g, ve, &s.p, h)
                 })
                 .map_err(Failure::Inverted)?;
-            if let Some(e) = elements.iter().position(|el| element::inverted::<D>(el.as_ref(), &x1)) {
+            let inverted = |(e, el): &(usize, &D::Simplex)| !flat[*e] && element::inverted::<D>(el.as_ref(), &x1);
+            if let Some((e, _)) = elements.iter().enumerate().find(inverted) {
                 return Err(Failure::Inverted(e));
             }
             if v1.iter().any(|v| !v.iter().all(|c| c.is_finite())) || p1.iter().any(|p| !p.is_finite()) {
@@ -666,7 +669,8 @@ impl<D: Dim> Fluid<D> {
     /// A step of `dt`, halved on failure at most `cuts_left` times. An element that inverts
     /// while already flattened at the start of the attempt (a collapse the next remesh would
     /// flip away) is left out of the rest of the step instead (a tetrahedron is kept as flat,
-    /// see [`element::flat`]): no step is short enough for it. `flat` flags the elements.
+    /// see [`element::flat`], by every scheme): no step is short enough for it. `flat` flags the
+    /// elements.
     fn advance_from(
         &mut self,
         world: &World<D>,
@@ -678,14 +682,14 @@ impl<D: Dim> Fluid<D> {
     ) -> Result<(State, usize), Failure> {
         loop {
             let tried = if self.c.scheme == Scheme::Explicit {
-                self.explicit(world, elements, s0, dt)
+                self.explicit(world, elements, flat, s0, dt)
             } else {
                 self.attempt(world, elements, flat, s0, dt)
             };
             return match tried {
                 Ok(r) => Ok(r),
                 Err(Failure::Inverted(e)) if element::quality::<D>(elements[e].as_ref(), &s0.x) < COLLAPSED => {
-                    if D::N == 3 && self.c.scheme != Scheme::Explicit {
+                    if D::N == 3 {
                         flat[e] = true;
                     } else {
                         elements.remove(e);
@@ -983,7 +987,8 @@ impl<D: Dim> Field<D> for Fluid<D> {
         let visc = self.viscosity(world);
         // Elements of walls only (a wall corner's cell) carry no flow and no material.
         let active = active_elements::<D>(&world.mesh.elements, world.particles.flags());
-        let lim = self.explicit_limit(world, &active, &x, p, visc.view(), vmax, 1.0);
+        let flat: Vec<bool> = active.iter().map(|el| element::flat::<D>(el.as_ref(), &x)).collect();
+        let lim = self.explicit_limit(world, &active, &flat, &x, p, visc.view(), vmax, 1.0);
         Some(transport.map_or(lim, |t| t.min(lim)))
     }
 

@@ -212,6 +212,9 @@ impl<D: Dim> Thermal<D> {
         for (e, s) in world.mesh.elements.iter().enumerate() {
             let ids = s.as_ref();
             gather::<D>(pts, ids, &mut r);
+            if pfem_core::math::flat_tetrahedron::<D>(&r[..v]) {
+                continue; // no volume to conduct through, and unbounded gradients
+            }
             let vol = D::shape_gradients(&r[..v], &mut g[..v]).abs();
             let te = ids.iter().map(|&i| t[i as usize]).sum::<f64>() / v as f64;
             // Interfaces between materials: harmonic mean of k (series conduction), mean of
