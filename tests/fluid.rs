@@ -128,6 +128,10 @@ fn unavailable_options_are_refused_with_the_key() {
     assert!(e.contains("bulk_modulus"), "the explicit scheme needs a bulk modulus: {e}");
     let e = parse(&tank(0.2, 0.1, 0.01, "tolerance = 2.0")).unwrap_err();
     assert!(e.contains("tolerance"), "{e}");
+    let e = parse(&tank(0.2, 0.1, 0.01, "passes = 1")).unwrap_err();
+    assert!(e.contains("passes") && e.contains("fractional-step"), "{e}");
+    let e = parse(&tank(0.2, 0.1, 0.01, "scheme = \"fractional-step\"\npasses = 0")).unwrap_err();
+    assert!(e.contains("passes") && e.contains("from 1"), "{e}");
 }
 
 #[test]
@@ -272,6 +276,23 @@ fn dam_break_volume(extra: &str) -> (f64, Vec<f64>) {
         }
     }
     (b.sim.max_volume_change, fronts)
+}
+
+#[test]
+fn one_fractional_step_pass_per_step_follows_the_iterated_splitting() {
+    // `passes = 1`: one momentum solve, one pressure solve and the correction per step (the
+    // classic incremental projection) instead of iterating the splitting to the monolithic
+    // step. On the default dam break to 0.25 s, measured: fronts within 0.52 % of the iterated
+    // run's at t = 0.05, 0.1, 0.15 s (later the front's tip jumps between particles, see the
+    // volume test below), largest volume change 0.25 % (0.27 % iterated), 1.8 x cheaper per
+    // step (docs/performance.md). Bounds: the 1 % for the volume and a third of the
+    // L/20-L/40 convergence gap (3 %) for the fronts.
+    let (v_it, f_it) = dam_break_volume("scheme = \"fractional-step\"");
+    let (v_one, f_one) = dam_break_volume("scheme = \"fractional-step\"\npasses = 1");
+    let gaps: Vec<f64> = f_one.iter().zip(&f_it).take(3).map(|(a, b)| (a / b - 1.0).abs()).collect();
+    println!("one pass vs iterated: front gaps {gaps:.4?}, volume {v_one:.4} vs {v_it:.4}");
+    assert!(gaps.iter().all(|&g| g < 0.01), "fronts {f_one:?} vs {f_it:?}");
+    assert!(v_one <= 0.01, "volume changed by {v_one}");
 }
 
 #[test]

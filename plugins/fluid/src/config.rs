@@ -37,6 +37,13 @@ pub struct FluidConfig {
     /// iteration (Newton then converges quadratically).
     #[serde(default = "yes")]
     pub chord: bool,
+    /// Fractional step: take exactly this many splitting passes per step (each a momentum
+    /// solve, a pressure solve and the correction, on the geometry of the last pass) instead of
+    /// iterating to `tolerance`. `1` is the classic incremental projection: cheapest, with a
+    /// splitting error of first order in dt (the iterated default converges to the monolithic
+    /// step). Not set: iterate.
+    #[serde(default)]
+    pub passes: Option<usize>,
     /// Iteration limit per step; a step that does not converge (or inverts an element) is
     /// retried as two half steps, at most `max_cuts` times.
     #[serde(default = "default_max_iterations")]
@@ -310,6 +317,20 @@ impl FluidConfig {
         }
         if self.max_iterations == 0 {
             return Err(ConfigError::new("max_iterations", "at least one iteration"));
+        }
+        if let Some(k) = self.passes {
+            if self.scheme != Scheme::FractionalStep {
+                return Err(ConfigError::new(
+                    "passes",
+                    "fixed splitting passes belong to scheme = \"fractional-step\"",
+                ));
+            }
+            if k == 0 || k > self.max_iterations {
+                return Err(ConfigError::new(
+                    "passes",
+                    format!("{k}: from 1 to max_iterations ({})", self.max_iterations),
+                ));
+            }
         }
         if self.max_cuts > 30 {
             return Err(ConfigError::new("max_cuts", format!("{}: at most 30 halvings", self.max_cuts)));

@@ -488,7 +488,7 @@ impl<D: Dim> Fluid<D> {
                 self.newton_fallbacks += 1;
                 continue;
             }
-            if last <= self.c.tolerance {
+            if last <= self.c.tolerance || self.c.passes == Some(it) {
                 // The geometry the converged velocity gives must be valid too.
                 let inverted = |(e, el): &(usize, &D::Simplex)| !flat[*e] && element::inverted::<D>(el.as_ref(), &s.x);
                 if let Some((e, _)) = elements.iter().enumerate().find(inverted) {
