@@ -39,22 +39,23 @@ pub struct AlphaParams<'a> {
     /// Drop wall tips: simplices whose nodes are all wall particles but one, with a free
     /// facet through that one (see [`alpha_shape`]).
     pub trim_wall_tips: bool,
-    /// Threshold for bridging simplices: new (not in last step's mesh) and made only of last
-    /// step's boundary and wall particles. Such a simplex closes a gap between two surfaces
-    /// (or a surface and a wall) and adds volume that no fluid carried.
-    pub alpha_bridge: Option<Bridge<'a>>,
+    /// Last step's mesh (none on the first remesh), for two rules: the bridging threshold
+    /// (simplices new since last step and made only of its boundary and wall particles close a
+    /// gap between two surfaces, or a surface and a wall, and add volume no fluid carried) and
+    /// the wall-corner coverage ([`alpha_shape`]).
+    pub last_mesh: Option<LastMesh<'a>>,
     /// The upward direction (against gravity, unit), if any: in 3D a tetrahedron holding a wall
     /// particle well above every fluid particle that wall particle touches is fluid climbing a
     /// wall above its surface, and is dropped (with `trim_wall_tips`).
     pub up: Option<[f64; 3]>,
 }
 
-/// What the bridging test needs: the threshold, the particles' ids and last step's simplices
-/// as sorted id tuples.
+/// Last step's mesh as the bridging and wall-corner rules need it: the bridging threshold, the
+/// particles' ids and last step's simplices as sorted id tuples.
 #[derive(Debug, Clone, Copy)]
-pub struct Bridge<'a> {
-    /// Threshold.
-    pub alpha: f64,
+pub struct LastMesh<'a> {
+    /// Threshold for bridging simplices (infinite: no bridging rule).
+    pub bridge_alpha: f64,
     /// Particle ids.
     pub ids: &'a [u64],
     /// Last step's simplices (sorted ids, padded with `u64::MAX`).
@@ -84,7 +85,7 @@ pub fn alpha_shape<D: Dim>(tess: &Delaunay<D>, pts: &[D::Point], flags: &[Flags]
         .collect();
     let keep = if D::N == 2 {
         let keep = if p.trim_wall_tips { trim_wall_tips(tess, flags, keep) } else { keep };
-        fill_wall_corners::<D>(tess, pts, flags, p.alpha_bridge.as_ref(), keep)
+        fill_wall_corners::<D>(tess, pts, flags, p.last_mesh.as_ref(), keep)
     } else {
         // In 3D the wall corners are filled first: a concave edge's cells hold one fluid particle
         // and three wall particles, and with the corner's wall-only cell dropped each looked like
@@ -92,7 +93,7 @@ pub fn alpha_shape<D: Dim>(tess: &Delaunay<D>, pts: &[D::Point], flags: &[Flags]
         // pressure (a tank at rest moved at 0.12 m/s there). Corner cells no longer joined to a
         // fluid cell (across facets, through other kept wall-only cells) once the tips and
         // climbers are gone go as well.
-        let keep = fill_wall_corners::<D>(tess, pts, flags, p.alpha_bridge.as_ref(), keep);
+        let keep = fill_wall_corners::<D>(tess, pts, flags, p.last_mesh.as_ref(), keep);
         let keep = if p.trim_wall_tips { trim_wall_tips(tess, flags, keep) } else { keep };
         let keep = match p.up {
             Some(up) if p.trim_wall_tips => trim_climbing::<D>(tess, pts, flags, keep, up, p),
@@ -192,7 +193,7 @@ fn fill_wall_corners<D: Dim>(
     tess: &Delaunay<D>,
     pts: &[D::Point],
     flags: &[Flags],
-    last: Option<&Bridge>,
+    last: Option<&LastMesh>,
     keep: Vec<bool>,
 ) -> Vec<bool> {
     let wall = |v: u32| flags[v as usize].contains(Flags::WALL);
@@ -376,13 +377,13 @@ fn keeps<D: Dim>(s: &D::Simplex, pts: &[D::Point], flags: &[Flags], p: &AlphaPar
         (_, _, Some(a)) => ids.iter().map(|&v| a[v as usize]).sum::<f64>() / D::V as f64,
         _ => p.alpha,
     };
-    if let Some(b) = &p.alpha_bridge {
-        if b.alpha < alpha
+    if let Some(b) = &p.last_mesh {
+        if b.bridge_alpha < alpha
             && ids.iter().all(|&v| flags[v as usize].intersects(Flags::BOUNDARY | Flags::WALL | Flags::ISOLATED))
             && ids.iter().filter(|&&v| !flags[v as usize].contains(Flags::WALL)).count() >= 2
             && !b.previous.contains(&id_key(b.ids, ids))
         {
-            alpha = b.alpha;
+            alpha = b.bridge_alpha;
         }
     }
     radius <= alpha * h
@@ -457,7 +458,7 @@ mod tests {
                 spacing: Spacing::Global(h),
                 trim_wall_tips: false,
                 up: None,
-                alpha_bridge: None,
+                last_mesh: None,
             },
         )
     }
@@ -567,7 +568,7 @@ mod tests {
             spacing: Spacing::Global(h),
             trim_wall_tips: false,
             up: None,
-            alpha_bridge: None,
+            last_mesh: None,
         };
         pts.push(D2::point(&[0.5, 1.5]));
         let t = Delaunay::<D2>::new(&pts).unwrap();
@@ -601,7 +602,7 @@ mod tests {
                 spacing: Spacing::Global(h),
                 trim_wall_tips: false,
                 up: None,
-                alpha_bridge: None,
+                last_mesh: None,
             },
         );
         assert!(m.elements.iter().all(|s| s.iter().any(|&v| !flags[v as usize].contains(Flags::WALL))));

@@ -3,7 +3,7 @@
 //! wall, recover the domain with the alpha shape, insert particles into elements that grew too
 //! large, mark boundary / free-surface / isolated particles, and report what changed.
 
-use crate::alpha_shape::{AlphaParams, Bridge, Spacing, alpha_shape};
+use crate::alpha_shape::{AlphaParams, LastMesh, Spacing, alpha_shape};
 use crate::delaunay::{Delaunay, DelaunayError, Options, RepairReport};
 
 /// Frame margin (in extents of the particle cloud): the hull never changes while particles
@@ -477,8 +477,8 @@ impl<D: Dim> Remesher<D> {
             alpha_per_node: alphas,
             spacing,
             // Without `alpha_bridge` the last step still serves the wall-corner rule.
-            alpha_bridge: previous.map(|previous| Bridge {
-                alpha: self.config.alpha_bridge.unwrap_or(f64::INFINITY),
+            last_mesh: previous.map(|previous| LastMesh {
+                bridge_alpha: self.config.alpha_bridge.unwrap_or(f64::INFINITY),
                 ids: particles.ids(),
                 previous,
             }),

@@ -127,7 +127,7 @@ fn alpha_case(n: usize, repeat: usize) -> Case {
         alpha_per_node: None,
         spacing: Spacing::Global(h),
         trim_wall_tips: false,
-        alpha_bridge: None,
+        last_mesh: None,
         up: None,
     };
     let (secs, m) = best(repeat, || alpha_shape::<D2>(&t, &pts, &flags, &params));
