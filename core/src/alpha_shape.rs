@@ -11,7 +11,7 @@
 //! Boundary facets are the facets between a kept simplex and a dropped one (or the hull).
 
 use crate::delaunay::Delaunay;
-use crate::math::{Dim, Vector, barycentric, centroid, circumradius, flat_tetrahedron, gather};
+use crate::math::{Dim, FLAT_QUALITY, Vector, barycentric, centroid, circumradius, gather, quality_with_radius};
 use crate::mesh::{BoundaryFacet, FacetKind, Mesh, NO_ELEMENT, facet_of};
 use crate::particles::Flags;
 use rayon::prelude::*;
@@ -60,6 +60,11 @@ pub struct LastMesh<'a> {
     pub ids: &'a [u64],
     /// Last step's simplices (sorted ids, padded with `u64::MAX`).
     pub previous: &'a std::collections::HashSet<[u64; 4]>,
+}
+
+/// Whether every node of `ids` is a wall particle.
+fn all_wall(ids: &[u32], flags: &[Flags]) -> bool {
+    ids.iter().all(|&v| flags[v as usize].contains(Flags::WALL))
 }
 
 /// The sorted id tuple of a simplex (padded with `u64::MAX`).
@@ -121,7 +126,7 @@ pub fn alpha_shape<D: Dim>(tess: &Delaunay<D>, pts: &[D::Point], flags: &[Flags]
             nb[i] = element_of[n];
             if nb[i] == NO_ELEMENT {
                 let nodes = facet_of::<D>(&mesh.elements[e as usize], i);
-                let wall = nodes.as_ref().iter().all(|&v| flags[v as usize].contains(Flags::WALL));
+                let wall = all_wall(nodes.as_ref(), flags);
                 let kind = if wall { FacetKind::Wall } else { FacetKind::Free };
                 mesh.boundary.push(BoundaryFacet { nodes, element: e, local: i as u8, kind });
             }
@@ -159,7 +164,7 @@ fn trim_wall_tips<D: Dim>(tess: &Delaunay<D>, flags: &[Flags], keep: Vec<bool>) 
 /// Drops the kept wall-only cells not joined to a kept cell that holds a non-wall particle
 /// (across facets, through other kept wall-only cells: a corner cube's cells come in rows).
 fn drop_lone_wall_cells<D: Dim>(tess: &Delaunay<D>, flags: &[Flags], keep: Vec<bool>) -> Vec<bool> {
-    let wall_only = |c: u32| tess.cell(c).as_ref().iter().all(|&v| flags[v as usize].contains(Flags::WALL));
+    let wall_only = |c: u32| all_wall(tess.cell(c).as_ref(), flags);
     let mut joined = vec![false; keep.len()];
     let mut stack: Vec<u32> = (0..keep.len() as u32).filter(|&c| keep[c as usize] && !wall_only(c)).collect();
     stack.iter().for_each(|&c| joined[c as usize] = true);
@@ -196,7 +201,6 @@ fn fill_wall_corners<D: Dim>(
     last: Option<&LastMesh>,
     keep: Vec<bool>,
 ) -> Vec<bool> {
-    let wall = |v: u32| flags[v as usize].contains(Flags::WALL);
     let mut r: [&D::Point; 4] = [&pts[0]; 4];
     // Wall-only cells next to a kept cell: co-spherical with it, or candidates for coverage.
     // In 3D a cube at a concave edge or corner can hold several wall-only cells in a row, each
@@ -215,7 +219,7 @@ fn fill_wall_corners<D: Dim>(
                 continue;
             }
             let s = tess.cell(c as u32);
-            if !s.as_ref().iter().all(|&v| wall(v)) {
+            if !all_wall(s.as_ref(), flags) {
                 continue;
             }
             let kept: Vec<u32> = (0..D::V).map(|i| tess.neighbor(c as u32, i)).filter(|&n| now[n as usize]).collect();
@@ -232,8 +236,8 @@ fn fill_wall_corners<D: Dim>(
             if on_sphere {
                 out[c] = true;
                 added = true;
-            } else if last.is_some() {
-                candidates.push(c);
+            } else if last.is_some() && D::N == 2 {
+                candidates.push(c); // (3D takes its own candidates below)
             }
         }
         if D::N == 2 || !added {
@@ -250,7 +254,7 @@ fn fill_wall_corners<D: Dim>(
         let mut touches = vec![false; pts.len()];
         for (c, _) in out.iter().enumerate().filter(|(_, k)| **k) {
             let s = tess.cell(c as u32);
-            if !s.as_ref().iter().all(|&v| wall(v)) {
+            if !all_wall(s.as_ref(), flags) {
                 s.as_ref().iter().for_each(|&v| touches[v as usize] = true);
             }
         }
@@ -258,7 +262,7 @@ fn fill_wall_corners<D: Dim>(
             .filter(|&c| !out[c] && tess.is_finite_cell(c as u32))
             .filter(|&c| {
                 let s = tess.cell(c as u32);
-                s.as_ref().iter().all(|&v| wall(v)) && s.as_ref().iter().any(|&v| touches[v as usize])
+                all_wall(s.as_ref(), flags) && s.as_ref().iter().any(|&v| touches[v as usize])
             })
             .collect();
     }
@@ -358,7 +362,7 @@ fn trim_climbing<D: Dim>(
 
 fn keeps<D: Dim>(s: &D::Simplex, pts: &[D::Point], flags: &[Flags], p: &AlphaParams) -> bool {
     let ids = s.as_ref();
-    if ids.iter().all(|&v| flags[v as usize].contains(Flags::WALL)) {
+    if all_wall(ids, flags) {
         return false;
     }
     let mut r: [&D::Point; 4] = [&pts[0]; 4];
@@ -397,7 +401,8 @@ fn keeps<D: Dim>(s: &D::Simplex, pts: &[D::Point], flags: &[Flags], p: &AlphaPar
 /// differently: a mesh that is not conforming (a tank at rest moved at 1.7e-2 m/s next to one).
 fn size_radius<D: Dim>(p: &[&D::Point]) -> f64 {
     let radius = circumradius::<D>(p);
-    if D::N != 3 || (radius.is_finite() && !flat_tetrahedron::<D>(p)) {
+    // The flatness test of `flat_tetrahedron`, on the radius just computed.
+    if D::N != 3 || (radius.is_finite() && quality_with_radius::<D>(p, radius) >= FLAT_QUALITY) {
         return radius;
     }
     let mut largest: f64 = 0.0;

@@ -581,6 +581,11 @@ pub fn flat_tetrahedron<D: Dim>(p: &[&D::Point]) -> bool {
 
 /// Radius-ratio quality `N r_in / R` of a simplex: 1 for the regular simplex, 0 when degenerate.
 pub fn quality<D: Dim>(p: &[&D::Point]) -> f64 {
+    quality_with_radius::<D>(p, circumradius::<D>(p))
+}
+
+/// [`quality`] of a simplex whose circumradius `r` the caller has already computed.
+pub fn quality_with_radius<D: Dim>(p: &[&D::Point], r: f64) -> f64 {
     let vol = D::signed_measure(p);
     if vol <= 0.0 {
         return 0.0;
@@ -598,7 +603,6 @@ pub fn quality<D: Dim>(p: &[&D::Point]) -> f64 {
         area += D::facet_measure(&f[..D::N]);
     }
     let r_in = D::N as f64 * vol / area;
-    let r = circumradius::<D>(p);
     if !r.is_finite() || r <= 0.0 {
         return 0.0;
     }

@@ -193,6 +193,16 @@ pub fn flat<D: Dim>(ids: &[u32], x: &[[f64; 3]]) -> bool {
     pfem_core::math::flat_tetrahedron::<D>(&[&p[0], &p[1], &p[2], &p[3]])
 }
 
+/// [`flat`] for each of `elements` at positions `x`.
+pub fn flat_flags<D: Dim, S: AsRef<[u32]>>(elements: &[S], x: &[[f64; 3]]) -> Vec<bool> {
+    elements.iter().map(|el| flat::<D>(el.as_ref(), x)).collect()
+}
+
+/// The first of `elements` that is not flat and has a non-positive measure at positions `x`.
+pub fn first_inverted<D: Dim, S: AsRef<[u32]>>(elements: &[S], flat: &[bool], x: &[[f64; 3]]) -> Option<usize> {
+    elements.iter().zip(flat).position(|(el, &f)| !f && inverted::<D>(el.as_ref(), x))
+}
+
 /// Element size for tau: the diameter of the disc (2D) or ball (3D) of the element's measure.
 pub fn size<D: Dim>(measure: f64) -> f64 {
     let m = measure.abs();

@@ -490,8 +490,7 @@ impl<D: Dim> Fluid<D> {
             }
             if last <= self.c.tolerance || self.c.passes == Some(it) {
                 // The geometry the converged velocity gives must be valid too.
-                let inverted = |(e, el): &(usize, &D::Simplex)| !flat[*e] && element::inverted::<D>(el.as_ref(), &s.x);
-                if let Some((e, _)) = elements.iter().enumerate().find(inverted) {
+                if let Some(e) = element::first_inverted::<D, _>(elements, flat, &s.x) {
                     return Err(Failure::Inverted(e));
                 }
                 self.assemble_seconds += assemble_seconds;
@@ -654,8 +653,7 @@ impl<D: Dim> Fluid<D> {
                     self.explicit_input(world, visc, elements[e].as_ref(), g, ve, &s.p, h)
                 })
                 .map_err(Failure::Inverted)?;
-            let inverted = |(e, el): &(usize, &D::Simplex)| !flat[*e] && element::inverted::<D>(el.as_ref(), &x1);
-            if let Some((e, _)) = elements.iter().enumerate().find(inverted) {
+            if let Some(e) = element::first_inverted::<D, _>(elements, flat, &x1) {
                 return Err(Failure::Inverted(e));
             }
             if v1.iter().any(|v| !v.iter().all(|c| c.is_finite())) || p1.iter().any(|p| !p.is_finite()) {
@@ -987,7 +985,7 @@ impl<D: Dim> Field<D> for Fluid<D> {
         let visc = self.viscosity(world);
         // Elements of walls only (a wall corner's cell) carry no flow and no material.
         let active = active_elements::<D>(&world.mesh.elements, world.particles.flags());
-        let flat: Vec<bool> = active.iter().map(|el| element::flat::<D>(el.as_ref(), &x)).collect();
+        let flat = element::flat_flags::<D, _>(&active, &x);
         let lim = self.explicit_limit(world, &active, &flat, &x, p, visc.view(), vmax, 1.0);
         Some(transport.map_or(lim, |t| t.min(lim)))
     }
@@ -1067,7 +1065,7 @@ impl<D: Dim> Field<D> for Fluid<D> {
         let solved = if active.is_empty() {
             Ok((s0.clone(), 0)) // nothing flows in the mesh: all particles fly or are prescribed
         } else {
-            let mut flat: Vec<bool> = active.iter().map(|el| element::flat::<D>(el.as_ref(), &s0.x)).collect();
+            let mut flat = element::flat_flags::<D, _>(&active, &s0.x);
             self.advance_from(world, &mut active, &mut flat, &s0, ctx.dt, self.c.max_cuts)
         };
         let (s, iterations) = solved.map_err(|f| FieldError::Diverged {

@@ -43,9 +43,14 @@ pub fn give_back<D: Dim>(
     h: f64,
 ) -> f64 {
     let x: Vec<[f64; 3]> = pos.iter().map(to_array::<D>).collect();
-    // Flat tetrahedra hold no volume, and their gradients are unbounded.
-    let solid: Vec<D::Simplex> = elements.iter().filter(|e| !element::flat::<D>(e.as_ref(), &x)).copied().collect();
-    let elements = &solid[..];
+    // Flat tetrahedra hold no volume, and their gradients are unbounded (in 2D none is flat).
+    let solid: Vec<D::Simplex>;
+    let elements = if D::N == 3 {
+        solid = elements.iter().filter(|e| !element::flat::<D>(e.as_ref(), &x)).copied().collect();
+        &solid[..]
+    } else {
+        elements
+    };
     let before = total_measure::<D>(pos, elements);
     if before <= 0.0 || elements.is_empty() || change.abs() < TOLERANCE * before {
         return 0.0;
