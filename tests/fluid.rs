@@ -447,10 +447,13 @@ fn a_quasi_incompressible_column_settles_with_the_volume_its_pressure_compresses
     // Linear compressibility, dp/dt + K div v = 0 (seed eq. 10): a water column at rest under
     // gravity compresses until p = rho g (y_s - y); the volume lost is then int p / K dV (here
     // rho g H / 2K = 0.5 % with K = 1e5 Pa). Measured with both schemes: pressure 4e-4 of
-    // rho g H off hydrostatic, volume lost within 0.1 % of int p / K.
+    // rho g H off hydrostatic, volume lost within 0.1 % of int p / K. With BDF2 as well: its
+    // pressure once took BDF2's own rate against the step's volume strain, which settles at
+    // 1.5 times the pressure of the volume lost (and grew the heated cavity's acoustic modes).
     let (w, depth, h) = (0.2, 0.1, 0.01);
-    for scheme in ["monolithic", "fractional-step"] {
-        let extra = format!("scheme = \"{scheme}\"\nquasi_incompressible = true\nbulk_modulus = 1e5");
+    for (scheme, time) in [("monolithic", ""), ("fractional-step", ""), ("monolithic", "time_integration = \"bdf2\"")] {
+        let extra = format!("scheme = \"{scheme}\"\nquasi_incompressible = true\nbulk_modulus = 1e5\n{time}");
+        let scheme = format!("{scheme} {time}");
         let b = settle::<D2>(&tank(w, depth, h, &extra));
         let (worst, _) = off_hydrostatic(&b.sim, depth);
         let p = &b.sim.world.particles;

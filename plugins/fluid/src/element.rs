@@ -48,8 +48,14 @@ pub struct ElementInput {
     /// the PSPG acceleration take the fluid's velocity, and its momentum the pressure in
     /// gradient form, `int N grad p`.
     pub motion: [Option<[f64; 3]>; 4],
-    /// Per node: the same for the pressure (quasi-incompressible).
-    pub p_hist: [f64; 4],
+    /// Per node: the pressure at the start of the step (quasi-incompressible). The continuity
+    /// constrains the divergence of the whole displacement rate `a0 (x - x_n) / dt`, so the
+    /// pressure's rate is taken the same way, `a0 (p - p_n) / dt`: the step's pressure change
+    /// is `-K` times its volume strain, the equation of state over the step's actual motion.
+    /// (BDF2 on the pressure, `(a0 p - hist) / dt`, against that rate adds a third of the last
+    /// step's change to each step's: the heated cavity's acoustic modes grew from it until the
+    /// mesh tangled.)
+    pub p_start: [f64; 4],
     /// Per node: the part of the step's displacement rate that is history, `(x - x_n) / dt =
     /// (v + d_hist) / a0` (zero for backward Euler); the continuity constrains the divergence
     /// of the whole rate.
@@ -339,7 +345,7 @@ pub fn picard<D: Dim>(g: &Geometry, mid: &Geometry, inp: &ElementInput, k: &mut 
         }
         if inp.inv_bulk > 0.0 {
             k[r * s + r] += share * inp.inv_bulk * a0 / dt;
-            f[r] += share * inp.inv_bulk * inp.p_hist[a] / dt;
+            f[r] += share * inp.inv_bulk * a0 * inp.p_start[a] / dt;
         }
     }
 }

@@ -21,8 +21,8 @@ pub const VELOCITY: &str = "velocity";
 /// Attribute: pressure in Pa.
 pub const PRESSURE: Attr<f64> = Attr::new("pressure");
 
-/// BDF2 history attributes: the velocity and pressure at the start of the previous step and
-/// the displacement over it.
+/// BDF2 history attributes: the velocity at the start of the previous step and the displacement
+/// over it.
 struct VectorAttr(&'static str);
 impl VectorAttr {
     fn with<D: Dim>(&self) -> Attr<D::Point> {
@@ -31,7 +31,6 @@ impl VectorAttr {
 }
 const VELOCITY_PREVIOUS: VectorAttr = VectorAttr("velocity_previous");
 const DISPLACEMENT_PREVIOUS: VectorAttr = VectorAttr("displacement_previous");
-const PRESSURE_PREVIOUS: Attr<f64> = Attr::new("pressure_previous");
 
 /// Particles the flow does not move: walls (fixed or with a prescribed motion) and solid bodies
 /// (which only conduct heat, say); both are no-slip for the fluid.
@@ -88,13 +87,12 @@ struct State {
     slip: Option<Vec<[f64; 3]>>,
 }
 
-/// What BDF2 needs of the step before: its size, the velocity and pressure at its start and the
-/// displacement over it.
+/// What BDF2 needs of the step before: its size, the velocity at its start and the
+/// displacement over it. (The pressure needs none: see `ElementInput::p_start`.)
 #[derive(Clone)]
 struct History {
     dt: f64,
     v: Vec<[f64; 3]>,
-    p: Vec<f64>,
     d: Vec<[f64; 3]>,
 }
 
@@ -230,10 +228,8 @@ impl<D: Dim> Fluid<D> {
                 None => x1[i] - point(&s0.x[i]),
             })
             .collect();
-        let pr: Vec<f64> = (0..n).map(|i| pick(i).map_or(s0.p[i], |h| h.p[i])).collect();
         p.get_mut(&VELOCITY_PREVIOUS.with::<D>()).expect("registered").copy_from_slice(&v);
         p.get_mut(&DISPLACEMENT_PREVIOUS.with::<D>()).expect("registered").copy_from_slice(&d);
-        p.get_mut(&PRESSURE_PREVIOUS).expect("registered").copy_from_slice(&pr);
         self.dt_prev = h.map_or(dt, |h| h.dt);
     }
 
@@ -372,18 +368,17 @@ impl<D: Dim> Fluid<D> {
             let ids = elements[e].as_ref();
             let mut v_hist = [[0.0; 3]; 4];
             let mut motion = [None; 4];
-            let mut p_hist = [0.0; 4];
+            let mut p_start = [0.0; 4];
             let mut d_hist = [[0.0; 3]; 4];
             for (a, &v) in ids.iter().enumerate() {
                 let v = v as usize;
                 v_hist[a] = s0.v[v];
-                p_hist[a] = s0.p[v];
+                p_start[a] = s0.p[v];
                 if let Some(h) = hist {
                     for k in 0..3 {
                         v_hist[a][k] = bdf.now * s0.v[v][k] - bdf.c * h.v[v][k];
                         d_hist[a][k] = bdf.c * h.d[v][k] / dt;
                     }
-                    p_hist[a] = bdf.now * s0.p[v] - bdf.c * h.p[v];
                 }
                 if let Some(slip) = s0.slip.as_ref().filter(|_| rigid[v] && !fixed[v]) {
                     // The fluid sliding over a wall particle: its own history (BDF2 takes
@@ -406,7 +401,7 @@ impl<D: Dim> Fluid<D> {
                 tau_time,
                 v_hist,
                 motion,
-                p_hist,
+                p_start,
                 d_hist,
                 flat,
             }
@@ -561,7 +556,6 @@ impl<D: Dim> Fluid<D> {
         (self.c.time_integration == TimeIntegration::Bdf2).then(|| History {
             dt,
             v: s0.v.clone(),
-            p: s0.p.clone(),
             d: s.x.iter().zip(&s0.x).map(|(a, b)| [a[0] - b[0], a[1] - b[1], a[2] - b[2]]).collect(),
         })
     }
@@ -593,7 +587,7 @@ impl<D: Dim> Fluid<D> {
             tau_time: self.c.tau_time.unwrap_or(dt),
             v_hist: [[0.0; 3]; 4],
             motion: [None; 4],
-            p_hist: [0.0; 4],
+            p_start: [0.0; 4],
             d_hist: [[0.0; 3]; 4],
             flat: false,
         }
@@ -926,11 +920,7 @@ impl<D: Dim> Field<D> for Fluid<D> {
         }
         let mut writes = vec![position(), Self::velocity_attr().id(), PRESSURE.id()];
         if self.c.time_integration == TimeIntegration::Bdf2 {
-            writes.extend([
-                VELOCITY_PREVIOUS.with::<D>().id(),
-                DISPLACEMENT_PREVIOUS.with::<D>().id(),
-                PRESSURE_PREVIOUS.id(),
-            ]);
+            writes.extend([VELOCITY_PREVIOUS.with::<D>().id(), DISPLACEMENT_PREVIOUS.with::<D>().id()]);
         }
         Access::new(reads, writes)
     }
@@ -942,7 +932,6 @@ impl<D: Dim> Field<D> for Fluid<D> {
         if self.c.time_integration == TimeIntegration::Bdf2 {
             p.register(&VELOCITY_PREVIOUS.with::<D>()).map_err(|e| self.setup_err(e.to_string()))?;
             p.register(&DISPLACEMENT_PREVIOUS.with::<D>()).map_err(|e| self.setup_err(e.to_string()))?;
-            p.register(&PRESSURE_PREVIOUS).map_err(|e| self.setup_err(e.to_string()))?;
         }
         self.laws.clear();
         let compressible = self.c.quasi_incompressible || self.c.scheme == Scheme::Explicit;
@@ -1037,7 +1026,6 @@ impl<D: Dim> Field<D> for Fluid<D> {
             s0.history = Some(History {
                 dt: self.dt_prev,
                 v: p.get(&VELOCITY_PREVIOUS.with::<D>()).expect("registered").iter().map(to_array::<D>).collect(),
-                p: p.get(&PRESSURE_PREVIOUS).expect("registered").to_vec(),
                 d: p.get(&DISPLACEMENT_PREVIOUS.with::<D>()).expect("registered").iter().map(to_array::<D>).collect(),
             });
         }
