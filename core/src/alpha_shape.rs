@@ -59,7 +59,7 @@ pub struct LastMesh<'a> {
     /// Particle ids.
     pub ids: &'a [u64],
     /// Last step's simplices (sorted ids, padded with `u64::MAX`).
-    pub previous: &'a std::collections::HashSet<[u64; 4]>,
+    pub previous: &'a rustc_hash::FxHashSet<[u64; 4]>,
 }
 
 /// Whether every node of `ids` is a wall particle.
@@ -269,7 +269,7 @@ fn fill_wall_corners<D: Dim>(
     let Some(last) = last.filter(|_| !candidates.is_empty()) else { return out };
     let key = |s: &D::Simplex| id_key(last.ids, s.as_ref());
     // Last step's simplices through the candidates' vertices.
-    let mut around: std::collections::HashMap<u64, Vec<[u64; 4]>> = std::collections::HashMap::new();
+    let mut around: rustc_hash::FxHashMap<u64, Vec<[u64; 4]>> = Default::default();
     for &c in &candidates {
         for &v in tess.cell(c as u32).as_ref() {
             around.entry(last.ids[v as usize]).or_default();

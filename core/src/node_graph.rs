@@ -23,15 +23,19 @@ impl Graph {
         let (count, of) = crate::mesh::node_elements::<D>(elements, nodes);
         let mut ptr = vec![0u32; nodes + 1];
         let mut nbr = Vec::with_capacity(elements.len() * v * 2);
-        let mut list = Vec::new();
+        // Each neighbour once (a mark per node), then the short list sorted.
+        let mut mark = vec![u32::MAX; nodes];
         for u in 0..nodes {
-            list.clear();
+            let start = nbr.len();
             for &e in &of[count[u] as usize..count[u + 1] as usize] {
-                list.extend_from_slice(elements[e as usize].as_ref());
+                for &w in elements[e as usize].as_ref() {
+                    if mark[w as usize] != u as u32 {
+                        mark[w as usize] = u as u32;
+                        nbr.push(w);
+                    }
+                }
             }
-            list.sort_unstable();
-            list.dedup();
-            nbr.extend_from_slice(&list);
+            nbr[start..].sort_unstable();
             ptr[u + 1] = nbr.len() as u32;
         }
         let mut slot = vec![0u32; elements.len() * v * v];

@@ -13,9 +13,9 @@ const FRAME_MARGIN: f64 = 2.0;
 use crate::math::{Dim, Vector, centroid, gather};
 use crate::mesh::{Mesh, total_measure};
 use crate::particles::{Flags, ParticleId, Particles, Renumbering};
+use rustc_hash::FxHashSet as HashSet;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
-use std::collections::HashSet;
 
 /// Where a new particle goes in an element that is too large.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, JsonSchema)]

@@ -39,6 +39,8 @@ pub struct Pattern {
     entries: usize,
     lu: Option<Arc<SymbolicLu<usize>>>,
     llt: Option<Arc<SymbolicCholesky<usize>>>,
+    /// A fill-reducing ordering for Cholesky given instead of AMD: (forward, inverse).
+    ordering: Option<(Vec<usize>, Vec<usize>)>,
     /// Numeric storage kept between factorisations of the same pattern.
     lu_numeric: Option<NumericLu<usize, f64>>,
     llt_values: Vec<f64>,
@@ -83,6 +85,7 @@ impl Pattern {
             entries: pairs.len(),
             lu: None,
             llt: None,
+            ordering: None,
             lu_numeric: None,
             llt_values: Vec::new(),
             scratch: Vec::new(),
@@ -102,6 +105,7 @@ impl Pattern {
             entries,
             lu: None,
             llt: None,
+            ordering: None,
             lu_numeric: None,
             llt_values: Vec::new(),
             scratch: Vec::new(),
@@ -116,6 +120,38 @@ impl Pattern {
         v.clear();
         self.llt_values = v;
         self.scratch = old.scratch;
+    }
+
+    /// Factorises with Cholesky in this elimination order instead of AMD's (`order[k]`: the
+    /// unknown eliminated `k`-th), for a pattern close to one AMD ordered already: AMD costs
+    /// several times the numeric factorisation of a small mesh's pressure matrix, and a mesh
+    /// that changes a little every step keeps the fill of its predecessor's ordering. Applies
+    /// to the next symbolic analysis (the first Cholesky factorisation).
+    pub fn set_ordering(&mut self, order: Vec<usize>) -> Result<(), SparseError> {
+        let mut inv = vec![usize::MAX; self.n];
+        for (k, &u) in order.iter().enumerate() {
+            if u >= self.n || inv[u] != usize::MAX {
+                return Err(SparseError::Pattern(format!("not a permutation of 0..{}", self.n)));
+            }
+            inv[u] = k;
+        }
+        if order.len() != self.n {
+            return Err(SparseError::Pattern(format!("an ordering of {} for a pattern of {}", order.len(), self.n)));
+        }
+        self.ordering = Some((order, inv));
+        self.llt = None;
+        Ok(())
+    }
+
+    /// The elimination order of the Cholesky factorisation (after the first one) and the
+    /// number of entries of its factor (the fill).
+    pub fn cholesky_order(&self) -> Option<(Vec<usize>, usize)> {
+        let sym = self.llt.as_ref()?;
+        let order = match sym.perm() {
+            Some(p) => p.arrays().0.to_vec(),
+            None => (0..self.n).collect(),
+        };
+        Some((order, sym.len_val()))
     }
 
     /// Matrix size.
@@ -207,7 +243,11 @@ impl Pattern {
                 supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
                 ..Default::default()
             };
-            let sym = factorize_symbolic_cholesky(a.symbolic(), Side::Lower, SymmetricOrdering::Amd, params)
+            let ordering = match &self.ordering {
+                Some((fwd, inv)) => SymmetricOrdering::Custom(faer::perm::PermRef::new_checked(fwd, inv, self.n)),
+                None => SymmetricOrdering::Amd,
+            };
+            let sym = factorize_symbolic_cholesky(a.symbolic(), Side::Lower, ordering, params)
                 .map_err(|e| SparseError::Factor(format!("{e:?}")))?;
             self.llt = Some(Arc::new(sym));
         }
@@ -252,6 +292,18 @@ impl Pattern {
         }
         Ok(())
     }
+}
+
+/// The approximate minimum degree order of the symmetric pattern `A + A^T` (compressed columns,
+/// rows sorted): `order[k]` is the unknown to eliminate `k`-th.
+pub fn amd_order(n: usize, col_ptr: &[usize], rows: &[usize]) -> Result<Vec<usize>, SparseError> {
+    let a = faer::sparse::SymbolicSparseColMatRef::new_checked(n, n, col_ptr, None, rows);
+    let (mut fwd, mut inv) = (vec![0usize; n], vec![0usize; n]);
+    let req = faer::sparse::linalg::amd::order_scratch::<usize>(n, rows.len());
+    let mut buf = MemBuffer::try_new(req).map_err(|e| SparseError::Factor(format!("{e:?}")))?;
+    faer::sparse::linalg::amd::order(&mut fwd, &mut inv, a, Default::default(), MemStack::new(&mut buf))
+        .map_err(|e| SparseError::Factor(format!("{e:?}")))?;
+    Ok(fwd)
 }
 
 /// A numeric LU factorisation with its symbolic part.
@@ -343,5 +395,79 @@ mod tests {
         let mut u = b.clone();
         q.lu(&cols).unwrap().solve(&mut u).unwrap();
         assert!(u.iter().zip(&x).all(|(a, b)| (a - b).abs() < 1e-12), "{u:?}");
+    }
+
+    /// The 5-point Laplacian of an `m x m` grid plus the identity, lower triangle by columns.
+    fn grid_lower(m: usize) -> (usize, Vec<usize>, Vec<usize>, Vec<f64>) {
+        let n = m * m;
+        let (mut col_ptr, mut rows, mut vals) = (vec![0], Vec::new(), Vec::new());
+        for j in 0..n {
+            rows.push(j);
+            vals.push(5.0);
+            for i in [j + 1, j + m] {
+                if i < n && (i != j + 1 || (j + 1) % m != 0) {
+                    rows.push(i);
+                    vals.push(-1.0);
+                }
+            }
+            col_ptr.push(rows.len());
+        }
+        (n, col_ptr, rows, vals)
+    }
+
+    #[test]
+    fn a_given_cholesky_ordering_is_used_and_amds_own_reproduces_its_fill() {
+        let (n, col_ptr, rows, vals) = grid_lower(12);
+        let x: Vec<f64> = (0..n).map(|i| (i as f64).sin()).collect();
+        let solve = |p: &mut Pattern| {
+            // b = A x with the full symmetric matrix from its lower triangle.
+            let mut b = vec![0.0; n];
+            for j in 0..n {
+                for k in col_ptr[j]..col_ptr[j + 1] {
+                    let i = rows[k];
+                    b[i] += vals[k] * x[j];
+                    if i != j {
+                        b[j] += vals[k] * x[i];
+                    }
+                }
+            }
+            p.cholesky_solve(&vals, &mut b).unwrap();
+            b.iter().zip(&x).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max)
+        };
+        let mut amd = Pattern::from_columns(n, col_ptr.clone(), rows.clone()).unwrap();
+        assert!(amd.cholesky_order().is_none());
+        assert!(solve(&mut amd) < 1e-12);
+        let (order, fill) = amd.cholesky_order().unwrap();
+        // AMD's own order given back: the same fill.
+        let mut again = Pattern::from_columns(n, col_ptr.clone(), rows.clone()).unwrap();
+        again.set_ordering(order.clone()).unwrap();
+        assert!(solve(&mut again) < 1e-12);
+        assert_eq!(again.cholesky_order().unwrap(), (order, fill));
+        // The natural (banded) order fills the band: more entries, the same solution.
+        let mut natural = Pattern::from_columns(n, col_ptr.clone(), rows.clone()).unwrap();
+        natural.set_ordering((0..n).collect()).unwrap();
+        assert!(solve(&mut natural) < 1e-12);
+        let (o, f) = natural.cholesky_order().unwrap();
+        assert_eq!(o, (0..n).collect::<Vec<_>>());
+        assert!(f > fill, "natural {f} vs AMD {fill}");
+        // AMD's order computed apart (of the full pattern, both triangles) fills as much.
+        let (mut full_ptr, mut full_rows) = (vec![0], Vec::new());
+        for j in 0..n {
+            let mut col: Vec<usize> = (0..n)
+                .filter(|&i| {
+                    let (lo, hi) = (i.min(j), i.max(j));
+                    rows[col_ptr[lo]..col_ptr[lo + 1]].contains(&hi)
+                })
+                .collect();
+            full_rows.append(&mut col);
+            full_ptr.push(full_rows.len());
+        }
+        let mut apart = Pattern::from_columns(n, col_ptr.clone(), rows.clone()).unwrap();
+        apart.set_ordering(amd_order(n, &full_ptr, &full_rows).unwrap()).unwrap();
+        assert!(solve(&mut apart) < 1e-12);
+        assert_eq!(apart.cholesky_order().unwrap().1, fill);
+        // Not a permutation: an error.
+        assert!(natural.set_ordering(vec![0; n]).is_err());
+        assert!(natural.set_ordering(vec![0]).is_err());
     }
 }

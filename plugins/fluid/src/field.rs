@@ -11,7 +11,7 @@ use crate::volume;
 use pfem_core::field::{Access, Field, FieldError, StepCtx, StepInfo, position};
 use pfem_core::math::{Dim, Vector};
 use pfem_core::node_graph::Graph;
-use pfem_core::particles::{Attr, Flags};
+use pfem_core::particles::{Attr, Flags, ParticleId, Particles};
 use pfem_core::world::World;
 use std::collections::BTreeMap;
 use std::time::Instant;
@@ -59,6 +59,22 @@ impl std::fmt::Display for Failure {
         }
     }
 }
+
+/// The fractional step's last elimination order of the pressure, kept for the next mesh: AMD
+/// is redone only when the reused order's fill has grown past `REORDER_FILL` times AMD's.
+struct PressureOrder {
+    /// The particles of the pressure unknowns in elimination order.
+    ids: Vec<ParticleId>,
+    /// Factor entries per unknown with this order, and with the last AMD one.
+    fill: f64,
+    amd_fill: f64,
+}
+
+/// See [`PressureOrder`]. Measured on the default dam break (`passes = 1` to 0.3 s, one
+/// thread, CPU time, fastest of 6 runs): AMD on every mesh 1.358 s; reuse up to 1.2 x AMD's
+/// fill 1.321 s, 1.5 x 1.274 s (AMD on one mesh in five), 2.5 x 1.359 s. A reused order's
+/// fill grows fast: particles that become neighbours join parts it eliminated apart.
+const REORDER_FILL: f64 = 1.5;
 
 /// The linear solver of one mesh and numbering.
 enum Linear {
@@ -140,6 +156,10 @@ pub struct Fluid<D: Dim> {
     spare: Option<Cache>,
     elements: Vec<D::Simplex>,
     patterns: u64,
+    /// The fractional step's pressure ordering, and, until the current mesh's is recorded
+    /// (after its first factorisation), whether it reuses the last one.
+    pressure_order: Option<PressureOrder>,
+    order_pending: Option<bool>,
     /// Inner iterations of the fractional-step scheme (conjugate gradients, pressure).
     cg_iterations: u64,
     pressure_iterations: u64,
@@ -185,6 +205,8 @@ impl<D: Dim> Fluid<D> {
             spare: None,
             elements: Vec::new(),
             patterns: 0,
+            pressure_order: None,
+            order_pending: None,
             cg_iterations: 0,
             pressure_iterations: 0,
             assemble_seconds: 0.0,
@@ -211,6 +233,19 @@ impl<D: Dim> Fluid<D> {
 
     fn velocity_attr() -> Attr<D::Point> {
         Attr::new(VELOCITY)
+    }
+
+    /// Per particle, its place in the last mesh's pressure ordering, unless that ordering's
+    /// fill has grown too far past AMD's (then AMD orders this mesh anew).
+    fn reused_rank(&self, p: &Particles<D>) -> Option<Vec<u32>> {
+        let o = self.pressure_order.as_ref().filter(|o| o.fill <= REORDER_FILL * o.amd_fill)?;
+        let mut rank = vec![u32::MAX; p.len()];
+        for (k, &id) in o.ids.iter().enumerate() {
+            if let Some(i) = p.index_of(id) {
+                rank[i] = k as u32;
+            }
+        }
+        Some(rank)
     }
 
     /// Stores the step's history in the particle attributes (isolated particles: their own
@@ -332,7 +367,11 @@ impl<D: Dim> Fluid<D> {
                 };
                 let linear = match self.c.scheme {
                     Scheme::FractionalStep => {
-                        Linear::Fractional(Box::new(Fractional::new::<D>(elements, &dofs, graph).map_err(solver)?))
+                        let rank = self.reused_rank(p);
+                        self.order_pending = Some(rank.is_some());
+                        Linear::Fractional(Box::new(
+                            Fractional::new::<D>(elements, &dofs, graph, rank.as_deref()).map_err(solver)?,
+                        ))
                     }
                     _ => Linear::Monolithic(Box::new(
                         System::new::<D>(elements, &dofs, &graph, old_system).map_err(solver)?,
@@ -436,6 +475,14 @@ impl<D: Dim> Fluid<D> {
                 Linear::Fractional(fs) => {
                     let before = (fs.cg_iterations, fs.pressure_iterations);
                     let r = fs.solve::<D>(local, &mut x, cg_tolerance);
+                    if let Some(reused) = self.order_pending.take() {
+                        let last_amd = self.pressure_order.as_ref().filter(|_| reused).map(|o| o.amd_fill);
+                        self.pressure_order = fs.pressure_order().map(|(nodes, fill)| PressureOrder {
+                            ids: nodes.iter().map(|&u| p.ids()[u as usize]).collect(),
+                            fill,
+                            amd_fill: last_amd.unwrap_or(fill),
+                        });
+                    }
                     self.cg_iterations += fs.cg_iterations - before.0;
                     self.pressure_iterations += fs.pressure_iterations - before.1;
                     r

@@ -68,12 +68,6 @@ impl Csr {
     }
 }
 
-/// Which block an element entry lands in.
-const BLOCK_A: usize = 0;
-const BLOCK_G: usize = 1;
-const BLOCK_DT: usize = 2;
-const BLOCK_C: usize = 3;
-
 /// The splitting of one mesh and numbering.
 pub struct Fractional {
     /// Position of each unknown in its block (velocity or pressure).
@@ -85,17 +79,25 @@ pub struct Fractional {
     g: Csr,
     dt: Csr,
     c: Csr,
-    /// Per block, `(element entry, position)`: `block[position] += local[entry]`.
-    scatter: [Vec<(u32, u32)>; 4],
+    /// The element nodes, `V` per element: with the graph's slots they place every element
+    /// entry (no list of positions: the mesh changes almost every step, so it would be built
+    /// for one or two uses).
+    nodes: Vec<u32>,
+    /// Per node, bit `c` set when velocity component `c` is an unknown.
+    free: Vec<u8>,
+    /// Per graph entry `u -> w`, the offset of `w`'s velocity unknowns in the rows of `u`'s.
+    voff: Vec<u32>,
     /// Position of each velocity unknown's diagonal in `a`.
     diag_at: Vec<u32>,
     /// Prescribed components of the velocity blocks: identity rows of `A`.
     held: Vec<u32>,
     /// First velocity unknown of each node (`u32::MAX`: none).
     vel_of: Vec<u32>,
+    /// Pressure unknown of each node.
+    p_of: Vec<u32>,
     /// The nodes of the pressure unknowns.
     p_node: Vec<u32>,
-    /// The node graph, without its element slots (`C` has its layout).
+    /// The node graph (`C` has its layout).
     graph: Graph,
     /// For each graph entry `u -> w`, the index of `w -> u`.
     transpose: Vec<u32>,
@@ -116,10 +118,16 @@ pub struct Fractional {
 }
 
 impl Fractional {
-    /// The blocks and the pattern of `S` for elements and a numbering.
-    pub fn new<D: Dim>(elements: &[D::Simplex], dofs: &Dofs, mut graph: Graph) -> Result<Self, SparseError> {
-        let (n, v) = (D::N, D::V);
-        let s = (n + 1) * v;
+    /// The blocks and the pattern of `S` for elements and a numbering. `rank`: per node, its
+    /// place in the last mesh's elimination order of the pressure (`u32::MAX`: none), to
+    /// factorise `S` in that order instead of computing AMD's anew.
+    pub fn new<D: Dim>(
+        elements: &[D::Simplex],
+        dofs: &Dofs,
+        graph: Graph,
+        rank: Option<&[u32]>,
+    ) -> Result<Self, SparseError> {
+        let n = D::N;
         let nodes = dofs.index.len();
         let mut is_pressure = vec![false; dofs.count];
         let (mut vel_of, mut p_of) = (vec![u32::MAX; nodes], vec![u32::MAX; nodes]);
@@ -187,45 +195,6 @@ impl Fractional {
             c_col.extend(graph.neighbours(u as usize).iter().map(|&b| p_of[b as usize]));
             c_ptr.push(c_col.len() as u32);
         }
-        let mut scatter: [Vec<(u32, u32)>; 4] = Default::default();
-        for (e, el) in elements.iter().enumerate() {
-            let ids = el.as_ref();
-            for a in 0..v {
-                let ua = ids[a] as usize;
-                for b in 0..v {
-                    let ub = ids[b] as usize;
-                    let sl = graph.slot[e * v * v + a * v + b] as usize; // b in a's list
-                    let rel = (sl - graph.ptr[ua] as usize) as u32;
-                    for ci in 0..=n {
-                        for cj in 0..=n {
-                            // Prescribed components' rows and columns stay out (their values
-                            // are in the right-hand side already).
-                            if dofs.index[ua][ci] == FIXED || dofs.index[ub][cj] == FIXED {
-                                continue;
-                            }
-                            let k = e * s * s + (a * (n + 1) + ci) * s + b * (n + 1) + cj;
-                            let (rp, cp) = (ci == n, cj == n);
-                            let (blk, at) = match (rp, cp) {
-                                (false, false) if has_vel(ua as u32) && has_vel(ub as u32) => {
-                                    let j = vel_of[ua] as usize + ci;
-                                    (BLOCK_A, a_ptr[j] + voff[sl] + cj as u32)
-                                }
-                                (false, true) if has_vel(ua as u32) => (BLOCK_G, g_ptr[vel_of[ua] as usize + ci] + rel),
-                                (true, false) if has_vel(ub as u32) => {
-                                    // D_(a),(b, cj) goes to D^T row (b, cj), column a.
-                                    let slb = graph.slot[e * v * v + b * v + a] as usize;
-                                    let relb = (slb - graph.ptr[ub] as usize) as u32;
-                                    (BLOCK_DT, g_ptr[vel_of[ub] as usize + cj] + relb)
-                                }
-                                (true, true) => (BLOCK_C, c_ptr[p_of[ua] as usize] + rel),
-                                _ => continue,
-                            };
-                            scatter[blk].push((k as u32, at));
-                        }
-                    }
-                }
-            }
-        }
         // S by columns: rows among c's neighbours and the neighbours of c's velocity
         // neighbours.
         let mut mark = vec![u32::MAX; nodes];
@@ -266,7 +235,10 @@ impl Fractional {
             }
             l_col_ptr.push(l_rows.len());
         }
-        let sp = Pattern::from_columns(np as usize, l_col_ptr, l_rows)?;
+        let mut sp = Pattern::from_columns(np as usize, l_col_ptr, l_rows)?;
+        if let Some(rank) = rank {
+            sp.set_ordering(order_by_rank(&graph, &p_node, rank))?;
+        }
         let s_full = Csr {
             row_ptr: s_col_ptr.iter().map(|&k| k as u32).collect(),
             col: s_rows.iter().map(|&r| r as u32).collect(),
@@ -280,8 +252,6 @@ impl Fractional {
             .flat_map(|u| graph.neighbours(u).iter().map(move |&w| (u, w)))
             .map(|(u, w)| graph.find(w as usize, u as u32) as u32)
             .collect();
-        // The element slots are only needed to lay the blocks out.
-        graph.slot = Vec::new();
         Ok(Self {
             block,
             is_pressure,
@@ -289,11 +259,18 @@ impl Fractional {
             dt: csr(g_ptr.clone(), g_col.clone()),
             g: csr(g_ptr, g_col),
             c: csr(c_ptr, c_col),
-            scatter,
+            nodes: elements.iter().flat_map(|e| e.as_ref().iter().copied()).collect(),
+            free: dofs
+                .index
+                .iter()
+                .map(|idx| (0..n).filter(|&c| idx[c] < FIXED).fold(0u8, |m, c| m | 1 << c))
+                .collect(),
+            voff,
             transpose,
             diag_at,
             held,
             vel_of,
+            p_of,
             p_node,
             graph,
             s_lower_values: vec![0.0; s_lower.len()],
@@ -307,13 +284,56 @@ impl Fractional {
         })
     }
 
-    /// Adds the element entries into the blocks.
-    fn scatter(&mut self, k: &[f64]) {
-        let blocks = [&mut self.a, &mut self.g, &mut self.dt, &mut self.c];
-        for (m, list) in blocks.into_iter().zip(&self.scatter) {
-            m.val.iter_mut().for_each(|v| *v = 0.0);
-            for &(e, p) in list {
-                m.val[p as usize] += k[e as usize];
+    /// The elimination order of the pressure unknowns, as nodes, and the factor's entries per
+    /// unknown, once `S` has been factorised.
+    pub fn pressure_order(&self) -> Option<(Vec<u32>, f64)> {
+        let (order, fill) = self.s.cholesky_order()?;
+        Some((order.iter().map(|&b| self.p_node[b]).collect(), fill as f64 / self.p_node.len().max(1) as f64))
+    }
+
+    /// Adds the element matrices `k` into the blocks. Prescribed velocity components' rows
+    /// and columns stay out (their values are in the right-hand side already).
+    fn scatter<D: Dim>(&mut self, k: &[f64]) {
+        let (n, v) = (D::N, D::V);
+        let s = (n + 1) * v;
+        let Self { a, g, dt, c, graph, nodes, free, voff, vel_of, p_of, .. } = self;
+        for m in [&mut *a, &mut *g, &mut *dt, &mut *c] {
+            m.val.iter_mut().for_each(|x| *x = 0.0);
+        }
+        for (e, ids) in nodes.chunks_exact(v).enumerate() {
+            let ke = &k[e * s * s..(e + 1) * s * s];
+            let slots = &graph.slot[e * v * v..(e + 1) * v * v];
+            for (ia, &ua) in ids.iter().enumerate() {
+                let ua = ua as usize;
+                let (va, fa, lo_a) = (vel_of[ua], free[ua], graph.ptr[ua] as usize);
+                let c_row = c.row_ptr[p_of[ua] as usize] as usize;
+                for (ib, &ub) in ids.iter().enumerate() {
+                    let ub = ub as usize;
+                    let (vb, fb) = (vel_of[ub], free[ub]);
+                    let sl = slots[ia * v + ib] as usize;
+                    // Entry (ci, cj) of the node pair.
+                    let kab = |ci: usize, cj: usize| ke[(ia * (n + 1) + ci) * s + ib * (n + 1) + cj];
+                    if va != u32::MAX {
+                        for ci in (0..n).filter(|&ci| fa & 1 << ci != 0) {
+                            let j = va as usize + ci;
+                            if vb != u32::MAX {
+                                let at = a.row_ptr[j] as usize + voff[sl] as usize;
+                                for cj in (0..n).filter(|&cj| fb & 1 << cj != 0) {
+                                    a.val[at + cj] += kab(ci, cj);
+                                }
+                            }
+                            g.val[g.row_ptr[j] as usize + sl - lo_a] += kab(ci, n);
+                        }
+                    }
+                    if vb != u32::MAX {
+                        // D_(a),(b, cj) goes to D^T row (b, cj), column a.
+                        let rel_b = slots[ib * v + ia] as usize - graph.ptr[ub] as usize;
+                        for cj in (0..n).filter(|&cj| fb & 1 << cj != 0) {
+                            dt.val[g.row_ptr[vb as usize + cj] as usize + rel_b] += kab(n, cj);
+                        }
+                    }
+                    c.val[c_row + sl - lo_a] += kab(n, n);
+                }
             }
         }
         for &j in &self.held {
@@ -390,7 +410,7 @@ impl Fractional {
     /// One splitting iteration on the element matrices in `local`: `x` holds the last iterate
     /// (all unknowns) and receives the next one.
     pub fn solve<D: Dim>(&mut self, local: &Local, x: &mut [f64], cg_tolerance: f64) -> Result<(), SparseError> {
-        self.scatter(&local.k);
+        self.scatter::<D>(&local.k);
         let (nv, np) = (self.a.rows(), self.c.rows());
         let (mut v, mut p, mut f, mut gq) = (vec![0.0; nv], vec![0.0; np], vec![0.0; nv], vec![0.0; np]);
         for i in 0..x.len() {
@@ -457,6 +477,19 @@ impl Fractional {
     }
 }
 
+/// The pressure unknowns (nodes `p_node`) in the order of their nodes' `rank`; a node without
+/// one (new, or not meshed last step) goes with its lowest-ranked neighbour, after it.
+fn order_by_rank(graph: &Graph, p_node: &[u32], rank: &[u32]) -> Vec<usize> {
+    let key = |u: usize| match rank[u] {
+        u32::MAX => (graph.neighbours(u).iter().map(|&w| rank[w as usize]).min().unwrap_or(u32::MAX), 1u8),
+        r => (r, 0),
+    };
+    let keys: Vec<(u32, u8)> = p_node.iter().map(|&u| key(u as usize)).collect();
+    let mut order: Vec<usize> = (0..p_node.len()).collect();
+    order.sort_unstable_by_key(|&b| (keys[b], b));
+    order
+}
+
 /// Jacobi-preconditioned conjugate gradients for `A x = b` from the guess in `x`, until
 /// `|r| <= tol |b|`; the iterations taken, or `None` after `max` without converging.
 pub(crate) fn pcg(a: &Csr, diag: &[f64], b: &[f64], x: &mut [f64], tol: f64, max: usize) -> Option<usize> {
@@ -517,5 +550,17 @@ mod tests {
         let mut y = vec![0.0; 2];
         a.mul_t(&[1.0, 1.0], &mut y);
         assert_eq!(y, vec![5.0, 4.0]);
+    }
+
+    #[test]
+    fn a_reused_order_places_new_nodes_after_their_lowest_ranked_neighbour() {
+        // A strip of four triangles over nodes 0-5; node 5 is new, its neighbours 3 and 4.
+        let elements = [[0u32, 1, 2], [1, 3, 2], [2, 3, 4], [3, 5, 4]];
+        let graph = Graph::new::<pfem_core::D2>(&elements, 6);
+        let p_node: Vec<u32> = (0..6).collect();
+        let rank = [4, 0, 3, 2, 1, u32::MAX];
+        assert_eq!(order_by_rank(&graph, &p_node, &rank), vec![1, 4, 5, 3, 2, 0]);
+        // Pressure unknowns need not be all nodes: the order is of their positions.
+        assert_eq!(order_by_rank(&graph, &[0, 2, 4], &rank), vec![2, 1, 0]);
     }
 }
