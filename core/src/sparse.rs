@@ -6,12 +6,18 @@
 //! per pattern and reused for every numeric factorisation (Picard and Newton iterations, every
 //! step until the next remesh changes the mesh).
 
+use faer::dyn_stack::StackReq;
 use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::perm::PermRef;
 use faer::sparse::linalg::SupernodalThreshold;
 use faer::sparse::linalg::cholesky::{
     CholeskySymbolicParams, LltRef, SymbolicCholesky, SymmetricOrdering, factorize_symbolic_cholesky,
 };
-use faer::sparse::linalg::lu::{LuSymbolicParams, NumericLu, SymbolicLu, factorize_symbolic_lu};
+use faer::sparse::linalg::lu::supernodal::{
+    SupernodalLu, SymbolicSupernodalLu, factorize_supernodal_numeric_lu, factorize_supernodal_numeric_lu_scratch,
+    factorize_supernodal_symbolic_lu, factorize_supernodal_symbolic_lu_scratch,
+};
+use faer::sparse::linalg::{colamd, qr};
 use faer::sparse::{Pair, SparseColMat, SymbolicSparseColMat};
 use faer::{Conj, Par, Side};
 use std::sync::Arc;
@@ -37,12 +43,13 @@ pub struct Pattern {
     /// How assembly-order values map to the matrix (`None`: they are in column order already).
     argsort: Option<faer::sparse::Argsort<usize>>,
     entries: usize,
-    lu: Option<Arc<SymbolicLu<usize>>>,
+    lu: Option<Arc<LuSymbolic>>,
     llt: Option<Arc<SymbolicCholesky<usize>>>,
-    /// A fill-reducing ordering for Cholesky given instead of AMD: (forward, inverse).
+    /// A fill-reducing ordering given instead of AMD (Cholesky) or COLAMD (LU): (forward,
+    /// inverse).
     ordering: Option<(Vec<usize>, Vec<usize>)>,
     /// Numeric storage kept between factorisations of the same pattern.
-    lu_numeric: Option<NumericLu<usize, f64>>,
+    lu_numeric: Option<LuNumeric>,
     llt_values: Vec<f64>,
     /// Scratch memory of the factorisations and solves, kept (megabytes allocated anew at
     /// every factorisation cost page faults).
@@ -122,11 +129,11 @@ impl Pattern {
         self.scratch = old.scratch;
     }
 
-    /// Factorises with Cholesky in this elimination order instead of AMD's (`order[k]`: the
-    /// unknown eliminated `k`-th), for a pattern close to one AMD ordered already: AMD costs
-    /// several times the numeric factorisation of a small mesh's pressure matrix, and a mesh
-    /// that changes a little every step keeps the fill of its predecessor's ordering. Applies
-    /// to the next symbolic analysis (the first Cholesky factorisation).
+    /// Factorises in this elimination order (`order[k]`: the unknown eliminated `k`-th) instead
+    /// of AMD's (Cholesky) or COLAMD's (LU, as the column order): the fill-reducing orderings
+    /// cost several times the numeric factorisation of a small mesh's matrices, and a caller
+    /// often knows a good order more cheaply (the last mesh's, or one of the node graph).
+    /// Applies to the next symbolic analyses (the first factorisations).
     pub fn set_ordering(&mut self, order: Vec<usize>) -> Result<(), SparseError> {
         let mut inv = vec![usize::MAX; self.n];
         for (k, &u) in order.iter().enumerate() {
@@ -140,6 +147,7 @@ impl Pattern {
         }
         self.ordering = Some((order, inv));
         self.llt = None;
+        self.lu = None;
         Ok(())
     }
 
@@ -176,11 +184,11 @@ impl Pattern {
     }
 
     /// Factorises with LU (partial pivoting); the symbolic part is computed on first use. The
-    /// supernodal kernels are forced: faer's default heuristic picks the simplicial ones for
+    /// supernodal kernels are used: faer's default heuristic picks the simplicial ones for
     /// the PFEM systems, which measured 5-10x slower on the dam break's monolithic matrices.
     pub fn lu(&mut self, values: &[f64]) -> Result<Factor, SparseError> {
-        let sym = self.lu_symbolic(values)?;
-        let mut numeric = NumericLu::new();
+        let sym = self.lu_symbolic()?;
+        let mut numeric = LuNumeric::default();
         self.lu_numeric_into(&sym, values, &mut numeric)?;
         Ok(Factor::Lu(Box::new(LuFactor { symbolic: sym, numeric })))
     }
@@ -188,7 +196,7 @@ impl Pattern {
     /// Factorises with LU and solves `A x = b` in place, keeping the numeric storage for the
     /// next factorisation of this pattern (no allocation in the Picard loop).
     pub fn lu_solve(&mut self, values: &[f64], b: &mut [f64]) -> Result<(), SparseError> {
-        let sym = self.lu_symbolic(values)?;
+        let sym = self.lu_symbolic()?;
         let mut numeric = self.lu_numeric.take().unwrap_or_default();
         let done = self.lu_numeric_into(&sym, values, &mut numeric);
         self.lu_numeric = Some(numeric);
@@ -206,30 +214,101 @@ impl Pattern {
         solve_lu(sym, numeric, b, &mut self.scratch).map(|_| true)
     }
 
-    fn lu_symbolic(&mut self, values: &[f64]) -> Result<Arc<SymbolicLu<usize>>, SparseError> {
-        if self.lu.is_none() {
-            let a = self.matrix(values)?;
-            let params = LuSymbolicParams {
-                supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
-                ..Default::default()
-            };
-            let sym = factorize_symbolic_lu(a.symbolic(), params).map_err(|e| SparseError::Factor(format!("{e:?}")))?;
-            self.lu = Some(Arc::new(sym));
+    /// The symbolic LU, computed on first use: the column order (given, or COLAMD's), the
+    /// column elimination tree and counts, faer's supernodal structure. (faer's own
+    /// `factorize_symbolic_lu` always runs COLAMD, which was 16 % of a dam-break step.)
+    fn lu_symbolic(&mut self) -> Result<Arc<LuSymbolic>, SparseError> {
+        if let Some(sym) = &self.lu {
+            return Ok(sym.clone());
         }
-        Ok(self.lu.clone().expect("set"))
+        let n = self.n;
+        let a = self.symbolic.as_ref();
+        let nnz = a.compute_nnz();
+        let fail = |e: faer::sparse::FaerError| SparseError::Factor(format!("{e:?}"));
+        let req = StackReq::any_of(&[
+            colamd::order_scratch::<usize>(n, n, nnz),
+            qr::col_etree_scratch::<usize>(n, n),
+            qr::postorder_scratch::<usize>(n),
+            qr::column_counts_aat_scratch::<usize>(n, n),
+            StackReq::new::<usize>(n),
+            factorize_supernodal_symbolic_lu_scratch::<usize>(n, n),
+        ]);
+        let st = stack(&mut self.scratch, req)?;
+        let (mut fwd, mut inv) = (vec![0usize; n], vec![0usize; n]);
+        let mut etree = vec![0usize; n];
+        let mut post = vec![0usize; n];
+        match &self.ordering {
+            Some((f, i)) => {
+                // A given order is postordered on its column elimination tree, as COLAMD's is,
+                // so that the supernodes are contiguous.
+                let et = qr::col_etree(a, Some(PermRef::new_checked(f, i, n)), &mut etree, st);
+                qr::postorder(&mut post, et, st);
+                for (k, &p) in post.iter().enumerate() {
+                    fwd[k] = f[p];
+                }
+                for (k, &u) in fwd.iter().enumerate() {
+                    inv[u] = k;
+                }
+            }
+            None => colamd::order(&mut fwd, &mut inv, a, Default::default(), st).map_err(fail)?,
+        }
+        let perm = PermRef::new_checked(&fwd, &inv, n);
+        let et = qr::col_etree(a, Some(perm), &mut etree, st);
+        qr::postorder(&mut post, et, st);
+        // The counts read the transpose's pattern (its values are not used).
+        let zeros = vec![0.0f64; nnz];
+        let (mut t_val, mut t_ptr, mut t_row) = (vec![0.0f64; nnz], vec![0usize; n + 1], vec![0usize; nnz]);
+        let at = faer::sparse::utils::transpose(
+            &mut t_val,
+            &mut t_ptr,
+            &mut t_row,
+            faer::sparse::SparseColMatRef::new(a, &zeros),
+            st,
+        );
+        let (mut col_counts, mut min_col) = (vec![0usize; n], vec![0usize; n]);
+        qr::column_counts_ata(&mut col_counts, &mut min_col, at.symbolic(), Some(perm), et, &post, st);
+        let supernodal =
+            factorize_supernodal_symbolic_lu(a, Some(perm), &min_col, et, &col_counts, st, Default::default())
+                .map_err(fail)?;
+        let sym = Arc::new(LuSymbolic { fwd, inv, nnz, supernodal });
+        self.lu = Some(sym.clone());
+        Ok(sym)
     }
 
     fn lu_numeric_into(
         &mut self,
-        sym: &SymbolicLu<usize>,
+        sym: &LuSymbolic,
         values: &[f64],
-        numeric: &mut NumericLu<usize, f64>,
+        numeric: &mut LuNumeric,
     ) -> Result<(), SparseError> {
         let a = self.matrix(values)?;
-        let par = Par::Seq;
-        let st = stack(&mut self.scratch, sym.factorize_numeric_lu_scratch::<f64>(par, Default::default()))?;
-        sym.factorize_numeric_lu(numeric, a.as_ref(), par, st, Default::default())
-            .map_err(|e| SparseError::Factor(format!("{e:?}")))?;
+        let n = self.n;
+        let req = StackReq::any_of(&[
+            StackReq::new::<usize>(n),
+            factorize_supernodal_numeric_lu_scratch::<usize, f64>(&sym.supernodal, Default::default()),
+        ]);
+        let st = stack(&mut self.scratch, req)?;
+        let LuNumeric { lu, row_fwd, row_inv, t_val, t_ptr, t_row } = numeric;
+        row_fwd.resize(n, 0);
+        row_inv.resize(n, 0);
+        t_val.resize(sym.nnz, 0.0);
+        t_ptr.resize(n + 1, 0);
+        t_row.resize(sym.nnz, 0);
+        let at =
+            faer::reborrow::IntoConst::into_const(faer::sparse::utils::transpose(t_val, t_ptr, t_row, a.as_ref(), st));
+        factorize_supernodal_numeric_lu(
+            row_fwd,
+            row_inv,
+            lu,
+            a.as_ref(),
+            at,
+            sym.perm(),
+            &sym.supernodal,
+            Par::Seq,
+            st,
+            Default::default(),
+        )
+        .map_err(|e| SparseError::Factor(format!("{e:?}")))?;
         Ok(())
     }
 
@@ -306,10 +385,49 @@ pub fn amd_order(n: usize, col_ptr: &[usize], rows: &[usize]) -> Result<Vec<usiz
     Ok(fwd)
 }
 
+/// A symbolic LU: the column order and faer's supernodal structure for it.
+struct LuSymbolic {
+    fwd: Vec<usize>,
+    inv: Vec<usize>,
+    /// Entries of the matrix.
+    nnz: usize,
+    supernodal: SymbolicSupernodalLu<usize>,
+}
+
+impl LuSymbolic {
+    fn perm(&self) -> PermRef<'_, usize> {
+        PermRef::new_checked(&self.fwd, &self.inv, self.fwd.len())
+    }
+}
+
+/// A numeric LU: the factors, the row pivoting, and the buffers of the matrix's transpose
+/// (which faer's numeric factorisation reads).
+struct LuNumeric {
+    lu: SupernodalLu<usize, f64>,
+    row_fwd: Vec<usize>,
+    row_inv: Vec<usize>,
+    t_val: Vec<f64>,
+    t_ptr: Vec<usize>,
+    t_row: Vec<usize>,
+}
+
+impl Default for LuNumeric {
+    fn default() -> Self {
+        Self {
+            lu: SupernodalLu::new(),
+            row_fwd: Vec::new(),
+            row_inv: Vec::new(),
+            t_val: Vec::new(),
+            t_ptr: Vec::new(),
+            t_row: Vec::new(),
+        }
+    }
+}
+
 /// A numeric LU factorisation with its symbolic part.
 pub struct LuFactor {
-    symbolic: Arc<SymbolicLu<usize>>,
-    numeric: NumericLu<usize, f64>,
+    symbolic: Arc<LuSymbolic>,
+    numeric: LuNumeric,
 }
 
 /// A numeric Cholesky factorisation with its symbolic part.
@@ -344,14 +462,16 @@ impl Factor {
 
 /// Solves with an LU factorisation in place, its scratch in `scratch`.
 fn solve_lu(
-    sym: &SymbolicLu<usize>,
-    numeric: &NumericLu<usize, f64>,
+    sym: &LuSymbolic,
+    numeric: &LuNumeric,
     b: &mut [f64],
     scratch: &mut Vec<std::mem::MaybeUninit<u8>>,
 ) -> Result<(), SparseError> {
-    let st = stack(scratch, sym.solve_in_place_scratch::<f64>(1, Par::Seq))?;
-    let lu_ref = faer::sparse::linalg::lu::LuRef::new_unchecked(sym, numeric);
-    solve_in_place(b, |m| lu_ref.solve_in_place_with_conj(Conj::No, m, Par::Seq, st))
+    let n = sym.fwd.len();
+    let st =
+        stack(scratch, faer::sparse::linalg::lu::supernodal::solve_in_place_scratch::<usize, f64>(n, 1, Par::Seq))?;
+    let rows = PermRef::new_checked(&numeric.row_fwd, &numeric.row_inv, n);
+    solve_in_place(b, |m| numeric.lu.solve_in_place_with_conj(rows, sym.perm(), Conj::No, m, Par::Seq, st))
 }
 
 /// `b` as a one-column matrix for `solve`, copied back; an error when the result is not finite.
@@ -442,7 +562,7 @@ mod tests {
         let mut again = Pattern::from_columns(n, col_ptr.clone(), rows.clone()).unwrap();
         again.set_ordering(order.clone()).unwrap();
         assert!(solve(&mut again) < 1e-12);
-        assert_eq!(again.cholesky_order().unwrap(), (order, fill));
+        assert_eq!(again.cholesky_order().unwrap(), (order.clone(), fill));
         // The natural (banded) order fills the band: more entries, the same solution.
         let mut natural = Pattern::from_columns(n, col_ptr.clone(), rows.clone()).unwrap();
         natural.set_ordering((0..n).collect()).unwrap();
@@ -466,6 +586,25 @@ mod tests {
         apart.set_ordering(amd_order(n, &full_ptr, &full_rows).unwrap()).unwrap();
         assert!(solve(&mut apart) < 1e-12);
         assert_eq!(apart.cholesky_order().unwrap().1, fill);
+        // LU in a given column order (the nonsymmetric path reads both triangles): the same
+        // solution as with COLAMD's.
+        let full_vals: Vec<f64> = (0..n)
+            .flat_map(|j| full_rows[full_ptr[j]..full_ptr[j + 1]].iter().map(move |&i| if i == j { 5.0 } else { -1.0 }))
+            .collect();
+        let mut b = vec![0.0; n];
+        Pattern::from_columns(n, full_ptr.clone(), full_rows.clone()).unwrap().mul(&full_vals, &x, &mut b).unwrap();
+        for given in [None, Some(order.clone()), Some((0..n).rev().collect())] {
+            let mut lu = Pattern::from_columns(n, full_ptr.clone(), full_rows.clone()).unwrap();
+            if let Some(o) = given {
+                lu.set_ordering(o).unwrap();
+            }
+            let mut y = b.clone();
+            lu.lu_solve(&full_vals, &mut y).unwrap();
+            assert!(y.iter().zip(&x).all(|(a, b)| (a - b).abs() < 1e-12));
+            let mut z = b.clone();
+            assert!(lu.lu_resolve(&mut z).unwrap());
+            assert_eq!(y, z);
+        }
         // Not a permutation: an error.
         assert!(natural.set_ordering(vec![0; n]).is_err());
         assert!(natural.set_ordering(vec![0]).is_err());

@@ -307,6 +307,40 @@ pub struct System {
     pub values: Vec<f64>,
 }
 
+/// The LU's column order: AMD on the square of the node graph, each node's unknowns together.
+/// The square is the pattern of `A^T A` node by node, which COLAMD orders the columns for;
+/// AMD on it has a ninth of COLAMD's entries in 2D (a sixteenth in 3D) and measured the same
+/// fill. (COLAMD on the monolithic matrix was 16 % of a dam-break step.)
+fn lu_order<D: Dim>(graph: &Graph, dofs: &Dofs) -> Result<Vec<usize>, SparseError> {
+    let nodes = dofs.index.len();
+    let meshed: Vec<u32> = (0..nodes as u32).filter(|&u| dofs.index[u as usize][D::N] < FIXED).collect();
+    let mut local = vec![u32::MAX; nodes];
+    for (i, &u) in meshed.iter().enumerate() {
+        local[u as usize] = i as u32;
+    }
+    let (mut ptr, mut rows) = (vec![0usize], Vec::new());
+    let mut mark = vec![u32::MAX; meshed.len()];
+    for (i, &u) in meshed.iter().enumerate() {
+        let start = rows.len();
+        for &a in graph.neighbours(u as usize) {
+            for &b in graph.neighbours(a as usize) {
+                let j = local[b as usize];
+                if j != u32::MAX && mark[j as usize] != i as u32 {
+                    mark[j as usize] = i as u32;
+                    rows.push(j as usize);
+                }
+            }
+        }
+        rows[start..].sort_unstable();
+        ptr.push(rows.len());
+    }
+    let order = pfem_core::sparse::amd_order(meshed.len(), &ptr, &rows)?;
+    Ok(order
+        .iter()
+        .flat_map(|&i| dofs.index[meshed[i] as usize][..=D::N].iter().filter(|&&d| d < FIXED).map(|&d| d as usize))
+        .collect())
+}
+
 impl System {
     /// The pattern for elements and a numbering: column `(b, c)` holds the unknowns of `b`'s
     /// neighbours, in node order (the numbering is node-major, so the rows come sorted).
@@ -386,6 +420,7 @@ impl System {
         if let Some(o) = old_pattern {
             pattern.reuse_storage(o);
         }
+        pattern.set_ordering(lu_order::<D>(graph, dofs)?)?;
         values.clear();
         values.resize(entries, 0.0);
         Ok(Self { pattern, pos, dof, values })
