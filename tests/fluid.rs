@@ -831,7 +831,7 @@ fn an_explicit_step_refused_for_its_sub_steps_stops_at_once() {
 
 /// Max x of the fluid particles at `end` for a water column 2 L wide centred on x = 0 (or its
 /// right half against a symmetry plane at x = 0), in a tank from -4 L (or 0) to 4 L.
-fn symmetric_collapse(half: bool, end: f64, scheme: &str) -> (f64, f64) {
+fn symmetric_collapse(half: bool, end: f64, scheme: &str, safety: f64) -> (f64, f64) {
     let (l, h) = (0.146, 0.0146);
     let lo = if half { -0.5 * h } else { -l - 0.5 * h };
     let tank_lo = if half { -0.5 * h } else { -4.0 * l - 0.5 * h };
@@ -853,7 +853,7 @@ h = {h}
 gravity = [0.0, -9.81]
 [time]
 end = {end}
-adaptive = {{ initial = 1e-3, min = 1e-6, max = 5e-3, safety = 0.5 }}
+adaptive = {{ initial = 1e-3, min = 1e-6, max = 5e-3, safety = {safety} }}
 [remesh]
 every = 1
 [materials.water]
@@ -896,28 +896,33 @@ type = "fluid"
 fn a_symmetry_plane_gives_the_half_of_a_symmetric_collapse() {
     // A column 2 L wide collapsing both ways (h = L/10), and its right half against a symmetry
     // plane (both implicit schemes): the fronts at 0.15 s agree, and nothing crosses the plane.
+    // At this resolution one run's front moves by +-1.2 % with the step sequence (the
+    // lattice's Delaunay ties are broken differently; measured half - full, one pair per step
+    // safety 0.44 ... 0.52: -1.23 to +1.20 %, and the full run's two sides differ by up to
+    // 0.6 %), so the fronts are compared as means over five safeties: measured +0.36 %.
     // (The explicit scheme's half run came out 2.3 % short with the constraint applied after
     // each sub-step, and still 1.9 % short with it inside the sub-step before the continuity:
     // symmetry planes are refused for it until the cause is found.)
-    let scheme = "";
-    let (half, half_left) = symmetric_collapse(true, 0.15, scheme);
-    let (full, full_left) = symmetric_collapse(false, 0.15, scheme);
-    eprintln!(
-        "{scheme}: front at 0.15 s: full {full:.5} m (left {full_left:.5}), half {half:.5} m (left {half_left:.5})"
-    );
-    // Measured: full 0.31982 m right, 0.32415 m left (the lattice's Delaunay ties are not broken
-    // mirror-symmetrically, so the full run differs from itself by 1.4 %), half 0.32511 m: the
-    // half agrees with the full run as well as the full run's two sides agree, to 0.5 %.
-    assert!(half_left >= 0.0, "crossed the plane: {half_left}");
-    let (lo, hi) = (full.min(-full_left), full.max(-full_left));
-    assert!(half > 0.995 * lo && half < 1.005 * hi, "{scheme}: {half} outside the full run's [{lo}, {hi}]");
+    let safeties = [0.44, 0.46, 0.48, 0.5, 0.52];
+    let (mut half, mut full) = (0.0, 0.0);
+    for &sf in &safeties {
+        let (h, h_left) = symmetric_collapse(true, 0.15, "", sf);
+        let (f, f_left) = symmetric_collapse(false, 0.15, "", sf);
+        eprintln!("safety {sf}: front at 0.15 s: full {f:.5} m (left {f_left:.5}), half {h:.5} m (left {h_left:.5})");
+        assert!(h_left >= 0.0, "crossed the plane: {h_left}");
+        half += h / safeties.len() as f64;
+        full += 0.5 * (f - f_left) / safeties.len() as f64;
+    }
+    eprintln!("means: half {half:.5} m, full {full:.5} m ({:+.2} %)", 100.0 * (half / full - 1.0));
+    assert!((half / full - 1.0).abs() < 0.01, "half {half} against full {full}");
     // The fractional step's half run (its velocity blocks hold the plane's component as an
     // identity row) ends where the monolithic half run does, to its inner tolerances.
-    let (half_fs, half_fs_left) = symmetric_collapse(true, 0.15, "scheme = \"fractional-step\"");
-    eprintln!("fractional step: half {half_fs:.7} m against {half:.7}");
-    // Measured: the same front to the printed digits (0.32511 m).
+    let (half_mono, _) = symmetric_collapse(true, 0.15, "", 0.5);
+    let (half_fs, half_fs_left) = symmetric_collapse(true, 0.15, "scheme = \"fractional-step\"", 0.5);
+    eprintln!("fractional step: half {half_fs:.7} m against {half_mono:.7}");
+    // Measured: the same front to the printed digits.
     assert!(half_fs_left >= 0.0, "crossed the plane: {half_fs_left}");
-    assert!((half_fs - half).abs() < 1e-4 * half, "fractional step half {half_fs} vs monolithic {half}");
+    assert!((half_fs - half_mono).abs() < 1e-4 * half_mono, "fractional step half {half_fs} vs monolithic {half_mono}");
 }
 
 /// Fluid velocities after 0.1 s of a block (0.1 x 0.05 m, h = 0.01) of a viscous fluid pushed

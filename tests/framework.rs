@@ -119,6 +119,37 @@ fn the_adaptive_step_follows_the_fields_and_lands_on_the_end() {
 }
 
 #[test]
+fn steps_land_on_output_times_in_equal_steps() {
+    // A fixed step of 0.03 s with outputs every 0.1 s: four equal steps of 0.025 s per interval,
+    // not three of 0.03 and a sliver of 0.01 (the PSPG time scale follows the step, and a
+    // sliver spiked the dam break's pressure in the frames it wrote). A step that divides the
+    // interval stays exactly as given.
+    let steps = |dt: &str| {
+        let text = format!("{BLOCK}[[fields]]\ntype = \"tracer\"\ndecay_rate = 1.0\n").replace("dt = 0.01", dt);
+        let mut b = parse(&text).build::<D2>(None).unwrap();
+        let mut dts = Vec::new();
+        let mut next = 0.1;
+        while !b.sim.finished() {
+            b.sim.stop_at = Some(next);
+            b.sim.step().unwrap();
+            dts.push(b.sim.last_dt);
+            if (b.sim.world.time - next).abs() < 1e-12 {
+                next += 0.1;
+            }
+        }
+        (dts, b.sim.world.time)
+    };
+    let (dts, end) = steps("dt = 0.03");
+    assert_eq!(dts.len(), 8, "{dts:?}");
+    assert!(dts.iter().all(|&d| (d - 0.025).abs() < 1e-15), "{dts:?}");
+    assert!((end - 0.2).abs() < 1e-15);
+    let (dts, _) = steps("dt = 0.025");
+    assert_eq!(dts.len(), 8);
+    // Exactly, but for the steps that land (the distance left, with the time's round-off).
+    assert!(dts.iter().enumerate().all(|(k, &d)| d == 0.025 || (k % 4 == 3 && (d - 0.025).abs() < 1e-15)), "{dts:?}");
+}
+
+#[test]
 fn an_interrupted_run_stops_cleanly_with_a_checkpoint() {
     let dir = tmp("stop");
     let text = format!("{BLOCK}[[fields]]\ntype = \"tracer\"\ndecay_rate = 1.0\n");

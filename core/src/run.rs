@@ -168,6 +168,8 @@ impl<'s, 'a, D: Dim + FromAny<D>> Runner<'s, 'a, D> {
         std::fs::create_dir_all(&self.opts.out).map_err(|e| io(&self.opts.out, e))?;
         if let Some(ck) = self.opts.resume.clone() {
             self.restore(&ck)?;
+            // The output times past the checkpoint's (the steps are sized to land on them).
+            self.schedule_next();
         } else {
             self.record_probes();
             self.write_frame()?;

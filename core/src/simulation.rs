@@ -339,11 +339,28 @@ impl<D: Dim> Simulation<D> {
         })
     }
 
+    /// The step size `dt` shortened to reach `end` or the next output time in whole steps of
+    /// equal size: `left / ceil(left / dt)`, never below half of `dt`. Cutting only the last
+    /// step leaves slivers (1e-3 of `dt` and less), and the PSPG time scale follows the step:
+    /// the dam break's pressure spiked to -1e4 Pa in exactly the steps that wrote its frames.
     fn cut(&self, dt: f64) -> f64 {
         let left = self.time.end - self.world.time;
-        // End exactly at `end` or at the next output time (and avoid a sliver of a step).
         let left = self.stop_at.map_or(left, |s| left.min(s - self.world.time)).max(0.0);
-        if left > 0.0 && (dt >= left || left - dt < 1e-9 * dt) { left } else { dt }
+        if left == 0.0 {
+            return dt;
+        }
+        // (A step within 1e-9 of the distance left is taken as landing: no sliver after it.)
+        let x = left / dt;
+        let steps = (x * (1.0 - 1e-9)).ceil().max(1.0);
+        if steps == 1.0 {
+            left
+        } else if (x - steps).abs() <= 1e-9 * x {
+            // `dt` divides the distance (a fixed step and output times on its multiples): it
+            // stays exactly as given.
+            dt
+        } else {
+            left / steps
+        }
     }
 
     /// Advances one step.
