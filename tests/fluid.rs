@@ -904,9 +904,12 @@ fn a_symmetry_plane_gives_the_half_of_a_symmetric_collapse() {
     // each sub-step, and still 1.9 % short with it inside the sub-step before the continuity:
     // symmetry planes are refused for it until the cause is found.)
     let safeties = [0.44, 0.46, 0.48, 0.5, 0.52];
-    let (mut half, mut full) = (0.0, 0.0);
+    let (mut half, mut full, mut half_mono) = (0.0, 0.0, 0.0);
     for &sf in &safeties {
         let (h, h_left) = symmetric_collapse(true, 0.15, "", sf);
+        if sf == 0.5 {
+            half_mono = h;
+        }
         let (f, f_left) = symmetric_collapse(false, 0.15, "", sf);
         eprintln!("safety {sf}: front at 0.15 s: full {f:.5} m (left {f_left:.5}), half {h:.5} m (left {h_left:.5})");
         assert!(h_left >= 0.0, "crossed the plane: {h_left}");
@@ -917,7 +920,6 @@ fn a_symmetry_plane_gives_the_half_of_a_symmetric_collapse() {
     assert!((half / full - 1.0).abs() < 0.01, "half {half} against full {full}");
     // The fractional step's half run (its velocity blocks hold the plane's component as an
     // identity row) ends where the monolithic half run does, to its inner tolerances.
-    let (half_mono, _) = symmetric_collapse(true, 0.15, "", 0.5);
     let (half_fs, half_fs_left) = symmetric_collapse(true, 0.15, "scheme = \"fractional-step\"", 0.5);
     eprintln!("fractional step: half {half_fs:.7} m against {half_mono:.7}");
     // Measured: the same front to the printed digits.

@@ -346,15 +346,16 @@ impl<D: Dim> Simulation<D> {
     fn cut(&self, dt: f64) -> f64 {
         let left = self.time.end - self.world.time;
         let left = self.stop_at.map_or(left, |s| left.min(s - self.world.time)).max(0.0);
-        if left == 0.0 {
+        if left == 0.0 || !left.is_finite() {
             return dt;
         }
-        // (A step within 1e-9 of the distance left is taken as landing: no sliver after it.)
+        // One tolerance, 1e-9 of a step: a step within it of the distance left lands (no sliver
+        // after it), and a step within it of dividing the distance is kept.
         let x = left / dt;
-        let steps = (x * (1.0 - 1e-9)).ceil().max(1.0);
+        let steps = (x - 1e-9).ceil().max(1.0);
         if steps == 1.0 {
             left
-        } else if (x - steps).abs() <= 1e-9 * x {
+        } else if (x - steps).abs() <= 1e-9 {
             // `dt` divides the distance (a fixed step and output times on its multiples): it
             // stays exactly as given.
             dt

@@ -199,7 +199,8 @@ impl Pattern {
         let sym = self.lu_symbolic()?;
         let mut numeric = self.lu_numeric.take().unwrap_or_default();
         let done = self.lu_numeric_into(&sym, values, &mut numeric);
-        self.lu_numeric = Some(numeric);
+        // A failed factorisation leaves no factor for `lu_resolve` to use.
+        self.lu_numeric = done.is_ok().then_some(numeric);
         done?;
         self.lu_resolve(b).map(|_| ())
     }

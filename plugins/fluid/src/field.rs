@@ -475,13 +475,16 @@ impl<D: Dim> Fluid<D> {
                 Linear::Fractional(fs) => {
                     let before = (fs.cg_iterations, fs.pressure_iterations);
                     let r = fs.solve::<D>(local, &mut x, cg_tolerance);
-                    if let Some(reused) = self.order_pending.take() {
+                    // Recorded once S has been factorised (a solve that failed before keeps the
+                    // last order).
+                    if let (Some(reused), Some((nodes, fill))) = (self.order_pending, fs.pressure_order()) {
                         let last_amd = self.pressure_order.as_ref().filter(|_| reused).map(|o| o.amd_fill);
-                        self.pressure_order = fs.pressure_order().map(|(nodes, fill)| PressureOrder {
+                        self.pressure_order = Some(PressureOrder {
                             ids: nodes.iter().map(|&u| p.ids()[u as usize]).collect(),
                             fill,
                             amd_fill: last_amd.unwrap_or(fill),
                         });
+                        self.order_pending = None;
                     }
                     self.cg_iterations += fs.cg_iterations - before.0;
                     self.pressure_iterations += fs.pressure_iterations - before.1;
