@@ -192,10 +192,13 @@ fn monitors_wait_for_a_named_run_ask_for_its_latest_state_and_write_pngs() {
     let second = pfem().args(["monitor", "--lines", "--wait", "60", &id]).stdout(Stdio::piped()).spawn().unwrap();
     std::thread::sleep(std::time::Duration::from_millis(500));
     let out = dir.join("out");
-    run_dam_break(&out, 60, &["--run-id", &id]);
+    // Long enough (2-3 s) for the monitors to attach mid-run even on a loaded machine: an
+    // attach at the last step gets the final frame, which the run writes too (seen once under
+    // the full suite with 60 steps).
+    run_dam_break(&out, 150, &["--run-id", &id]);
     let o2 = second.wait_with_output().unwrap();
     assert!(o2.status.success());
-    assert!(String::from_utf8_lossy(&o2.stdout).lines().any(|l| l.starts_with("step     60 ")), "the last step");
+    assert!(String::from_utf8_lossy(&o2.stdout).lines().any(|l| l.starts_with("step    150 ")), "the last step");
     let o = monitor.wait_with_output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let text = String::from_utf8_lossy(&o.stdout);

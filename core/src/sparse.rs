@@ -256,22 +256,26 @@ impl Pattern {
         let perm = PermRef::new_checked(&fwd, &inv, n);
         let et = qr::col_etree(a, Some(perm), &mut etree, st);
         qr::postorder(&mut post, et, st);
-        // The counts read the transpose's pattern (its values are not used).
-        let zeros = vec![0.0f64; nnz];
+        // The transpose's pattern, and where each of its entries is in the matrix's values
+        // (transposing the entries' indices): the numeric factorisation, which reads the
+        // transpose, then gathers it instead of transposing anew.
+        let index: Vec<f64> = (0..nnz).map(|k| k as f64).collect();
         let (mut t_val, mut t_ptr, mut t_row) = (vec![0.0f64; nnz], vec![0usize; n + 1], vec![0usize; nnz]);
-        let at = faer::sparse::utils::transpose(
+        faer::sparse::utils::transpose(
             &mut t_val,
             &mut t_ptr,
             &mut t_row,
-            faer::sparse::SparseColMatRef::new(a, &zeros),
+            faer::sparse::SparseColMatRef::new(a, &index),
             st,
         );
+        let t_from: Vec<u32> = t_val.iter().map(|&k| k as u32).collect();
+        let at = SymbolicSparseColMat::new_checked(n, n, t_ptr, None, t_row);
         let (mut col_counts, mut min_col) = (vec![0usize; n], vec![0usize; n]);
-        qr::column_counts_ata(&mut col_counts, &mut min_col, at.symbolic(), Some(perm), et, &post, st);
+        qr::column_counts_ata(&mut col_counts, &mut min_col, at.as_ref(), Some(perm), et, &post, st);
         let supernodal =
             factorize_supernodal_symbolic_lu(a, Some(perm), &min_col, et, &col_counts, st, Default::default())
                 .map_err(fail)?;
-        let sym = Arc::new(LuSymbolic { fwd, inv, nnz, supernodal });
+        let sym = Arc::new(LuSymbolic { fwd, inv, at, t_from, supernodal });
         self.lu = Some(sym.clone());
         Ok(sym)
     }
@@ -289,14 +293,13 @@ impl Pattern {
             factorize_supernodal_numeric_lu_scratch::<usize, f64>(&sym.supernodal, Default::default()),
         ]);
         let st = stack(&mut self.scratch, req)?;
-        let LuNumeric { lu, row_fwd, row_inv, t_val, t_ptr, t_row } = numeric;
+        let LuNumeric { lu, row_fwd, row_inv, t_val } = numeric;
         row_fwd.resize(n, 0);
         row_inv.resize(n, 0);
-        t_val.resize(sym.nnz, 0.0);
-        t_ptr.resize(n + 1, 0);
-        t_row.resize(sym.nnz, 0);
-        let at =
-            faer::reborrow::IntoConst::into_const(faer::sparse::utils::transpose(t_val, t_ptr, t_row, a.as_ref(), st));
+        let val = a.val();
+        t_val.clear();
+        t_val.extend(sym.t_from.iter().map(|&k| val[k as usize]));
+        let at = faer::sparse::SparseColMatRef::new(sym.at.as_ref(), t_val);
         factorize_supernodal_numeric_lu(
             row_fwd,
             row_inv,
@@ -390,8 +393,9 @@ pub fn amd_order(n: usize, col_ptr: &[usize], rows: &[usize]) -> Result<Vec<usiz
 struct LuSymbolic {
     fwd: Vec<usize>,
     inv: Vec<usize>,
-    /// Entries of the matrix.
-    nnz: usize,
+    /// The transpose's pattern, and for each of its entries the index of the matrix value.
+    at: SymbolicSparseColMat<usize>,
+    t_from: Vec<u32>,
     supernodal: SymbolicSupernodalLu<usize>,
 }
 
@@ -401,27 +405,18 @@ impl LuSymbolic {
     }
 }
 
-/// A numeric LU: the factors, the row pivoting, and the buffers of the matrix's transpose
+/// A numeric LU: the factors, the row pivoting, and the values of the matrix's transpose
 /// (which faer's numeric factorisation reads).
 struct LuNumeric {
     lu: SupernodalLu<usize, f64>,
     row_fwd: Vec<usize>,
     row_inv: Vec<usize>,
     t_val: Vec<f64>,
-    t_ptr: Vec<usize>,
-    t_row: Vec<usize>,
 }
 
 impl Default for LuNumeric {
     fn default() -> Self {
-        Self {
-            lu: SupernodalLu::new(),
-            row_fwd: Vec::new(),
-            row_inv: Vec::new(),
-            t_val: Vec::new(),
-            t_ptr: Vec::new(),
-            t_row: Vec::new(),
-        }
+        Self { lu: SupernodalLu::new(), row_fwd: Vec::new(), row_inv: Vec::new(), t_val: Vec::new() }
     }
 }
 

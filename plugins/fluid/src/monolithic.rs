@@ -278,16 +278,6 @@ impl Local {
     }
 }
 
-/// The rank of component `c` among the unknowns of node `u` (`None` when prescribed): the
-/// free components before it (a node on a symmetry plane has one velocity component fewer).
-fn rank(dofs: &Dofs, u: usize, c: usize) -> Option<u32> {
-    let idx = &dofs.index[u];
-    if idx[c] >= FIXED {
-        return None;
-    }
-    Some((0..c).filter(|&k| idx[k] < FIXED).count() as u32)
-}
-
 /// Unknowns of node `u`.
 pub fn unknowns_of(dofs: &Dofs, u: usize, n: usize) -> u32 {
     (0..=n).filter(|&c| dofs.index[u][c] < FIXED).count() as u32
@@ -298,8 +288,13 @@ pub fn unknowns_of(dofs: &Dofs, u: usize, n: usize) -> u32 {
 pub struct System {
     /// Pattern and symbolic factorisation.
     pub pattern: Pattern,
-    /// `values[pos[k]] += local[k]` (`u32::MAX`: a prescribed row or column).
-    pos: Vec<u32>,
+    /// Per element node pair (`V x V` per element, from the node graph), the offset of the row
+    /// node's unknowns within the column node's columns: with `col_ptr` and each node's first
+    /// unknown it places every element entry (a list of positions per entry would be built
+    /// anew for almost every mesh and used once or twice).
+    at: Vec<u32>,
+    /// Start of each column in `values`.
+    col_ptr: Vec<u32>,
     /// Per element and local unknown: the global unknown (`u32::MAX`: prescribed), for the
     /// chord iterations' residual, computed element by element.
     dof: Vec<u32>,
@@ -350,8 +345,7 @@ impl System {
         graph: &Graph,
         old: Option<System>,
     ) -> Result<Self, SparseError> {
-        let (n, v) = (D::N, D::V);
-        let s = (n + 1) * v;
+        let n = D::N;
         let nodes = dofs.index.len();
         let per: Vec<u32> = (0..nodes).map(|u| unknowns_of(dofs, u, n)).collect();
         // Offset of each neighbour's unknowns within a column of node u.
@@ -380,8 +374,8 @@ impl System {
                 col_ptr.push(rows.len());
             }
         }
-        let (mut pos, mut values, mut dof, old_pattern) = match old {
-            Some(o) => (o.pos, o.values, o.dof, Some(o.pattern)),
+        let (mut at, mut values, mut dof, old_pattern) = match old {
+            Some(o) => (o.at, o.values, o.dof, Some(o.pattern)),
             None => (Vec::new(), Vec::new(), Vec::new(), None),
         };
         dof.clear();
@@ -393,28 +387,9 @@ impl System {
                 }
             }
         }
-        pos.clear();
-        pos.resize(elements.len() * s * s, u32::MAX);
-        for (e, el) in elements.iter().enumerate() {
-            let ids = el.as_ref();
-            for b in 0..v {
-                for cj in 0..=n {
-                    let col = dofs.index[ids[b] as usize][cj];
-                    if col >= FIXED {
-                        continue;
-                    }
-                    for a in 0..v {
-                        let at = off[graph.slot[e * v * v + b * v + a] as usize];
-                        for ci in 0..=n {
-                            if let Some(r) = rank(dofs, ids[a] as usize, ci) {
-                                pos[e * s * s + (a * (n + 1) + ci) * s + b * (n + 1) + cj] =
-                                    (col_ptr[col as usize] + (at + r) as usize) as u32;
-                            }
-                        }
-                    }
-                }
-            }
-        }
+        at.clear();
+        at.extend(graph.slot.iter().map(|&k| off[k as usize]));
+        let col_start: Vec<u32> = col_ptr.iter().map(|&k| k as u32).collect();
         let entries = rows.len();
         let mut pattern = Pattern::from_columns(dofs.count, col_ptr, rows)?;
         if let Some(o) = old_pattern {
@@ -423,7 +398,7 @@ impl System {
         pattern.set_ordering(lu_order::<D>(graph, dofs)?)?;
         values.clear();
         values.resize(entries, 0.0);
-        Ok(Self { pattern, pos, dof, values })
+        Ok(Self { pattern, at, col_ptr: col_start, dof, values })
     }
 
     /// Solves the linearised system of the element matrices in `local`: `x` receives the new
@@ -446,15 +421,41 @@ impl System {
                 return Ok(false);
             }
         }
-        self.values.iter_mut().for_each(|v| *v = 0.0);
-        for (&p, &k) in self.pos.iter().zip(&local.k) {
-            if p != u32::MAX {
-                self.values[p as usize] += k;
-            }
-        }
+        self.scatter(local);
         x.copy_from_slice(&local.rhs);
         self.pattern.lu_solve(&self.values, x)?;
         Ok(true)
+    }
+
+    /// Adds the element matrices into the sparse values: entry (a, ci; b, cj) of an element
+    /// lands in column `dof(b, cj)` at the offset of `a`'s unknowns in it (`at`) plus the rank
+    /// of `ci` among them. Prescribed rows and columns stay out.
+    fn scatter(&mut self, local: &Local) {
+        self.values.iter_mut().for_each(|v| *v = 0.0);
+        let s = local.k.len().checked_div(local.f.len()).unwrap_or(0);
+        if s == 0 {
+            return;
+        }
+        // s = (N + 1) V with V = N + 1 nodes: N = 2 (s = 9) or 3 (s = 16).
+        let n1 = if s == 9 { 3 } else { 4 };
+        let v = s / n1;
+        for ((ke, de), at) in local.k.chunks(s * s).zip(self.dof.chunks(s)).zip(self.at.chunks(v * v)) {
+            for (j, &col) in de.iter().enumerate().filter(|(_, d)| **d != u32::MAX) {
+                let start = self.col_ptr[col as usize] as usize;
+                let b = j / n1;
+                for a in 0..v {
+                    // The rank of each free component of `a` among its unknowns.
+                    let base = start + at[b * v + a] as usize;
+                    let mut r = 0;
+                    for ci in 0..n1 {
+                        if de[a * n1 + ci] != u32::MAX {
+                            self.values[base + r] += ke[(a * n1 + ci) * s + j];
+                            r += 1;
+                        }
+                    }
+                }
+            }
+        }
     }
 
     /// `r -= K x`, element by element from the element matrices (no scatter into the sparse
