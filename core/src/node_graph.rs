@@ -57,6 +57,29 @@ impl Graph {
         &self.nbr[self.ptr[u] as usize..self.ptr[u + 1] as usize]
     }
 
+    /// Appends to `out`, ascending and each once, the nodes within two steps of `u`: its
+    /// neighbours, and the neighbours of those for which `through` holds (the pattern of a
+    /// product of two matrices laid out on the graph). `mark` has an entry per node, stamped
+    /// with `u` on the way: `u32::MAX` or other nodes' stamps on entry.
+    pub fn two_ring(&self, u: usize, through: impl Fn(u32) -> bool, mark: &mut [u32], out: &mut Vec<u32>) {
+        let start = out.len();
+        let mut add = |b: u32, out: &mut Vec<u32>| {
+            if mark[b as usize] != u as u32 {
+                mark[b as usize] = u as u32;
+                out.push(b);
+            }
+        };
+        for &a in self.neighbours(u) {
+            add(a, out);
+            if through(a) {
+                for &b in self.neighbours(a as usize) {
+                    add(b, out);
+                }
+            }
+        }
+        out[start..].sort_unstable();
+    }
+
     /// The index in `nbr` of node `b` in the list of node `a` (they must be neighbours).
     pub fn find(&self, a: usize, b: u32) -> usize {
         self.ptr[a] as usize + self.neighbours(a).binary_search(&b).expect("neighbours")

@@ -288,10 +288,7 @@ impl Pattern {
     ) -> Result<(), SparseError> {
         let a = self.matrix(values)?;
         let n = self.n;
-        let req = StackReq::any_of(&[
-            StackReq::new::<usize>(n),
-            factorize_supernodal_numeric_lu_scratch::<usize, f64>(&sym.supernodal, Default::default()),
-        ]);
+        let req = factorize_supernodal_numeric_lu_scratch::<usize, f64>(&sym.supernodal, Default::default());
         let st = stack(&mut self.scratch, req)?;
         let LuNumeric { lu, row_fwd, row_inv, t_val } = numeric;
         row_fwd.resize(n, 0);

@@ -200,23 +200,9 @@ impl Fractional {
         let mut mark = vec![u32::MAX; nodes];
         let (mut s_col_ptr, mut s_rows, mut s_row_node) = (vec![0usize], Vec::new(), Vec::new());
         let mut list = Vec::new();
-        for (pc, &c) in p_node.iter().enumerate() {
+        for &c in &p_node {
             list.clear();
-            let mut add = |b: u32, list: &mut Vec<u32>| {
-                if mark[b as usize] != pc as u32 {
-                    mark[b as usize] = pc as u32;
-                    list.push(b);
-                }
-            };
-            for &a in graph.neighbours(c as usize) {
-                add(a, &mut list);
-                if has_vel(a) {
-                    for &b in graph.neighbours(a as usize) {
-                        add(b, &mut list);
-                    }
-                }
-            }
-            list.sort_unstable();
+            graph.two_ring(c as usize, has_vel, &mut mark, &mut list);
             s_rows.extend(list.iter().map(|&b| p_of[b as usize] as usize));
             s_row_node.extend_from_slice(&list);
             s_col_ptr.push(s_rows.len());

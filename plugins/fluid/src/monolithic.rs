@@ -295,6 +295,8 @@ pub struct System {
     at: Vec<u32>,
     /// Start of each column in `values`.
     col_ptr: Vec<u32>,
+    /// Nodes per element.
+    v: usize,
     /// Per element and local unknown: the global unknown (`u32::MAX`: prescribed), for the
     /// chord iterations' residual, computed element by element.
     dof: Vec<u32>,
@@ -313,20 +315,13 @@ fn lu_order<D: Dim>(graph: &Graph, dofs: &Dofs) -> Result<Vec<usize>, SparseErro
     for (i, &u) in meshed.iter().enumerate() {
         local[u as usize] = i as u32;
     }
+    // The graph's nodes are the meshed ones (both come from the same elements).
     let (mut ptr, mut rows) = (vec![0usize], Vec::new());
-    let mut mark = vec![u32::MAX; meshed.len()];
-    for (i, &u) in meshed.iter().enumerate() {
-        let start = rows.len();
-        for &a in graph.neighbours(u as usize) {
-            for &b in graph.neighbours(a as usize) {
-                let j = local[b as usize];
-                if j != u32::MAX && mark[j as usize] != i as u32 {
-                    mark[j as usize] = i as u32;
-                    rows.push(j as usize);
-                }
-            }
-        }
-        rows[start..].sort_unstable();
+    let (mut mark, mut list) = (vec![u32::MAX; nodes], Vec::new());
+    for &u in &meshed {
+        list.clear();
+        graph.two_ring(u as usize, |_| true, &mut mark, &mut list);
+        rows.extend(list.iter().map(|&b| local[b as usize] as usize));
         ptr.push(rows.len());
     }
     let order = pfem_core::sparse::amd_order(meshed.len(), &ptr, &rows)?;
@@ -398,7 +393,7 @@ impl System {
         pattern.set_ordering(lu_order::<D>(graph, dofs)?)?;
         values.clear();
         values.resize(entries, 0.0);
-        Ok(Self { pattern, at, col_ptr: col_start, dof, values })
+        Ok(Self { pattern, at, col_ptr: col_start, v: D::V, dof, values })
     }
 
     /// Solves the linearised system of the element matrices in `local`: `x` receives the new
@@ -436,9 +431,8 @@ impl System {
         if s == 0 {
             return;
         }
-        // s = (N + 1) V with V = N + 1 nodes: N = 2 (s = 9) or 3 (s = 16).
-        let n1 = if s == 9 { 3 } else { 4 };
-        let v = s / n1;
+        let v = self.v;
+        let n1 = s / v;
         for ((ke, de), at) in local.k.chunks(s * s).zip(self.dof.chunks(s)).zip(self.at.chunks(v * v)) {
             for (j, &col) in de.iter().enumerate().filter(|(_, d)| **d != u32::MAX) {
                 let start = self.col_ptr[col as usize] as usize;
