@@ -4,6 +4,7 @@
 //! that changes every step costs no sort of the assembly triplets.
 
 use crate::math::Dim;
+use crate::particles::ParticleId;
 
 /// Sorted neighbour lists (each node included in its own) and the slots of element node pairs.
 pub struct Graph {
@@ -83,5 +84,104 @@ impl Graph {
     /// The index in `nbr` of node `b` in the list of node `a` (they must be neighbours).
     pub fn find(&self, a: usize, b: u32) -> usize {
         self.ptr[a] as usize + self.neighbours(a).binary_search(&b).expect("neighbours")
+    }
+}
+
+/// Fill a remembered order may reach, as a multiple of the last minimum-degree order's, before
+/// a new one is computed. Measured on the default dam break (fractional step, `passes = 1` to
+/// 0.3 s, one thread, CPU time, fastest of 6 runs): AMD on every mesh 1.358 s; reuse up to
+/// 1.2 x AMD's fill 1.321 s, 1.5 x 1.274 s (AMD on one mesh in five), 2.5 x 1.359 s. A reused
+/// order's fill grows fast: particles that become neighbours join parts it eliminated apart.
+pub const REORDER_FILL: f64 = 1.5;
+
+/// The elimination order of one unknown per node (a pressure, a potential), kept by particle id
+/// from one mesh to the next: the fill-reducing order (AMD) of a small mesh's matrix costs about
+/// as much as its numeric factorisation, and the mesh changes little between steps, so the last
+/// order serves until its fill has grown past [`REORDER_FILL`] times the last AMD order's.
+/// (The monolithic LU does not use it: its nodes' order reused up to 1.0-1.5 x AMD's fill of
+/// `A^T A` measured no faster on the dam break, since the LU's numeric cost grows with the
+/// fill faster than AMD costs; nor does the volume correction, whose Poisson solve by Cholesky
+/// in a remembered order measured as slow as its conjugate gradients.)
+#[derive(Debug, Clone, Default)]
+pub struct OrderMemory {
+    /// The particles of the unknowns in elimination order.
+    ids: Vec<ParticleId>,
+    /// Factor entries per unknown with this order, and with the last AMD one.
+    fill: f64,
+    amd_fill: f64,
+}
+
+impl OrderMemory {
+    /// Per particle (index into `ids`, which ascend), its place in the remembered order
+    /// (`u32::MAX`: none), or `None` when there is nothing worth reusing (compute AMD's).
+    pub fn rank(&self, ids: &[ParticleId]) -> Option<Vec<u32>> {
+        if self.ids.is_empty() || self.fill > REORDER_FILL * self.amd_fill {
+            return None;
+        }
+        let mut rank = vec![u32::MAX; ids.len()];
+        for (k, id) in self.ids.iter().enumerate() {
+            if let Ok(i) = ids.binary_search(id) {
+                rank[i] = k as u32;
+            }
+        }
+        Some(rank)
+    }
+
+    /// Remembers the order a factorisation used: the particles of its unknowns in elimination
+    /// order and its factor entries per unknown; `reused`: the order came from [`Self::rank`]
+    /// (otherwise it was AMD's, the new reference fill).
+    pub fn remember(&mut self, ids_in_order: Vec<ParticleId>, fill: f64, reused: bool) {
+        self.amd_fill = if reused && !self.ids.is_empty() { self.amd_fill } else { fill };
+        self.ids = ids_in_order;
+        self.fill = fill;
+    }
+}
+
+/// The unknowns of the nodes `nodes` (unknown `b` at node `nodes[b]`) in the order of their
+/// nodes' `rank`; a node without one (new, or not meshed last step) goes right after its
+/// lowest-ranked neighbour.
+pub fn order_by_rank(graph: &Graph, nodes: &[u32], rank: &[u32]) -> Vec<usize> {
+    let key = |u: usize| match rank[u] {
+        u32::MAX => (graph.neighbours(u).iter().map(|&w| rank[w as usize]).min().unwrap_or(u32::MAX), 1u8),
+        r => (r, 0),
+    };
+    let keys: Vec<(u32, u8)> = nodes.iter().map(|&u| key(u as usize)).collect();
+    let mut order: Vec<usize> = (0..nodes.len()).collect();
+    order.sort_unstable_by_key(|&b| (keys[b], b));
+    order
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_reused_order_places_new_nodes_after_their_lowest_ranked_neighbour() {
+        // A strip of four triangles over nodes 0-5; node 5 is new, its neighbours 3 and 4.
+        let elements = [[0u32, 1, 2], [1, 3, 2], [2, 3, 4], [3, 5, 4]];
+        let graph = Graph::new::<crate::D2>(&elements, 6);
+        let nodes: Vec<u32> = (0..6).collect();
+        let rank = [4, 0, 3, 2, 1, u32::MAX];
+        assert_eq!(order_by_rank(&graph, &nodes, &rank), vec![1, 4, 5, 3, 2, 0]);
+        // The unknowns need not be at all nodes: the order is of their positions.
+        assert_eq!(order_by_rank(&graph, &[0, 2, 4], &rank), vec![2, 1, 0]);
+    }
+
+    #[test]
+    fn a_remembered_order_serves_until_its_fill_outgrows_amds() {
+        let mut m = OrderMemory::default();
+        assert_eq!(m.rank(&[1, 2, 3]), None, "nothing remembered yet");
+        // AMD's order over particles 30, 10, 20.
+        m.remember(vec![30, 10, 20], 4.0, false);
+        // Particle 20 left, 40 is new: ranks by index into the ascending ids.
+        assert_eq!(m.rank(&[10, 30, 40]), Some(vec![1, 0, u32::MAX]));
+        // A reused order keeps AMD's fill as the reference, until it is too far above it.
+        m.remember(vec![10, 30], 4.0 * REORDER_FILL, true);
+        assert!(m.rank(&[10, 30]).is_some());
+        m.remember(vec![10, 30], 4.0 * REORDER_FILL * 1.01, true);
+        assert_eq!(m.rank(&[10, 30]), None);
+        // A new AMD order is the new reference.
+        m.remember(vec![10, 30], 7.0, false);
+        assert!(m.rank(&[10, 30]).is_some());
     }
 }

@@ -10,8 +10,8 @@ use crate::rheology::Law;
 use crate::volume;
 use pfem_core::field::{Access, Field, FieldError, StepCtx, StepInfo, position};
 use pfem_core::math::{Dim, Vector};
-use pfem_core::node_graph::Graph;
-use pfem_core::particles::{Attr, Flags, ParticleId, Particles};
+use pfem_core::node_graph::{Graph, OrderMemory};
+use pfem_core::particles::{Attr, Flags};
 use pfem_core::world::World;
 use std::collections::BTreeMap;
 use std::time::Instant;
@@ -59,22 +59,6 @@ impl std::fmt::Display for Failure {
         }
     }
 }
-
-/// The fractional step's last elimination order of the pressure, kept for the next mesh: AMD
-/// is redone only when the reused order's fill has grown past `REORDER_FILL` times AMD's.
-struct PressureOrder {
-    /// The particles of the pressure unknowns in elimination order.
-    ids: Vec<ParticleId>,
-    /// Factor entries per unknown with this order, and with the last AMD one.
-    fill: f64,
-    amd_fill: f64,
-}
-
-/// See [`PressureOrder`]. Measured on the default dam break (`passes = 1` to 0.3 s, one
-/// thread, CPU time, fastest of 6 runs): AMD on every mesh 1.358 s; reuse up to 1.2 x AMD's
-/// fill 1.321 s, 1.5 x 1.274 s (AMD on one mesh in five), 2.5 x 1.359 s. A reused order's
-/// fill grows fast: particles that become neighbours join parts it eliminated apart.
-const REORDER_FILL: f64 = 1.5;
 
 /// The linear solver of one mesh and numbering.
 enum Linear {
@@ -158,7 +142,7 @@ pub struct Fluid<D: Dim> {
     patterns: u64,
     /// The fractional step's pressure ordering, and, until the current mesh's is recorded
     /// (after its first factorisation), whether it reuses the last one.
-    pressure_order: Option<PressureOrder>,
+    pressure_order: OrderMemory,
     order_pending: Option<bool>,
     /// Inner iterations of the fractional-step scheme (conjugate gradients, pressure).
     cg_iterations: u64,
@@ -205,7 +189,7 @@ impl<D: Dim> Fluid<D> {
             spare: None,
             elements: Vec::new(),
             patterns: 0,
-            pressure_order: None,
+            pressure_order: OrderMemory::default(),
             order_pending: None,
             cg_iterations: 0,
             pressure_iterations: 0,
@@ -233,19 +217,6 @@ impl<D: Dim> Fluid<D> {
 
     fn velocity_attr() -> Attr<D::Point> {
         Attr::new(VELOCITY)
-    }
-
-    /// Per particle, its place in the last mesh's pressure ordering, unless that ordering's
-    /// fill has grown too far past AMD's (then AMD orders this mesh anew).
-    fn reused_rank(&self, p: &Particles<D>) -> Option<Vec<u32>> {
-        let o = self.pressure_order.as_ref().filter(|o| o.fill <= REORDER_FILL * o.amd_fill)?;
-        let mut rank = vec![u32::MAX; p.len()];
-        for (k, &id) in o.ids.iter().enumerate() {
-            if let Some(i) = p.index_of(id) {
-                rank[i] = k as u32;
-            }
-        }
-        Some(rank)
     }
 
     /// Stores the step's history in the particle attributes (isolated particles: their own
@@ -367,7 +338,7 @@ impl<D: Dim> Fluid<D> {
                 };
                 let linear = match self.c.scheme {
                     Scheme::FractionalStep => {
-                        let rank = self.reused_rank(p);
+                        let rank = self.pressure_order.rank(p.ids());
                         self.order_pending = Some(rank.is_some());
                         Linear::Fractional(Box::new(
                             Fractional::new::<D>(elements, &dofs, graph, rank.as_deref()).map_err(solver)?,
@@ -478,12 +449,8 @@ impl<D: Dim> Fluid<D> {
                     // Recorded once S has been factorised (a solve that failed before keeps the
                     // last order).
                     if let (Some(reused), Some((nodes, fill))) = (self.order_pending, fs.pressure_order()) {
-                        let last_amd = self.pressure_order.as_ref().filter(|_| reused).map(|o| o.amd_fill);
-                        self.pressure_order = Some(PressureOrder {
-                            ids: nodes.iter().map(|&u| p.ids()[u as usize]).collect(),
-                            fill,
-                            amd_fill: last_amd.unwrap_or(fill),
-                        });
+                        let ids = nodes.iter().map(|&u| p.ids()[u as usize]).collect();
+                        self.pressure_order.remember(ids, fill, reused);
                         self.order_pending = None;
                     }
                     self.cg_iterations += fs.cg_iterations - before.0;

@@ -20,7 +20,7 @@
 
 use crate::monolithic::{Dofs, FIXED, Local};
 use pfem_core::math::Dim;
-use pfem_core::node_graph::Graph;
+use pfem_core::node_graph::{Graph, order_by_rank};
 use pfem_core::sparse::{Pattern, SparseError};
 use rayon::prelude::*;
 
@@ -463,19 +463,6 @@ impl Fractional {
     }
 }
 
-/// The pressure unknowns (nodes `p_node`) in the order of their nodes' `rank`; a node without
-/// one (new, or not meshed last step) goes with its lowest-ranked neighbour, after it.
-fn order_by_rank(graph: &Graph, p_node: &[u32], rank: &[u32]) -> Vec<usize> {
-    let key = |u: usize| match rank[u] {
-        u32::MAX => (graph.neighbours(u).iter().map(|&w| rank[w as usize]).min().unwrap_or(u32::MAX), 1u8),
-        r => (r, 0),
-    };
-    let keys: Vec<(u32, u8)> = p_node.iter().map(|&u| key(u as usize)).collect();
-    let mut order: Vec<usize> = (0..p_node.len()).collect();
-    order.sort_unstable_by_key(|&b| (keys[b], b));
-    order
-}
-
 /// Jacobi-preconditioned conjugate gradients for `A x = b` from the guess in `x`, until
 /// `|r| <= tol |b|`; the iterations taken, or `None` after `max` without converging.
 pub(crate) fn pcg(a: &Csr, diag: &[f64], b: &[f64], x: &mut [f64], tol: f64, max: usize) -> Option<usize> {
@@ -536,17 +523,5 @@ mod tests {
         let mut y = vec![0.0; 2];
         a.mul_t(&[1.0, 1.0], &mut y);
         assert_eq!(y, vec![5.0, 4.0]);
-    }
-
-    #[test]
-    fn a_reused_order_places_new_nodes_after_their_lowest_ranked_neighbour() {
-        // A strip of four triangles over nodes 0-5; node 5 is new, its neighbours 3 and 4.
-        let elements = [[0u32, 1, 2], [1, 3, 2], [2, 3, 4], [3, 5, 4]];
-        let graph = Graph::new::<pfem_core::D2>(&elements, 6);
-        let p_node: Vec<u32> = (0..6).collect();
-        let rank = [4, 0, 3, 2, 1, u32::MAX];
-        assert_eq!(order_by_rank(&graph, &p_node, &rank), vec![1, 4, 5, 3, 2, 0]);
-        // Pressure unknowns need not be all nodes: the order is of their positions.
-        assert_eq!(order_by_rank(&graph, &[0, 2, 4], &rank), vec![2, 1, 0]);
     }
 }
