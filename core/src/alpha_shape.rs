@@ -407,7 +407,11 @@ fn size_radius<D: Dim>(p: &[&D::Point]) -> f64 {
     }
     let mut largest: f64 = 0.0;
     for skip in 0..4 {
-        let f: Vec<&D::Point> = (0..4).filter(|&k| k != skip).map(|k| p[k]).collect();
+        // The face opposite vertex `skip`, on the stack (this runs for every flat cell).
+        let mut f = [p[0]; 3];
+        for (j, k) in (0..4).filter(|&k| k != skip).enumerate() {
+            f[j] = p[k];
+        }
         let (a, b, c) = ((*f[1] - *f[0]).length(), (*f[2] - *f[1]).length(), (*f[0] - *f[2]).length());
         // R = abc / (4 area).
         largest = largest.max(a * b * c / (4.0 * D::facet_measure(&f)));

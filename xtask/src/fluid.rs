@@ -15,8 +15,13 @@ const G: f64 = 9.81;
 
 /// The dam break of scenarios/dam_break.toml with spacing `L / n`: the same geometry (inner
 /// walls on x = 0, x = 4L and y = 0, column faces on x = L and y = 2L, cell-centred fill),
-/// scheme `scheme`, until `end`, with the adaptive step's safety factor `safety`.
+/// scheme `scheme` (`fractional-step/passes=K`: the fractional step with `passes = K`), until
+/// `end`, with the adaptive step's safety factor `safety`.
 pub fn dam_break_scene(n: u32, scheme: &str, end: f64, safety: f64) -> String {
+    let (scheme, passes) = match scheme.split_once("/passes=") {
+        Some((s, k)) => (s, format!("passes = {k}\n")),
+        None => (scheme, String::new()),
+    };
     let h = L / n as f64;
     let (a, b) = (0.5 * h, 1.5 * h);
     let compressible = if scheme == "explicit" {
@@ -55,7 +60,7 @@ box = {{ min = [{rx}, {mb}], max = [{rr}, {top}] }}
 [[fields]]
 type = "fluid"
 scheme = "{scheme}"
-{compressible}"#,
+{passes}{compressible}"#,
         dt0 = 1e-4 * (20.0 / n as f64),
         fx = L + a,
         fy = 2.0 * L + a,
@@ -377,8 +382,8 @@ fn plot_study(path: &Path, points: &[(String, f64, f64)]) -> Result<(), String> 
         .label_style(("sans-serif", 16))
         .draw()
         .map_err(|e| e.to_string())?;
-    let schemes = ["monolithic", "fractional-step", "explicit"];
-    let colours = [BLUE, RED, GREEN];
+    let schemes = ["monolithic", "fractional-step", "fractional-step/passes=1", "explicit"];
+    let colours = [BLUE, RED, MAGENTA, GREEN];
     for (s, c) in schemes.iter().zip(colours) {
         let pts: Vec<(f64, f64)> = points.iter().filter(|p| p.0 == *s).map(|p| (p.1, p.2)).collect();
         if pts.is_empty() {

@@ -89,8 +89,12 @@ enum Study {
         /// Output directory (default: docs/fluid).
         #[arg(long)]
         out: Option<PathBuf>,
-        /// Schemes.
-        #[arg(long, value_delimiter = ',', default_value = "monolithic,fractional-step,explicit")]
+        /// Schemes (`fractional-step/passes=K`: the fractional step with `passes = K`).
+        #[arg(
+            long,
+            value_delimiter = ',',
+            default_value = "monolithic,fractional-step,fractional-step/passes=1,explicit"
+        )]
         schemes: Vec<String>,
         /// Resolutions n in h = L / n.
         #[arg(long, value_delimiter = ',', default_value = "10,20,40")]
