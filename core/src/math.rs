@@ -169,6 +169,11 @@ pub trait Dim: sealed::Sealed + Copy + Clone + Debug + Default + Send + Sync + '
     /// positive simplex `p`, zero when on it.
     fn insphere(p: &[&Self::Point], q: &Self::Point) -> f64;
 
+    /// The Delaunay conflict test of the tessellations: is `q` inside the circumsphere of the
+    /// positive simplex `p`? A point exactly on the sphere is decided by a symbolic
+    /// perturbation in 3D (below), and counts as outside in 2D.
+    fn conflicts_with(p: &[&Self::Point], q: &Self::Point) -> bool;
+
     /// Cofactors of the lifted in-sphere determinant of a positive simplex relative to its first
     /// vertex, and a bound `pmax` on their permanents: with `z = q - p[0]`,
     /// `Q(q) = k . (z, |z|^2)` is negative exactly when `q` is inside the circumsphere.
@@ -252,6 +257,13 @@ impl Dim for D2 {
         if r != 0.0 { r } else { robust::incircle(c2(p[0]), c2(p[1]), c2(p[2]), c2(q)) }
     }
 
+    /// Strict in 2D: the 2D repair never needed the tie broken (its local rebuilds succeed
+    /// on co-circular lattices), and the 2D meshes stay those measured so far.
+    #[inline(always)]
+    fn conflicts_with(p: &[&Self::Point], q: &Self::Point) -> bool {
+        Self::insphere(p, q) > 0.0
+    }
+
     fn inside_facet_circle(f: &[&Self::Point], q: &Self::Point) -> bool {
         // q is collinear with the segment: strictly between along the dominant axis (exact).
         let (a, b) = (f[0], f[1]);
@@ -306,6 +318,11 @@ impl Dim for D2 {
     }
 }
 
+/// The order of the symbolic perturbation's ranks: lexicographic in (x, y, z).
+fn lexicographic(a: &Vector3<f64>, b: &Vector3<f64>) -> std::cmp::Ordering {
+    a.x.total_cmp(&b.x).then(a.y.total_cmp(&b.y)).then(a.z.total_cmp(&b.z))
+}
+
 impl Dim for D3 {
     const N: usize = 3;
     const NAME: &'static str = "3D";
@@ -355,6 +372,42 @@ impl Dim for D3 {
         if r != 0.0 { r } else { -robust::insphere(c3(p[0]), c3(p[1]), c3(p[2]), c3(p[3]), c3(q)) }
     }
 
+    /// Co-spherical points (every cube of a lattice fill: eight on one sphere) have many
+    /// Delaunay tessellations, and which one an insertion order makes is arbitrary; the repair's
+    /// local rebuilds need the small fresh tessellation of a region to agree with the big one on
+    /// the region's boundary, and on the walls' lattice they mostly did not (28 of 31 repairs of
+    /// the 3D dam break fell back to a full rebuild). The symbolic perturbation of Devillers and
+    /// Teillaud (2011, "Perturbations for Delaunay and weighted Delaunay 3D triangulations")
+    /// makes the tessellation unique: each point's lifted coordinate `|x|^2` is raised by
+    /// `eps^r`, `r` its rank in the lexicographic order of the coordinates, so the largest of the
+    /// five points decides. Raising `q` puts it outside; raising vertex `k` raises the lifted
+    /// plane by `eps^r` times `q`'s barycentric coordinate `k`, so `q` is inside when that
+    /// coordinate is positive (the simplex with `p_k` replaced by `q` is positive), and a zero
+    /// coordinate defers to the next point. The rank depends on the coordinates only, so any
+    /// sub-tessellation decides the same way.
+    fn conflicts_with(p: &[&Self::Point], q: &Self::Point) -> bool {
+        let s = Self::insphere(p, q);
+        if s != 0.0 {
+            return s > 0.0;
+        }
+        // Roles 0-3: the vertices; 4: q. Largest point first.
+        let mut roles = [0usize, 1, 2, 3, 4];
+        let at = |r: usize| if r == 4 { q } else { p[r] };
+        roles.sort_unstable_by(|&a, &b| lexicographic(at(b), at(a)));
+        for r in roles {
+            if r == 4 {
+                return false;
+            }
+            let mut t = [p[0], p[1], p[2], p[3]];
+            t[r] = q;
+            let o = Self::orient(&t);
+            if o != 0.0 {
+                return o > 0.0;
+            }
+        }
+        false
+    }
+
     fn inside_facet_circle(f: &[&Self::Point], q: &Self::Point) -> bool {
         // q is coplanar with the triangle. Any sphere through the triangle meets its plane in the
         // circumcircle, so lift with an off-plane apex and use the exact in-sphere test. The apex
@@ -367,7 +420,29 @@ impl Dim for D3 {
             let o = Self::orient(&[f[0], f[1], f[2], &apex]);
             if o != 0.0 {
                 let s = Self::insphere(&[f[0], f[1], f[2], &apex], q);
-                return if o > 0.0 { s > 0.0 } else { s < 0.0 };
+                if s != 0.0 {
+                    return if o > 0.0 { s > 0.0 } else { s < 0.0 };
+                }
+                // On the circle: the tie broken as `conflicts_with` breaks it for every cell
+                // on this facet (the apex of such a cell never decides, `q` being in the
+                // facet's plane), so that a hull facet and the cell behind it agree: the largest
+                // of the four points decides, `q` outside, a vertex by `q`'s barycentric
+                // coordinate in the triangle.
+                let at = |r: usize| if r == 3 { q } else { f[r] };
+                let mut roles = [0usize, 1, 2, 3];
+                roles.sort_unstable_by(|&a, &b| lexicographic(at(b), at(a)));
+                for r in roles {
+                    if r == 3 {
+                        return false;
+                    }
+                    let mut t = [f[0], f[1], f[2], &apex];
+                    t[r] = q;
+                    let ok = Self::orient(&t);
+                    if ok != 0.0 {
+                        return (ok > 0.0) == (o > 0.0);
+                    }
+                }
+                return false;
             }
         }
         false

@@ -858,7 +858,7 @@ fn conflicts<D: Dim>(pos: &[D::Point], s: &D::Simplex, p: &D::Point) -> bool {
             for k in 0..D::V {
                 r[k] = &pos[s[k] as usize];
             }
-            D::insphere(&r[..D::V], p) > 0.0
+            D::conflicts_with(&r[..D::V], p)
         }
         Some(k) => {
             let o = orient_replace::<D>(pos, s, k, p);

@@ -98,6 +98,8 @@ impl<D: Dim> Delaunay<D> {
             }
         }
         let mut invalid: Vec<u32> = Vec::new();
+        // A finite cell none of whose vertices moved is still positive.
+        let still: Vec<bool> = np.iter().zip(&self.pos).map(|(a, b)| a == b).collect();
         for c in 0..self.cells.len() as u32 {
             if !self.is_alive(c) {
                 continue;
@@ -106,7 +108,9 @@ impl<D: Dim> Delaunay<D> {
                 if self.hull_reflex(&np, c) {
                     invalid.push(c);
                 }
-            } else if orient_cell::<D>(&np, &self.cells[c as usize].v) <= 0.0 {
+            } else if !self.cells[c as usize].v.as_ref().iter().all(|&w| still[w as usize])
+                && orient_cell::<D>(&np, &self.cells[c as usize].v) <= 0.0
+            {
                 invalid.push(c);
                 report.inverted += 1;
             }
@@ -318,6 +322,12 @@ impl<D: Dim> Delaunay<D> {
     fn flip_all(&mut self, pos: &[D::Point], report: &mut RepairReport) -> bool {
         let mut stack: Vec<u32> = Vec::new();
         let mut stuck: Vec<u32> = Vec::new();
+        // The tessellation is Delaunay at the last positions (`self.pos`), so a facet none of
+        // whose points moved is still locally Delaunay and needs no test. That is every facet
+        // among wall particles, which never move; their lattice cells are co-circular
+        // (co-spherical), so each test there would take the slow exact path at every repair.
+        let still: Vec<bool> = pos.iter().zip(&self.pos).map(|(a, b)| a == b).collect();
+        let unmoved = |w: u32| w == INF || still[w as usize];
         let mut c = 0u32;
         while (c as usize) < self.cells.len() {
             // The cell's in-sphere cofactors serve all its facets (computed on first need).
@@ -331,8 +341,11 @@ impl<D: Dim> Delaunay<D> {
                 if n < c {
                     continue;
                 }
+                let b = self.cells[n as usize].v[slot_of(e)];
+                if unmoved(b) && self.cells[c as usize].v.as_ref().iter().all(|&w| unmoved(w)) {
+                    continue;
+                }
                 if !self.is_ghost(c) {
-                    let b = self.cells[n as usize].v[slot_of(e)];
                     if b == INF {
                         continue;
                     }

@@ -272,3 +272,49 @@ fn a_frame_fixes_the_hull_and_leaves_small_cells_unchanged() {
     certify(&far, &t);
     assert!(t.has_frame());
 }
+
+/// The tetrahedra of `t` as sorted coordinate tuples (independent of point order and ids).
+fn tetrahedra_by_coordinates(pts: &[<D3 as Dim>::Point], t: &Delaunay<D3>) -> Vec<[[u64; 3]; 4]> {
+    let key = |i: u32| pts[i as usize].map(|c| c.to_bits());
+    let mut out: Vec<[[u64; 3]; 4]> = t
+        .simplices()
+        .map(|(_, s)| {
+            let mut k = s.map(|i| [key(i)[0], key(i)[1], key(i)[2]]);
+            k.sort_unstable();
+            k
+        })
+        .collect();
+    out.sort_unstable();
+    out
+}
+
+#[test]
+fn a_3d_lattice_has_one_tessellation_whatever_the_insertion_order() {
+    // Every cube of the lattice has eight co-spherical corners: without the symbolic
+    // perturbation which of its Delaunay tessellations came out depended on the order.
+    let pts = lattice::<D3>(216, 0.0, 1);
+    let reference = tetrahedra_by_coordinates(&pts, &build_and_certify::<D3>(&pts));
+    for seed in [2u64, 3, 4] {
+        let mut order: Vec<usize> = (0..pts.len()).collect();
+        let mut rng = SplitMix::new(seed);
+        for i in (1..order.len()).rev() {
+            order.swap(i, (rng.next_u64() % (i as u64 + 1)) as usize);
+        }
+        let shuffled: Vec<_> = order.iter().map(|&i| pts[i]).collect();
+        let t = build_and_certify::<D3>(&shuffled);
+        assert_eq!(tetrahedra_by_coordinates(&shuffled, &t), reference, "seed {seed}");
+    }
+}
+
+#[test]
+fn removing_a_3d_lattice_vertex_rebuilds_only_its_star() {
+    // The local rebuild needs the small tessellation of the star's points to agree with the
+    // big one on the star's boundary, which the perturbation makes unique on the lattice.
+    let pts = lattice::<D3>(343, 0.0, 1);
+    let mut t = build_and_certify::<D3>(&pts);
+    let centre = D3::point(&[0.5, 0.5, 0.5]);
+    let v = (0..pts.len()).min_by(|&a, &b| (pts[a] - centre).norm().total_cmp(&(pts[b] - centre).norm())).unwrap();
+    assert!(!t.remove_vertex(v as u32).unwrap(), "fell back to a full rebuild");
+    certify(&pts, &t);
+    assert!(!t.is_vertex(v as u32));
+}
