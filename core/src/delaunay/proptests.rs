@@ -79,6 +79,32 @@ proptest! {
     }
 
     #[test]
+    fn repair_of_a_partial_motion_matches_the_empty_sphere_criterion(pts in cloud2(), p3 in cloud3(), amp in 0.0f64..0.08, seed in 0u64..1000, every in 2usize..5) {
+        // Only every `every`-th point moves (PFEM's walls stay put): the repair does not retest
+        // the facets among the others, which must still be locally Delaunay.
+        fn partial<D: Dim>(pts: &[D::Point], amp: f64, seed: u64, every: usize) -> Vec<D::Point> {
+            let moved = jitter::<D>(pts, amp, seed);
+            pts.iter().zip(moved).enumerate().map(|(i, (p, q))| if i % every == 0 { q } else { *p }).collect()
+        }
+        let mut uniq2 = pts.clone();
+        uniq2.sort_by(|a, b| a.x.total_cmp(&b.x).then(a.y.total_cmp(&b.y)));
+        uniq2.dedup();
+        if let Ok(mut t) = Delaunay::<D2>::new(&uniq2) {
+            let moved = partial::<D2>(&uniq2, amp, seed, every);
+            t.repair_with(&moved, RepairPolicy::local_only()).map_err(|e| TestCaseError::fail(format!("{e}")))?;
+            check(&t, &moved)?;
+        }
+        let mut uniq3 = p3.clone();
+        uniq3.sort_by(|a, b| a.x.total_cmp(&b.x).then(a.y.total_cmp(&b.y)).then(a.z.total_cmp(&b.z)));
+        uniq3.dedup();
+        if let Ok(mut t) = Delaunay::<D3>::new(&uniq3) {
+            let moved = partial::<D3>(&uniq3, amp, seed, every);
+            t.repair_with(&moved, RepairPolicy::local_only()).map_err(|e| TestCaseError::fail(format!("{e}")))?;
+            check(&t, &moved)?;
+        }
+    }
+
+    #[test]
     fn insertion_and_removal_keep_the_criterion(pts in cloud2(), p3 in cloud3(), extra in prop::collection::vec((0.0f64..1.2, 0.0f64..1.2, 0.0f64..0.6), 1..20), remove_every in 2usize..6) {
         if let Ok(mut t) = Delaunay::<D2>::new(&pts) {
             let mut all = pts.clone();

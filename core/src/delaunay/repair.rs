@@ -12,8 +12,9 @@
 //!    from a small fresh tessellation, which matches the region's boundary because the
 //!    tessellation is Delaunay there) and inserted again at their new positions.
 //!
-//! Every facet is tested after its last change and every finite simplex is positive, so by the
-//! Delaunay lemma the result meets the same exact criterion as a fresh build. A full rebuild is
+//! Every facet is tested after its last change or its points' motion (one none of whose points
+//! moved is still locally Delaunay) and every finite simplex is positive, so by the Delaunay
+//! lemma the result meets the same exact criterion as a fresh build. A full rebuild is
 //! the fallback if local work fails.
 
 use super::{Delaunay, DelaunayError, INF, NONE, cell_of, enc, slot_of};
@@ -58,6 +59,19 @@ impl RepairPolicy {
     }
 }
 
+/// Per local vertex, whether it is where it was, bit for bit (a coordinate turning from 0.0 to
+/// -0.0 changes its rank in the perturbation's order, so it counts as moved).
+fn unmoved<D: Dim>(now: &[D::Point], before: &[D::Point]) -> Vec<bool> {
+    let bits = |p: &D::Point| -> [u64; 3] {
+        let mut b = [0; 3];
+        for (k, c) in p.coords().iter().enumerate() {
+            b[k] = c.to_bits();
+        }
+        b
+    };
+    now.iter().zip(before).map(|(a, b)| bits(a) == bits(b)).collect()
+}
+
 enum Flip {
     NotNeeded,
     Done,
@@ -99,7 +113,7 @@ impl<D: Dim> Delaunay<D> {
         }
         let mut invalid: Vec<u32> = Vec::new();
         // A finite cell none of whose vertices moved is still positive.
-        let still: Vec<bool> = np.iter().zip(&self.pos).map(|(a, b)| a == b).collect();
+        let still = unmoved::<D>(&np, &self.pos);
         for c in 0..self.cells.len() as u32 {
             if !self.is_alive(c) {
                 continue;
@@ -326,7 +340,7 @@ impl<D: Dim> Delaunay<D> {
         // whose points moved is still locally Delaunay and needs no test. That is every facet
         // among wall particles, which never move; their lattice cells are co-circular
         // (co-spherical), so each test there would take the slow exact path at every repair.
-        let still: Vec<bool> = pos.iter().zip(&self.pos).map(|(a, b)| a == b).collect();
+        let still = unmoved::<D>(pos, &self.pos);
         let unmoved = |w: u32| w == INF || still[w as usize];
         let mut c = 0u32;
         while (c as usize) < self.cells.len() {

@@ -14,7 +14,10 @@ use crate::remesher::{RemeshReport, Remesher};
 use crate::simulation::{CouplingStats, Motion, PhaseTimes};
 use serde::{Deserialize, Serialize};
 
-const MAGIC: &[u8; 8] = b"PFEMCK01";
+/// 02: the saved 3D tessellation breaks in-sphere ties by the symbolic perturbation, which the
+/// repair relies on (it does not retest facets whose points did not move); a 01 tessellation
+/// may break them otherwise.
+const MAGIC: &[u8; 8] = b"PFEMCK02";
 
 /// Output bookkeeping carried across a restart.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
