@@ -697,7 +697,7 @@ impl<D: Dim> Fluid<D> {
             };
             return match tried {
                 Ok(r) => Ok(r),
-                Err(Failure::Inverted(e)) if element::quality::<D>(elements[e].as_ref(), &s0.x) < COLLAPSED => {
+                Err(Failure::Inverted(e)) if element::quality::<D>(elements[e].as_ref(), &s0.x) < collapsed::<D>() => {
                     if D::N == 3 {
                         flat[e] = true;
                     } else {
@@ -728,8 +728,20 @@ fn active_elements<D: Dim>(elements: &[D::Simplex], flags: &[Flags]) -> Vec<D::S
     elements.iter().filter(|s| s.as_ref().iter().any(|&v| !flags[v as usize].intersects(PRESCRIBED))).copied().collect()
 }
 
-/// Quality (smallest height over longest edge) below which an element counts as collapsed.
-const COLLAPSED: f64 = 0.05;
+/// Quality (smallest height over longest edge) at the start of a step below which an element
+/// that inverts during the step counts as collapsed: a triangle is dropped (the hole it leaves
+/// is conforming), a tetrahedron is treated as flat for the rest of the step (see
+/// [`element::flat`]), instead of halving the step. Halving only postpones such an element's
+/// inversion (the next remesh replaces it) at the cost of the step twice over. The 3D lattice
+/// fill makes slivers everywhere: on the 3D dam break (`scenarios/dam_break_3d.toml`, to
+/// 0.3 s) the step was halved 81 times in 125 steps at 0.05, every time for a tetrahedron that
+/// started below 0.2 (67 below 0.1); 34 halvings at 0.1, 1 at 0.2 (26 s -> 21 s -> 20 s), the
+/// fronts within their run-to-run scatter (+15.1 / +18.2 / +14.0 % -> +15.6 / +19.3 / +16.1 %
+/// against Martin and Moyce), the largest volume change 1.07 % -> 0.88 %. A regular
+/// tetrahedron has 0.82, a lattice cube's corner tetrahedron 0.41. 2D halved no step there.
+fn collapsed<D: Dim>() -> f64 {
+    if D::N == 3 { 0.2 } else { 0.05 }
+}
 
 /// The unit normal (from the wall particle towards the path) of the first wall particle that
 /// the straight path `a -> b` passes within `reach` of, if any. Isolated particles are few, so
