@@ -173,14 +173,16 @@ fn the_3d_dam_break_front_runs_ahead_of_martin_and_moyce_within_the_band() {
     // scenarios/dam_break_3d.toml: the column in a slice 0.5 L deep (wall to wall) between no-slip side walls,
     // h = L/10, tetrahedra, remeshed every step. Reference and band as in 2D (above):
     // ../shared/reference/01b_martin_moyce_n2_2_a2.25in.csv, (T, Z) = (0.832, 1.217) and
-    // (1.219, 1.474); at most 20 % ahead, at most 5 % behind. Measured: +15.5 % and +16.8 %
-    // (+14.3 % at T = 2.0 with `pfem run`), the largest volume change 0.86 % to T = 1.22 (the
-    // issue's 1 % for the 2D case at L/20).
+    // (1.219, 1.474); at most 20 % ahead, at most 5 % behind. Measured (2026-12-15, after the
+    // 3D perturbation and collapse threshold): +15.7 % and +19.6 %, the largest volume change
+    // 0.66 % to T = 1.22 (the 1 % for the 2D case at L/20). The step sequence moves the
+    // T = 1.22 front by about 2 % (docs/validation.md), so this runs close to the band's edge.
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/dam_break_3d.toml");
     let text = std::fs::read_to_string(&path).unwrap();
     pfem::link_plugins();
     let mut b = Scene::parse(&path, &text).unwrap().build::<D3>(None).unwrap();
     for ratio in front_against_martin_and_moyce(&mut b.sim, &[(0.832, 1.217), (1.219, 1.474)]) {
+        println!("3D front {ratio:.4} x the experiment");
         assert!((0.95..=1.20).contains(&ratio), "3D front {ratio} x the experiment");
     }
     println!("largest volume change {:.2} %", 100.0 * b.sim.max_volume_change);

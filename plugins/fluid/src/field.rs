@@ -166,7 +166,7 @@ pub struct Fluid<D: Dim> {
     corrected_volume: f64,
     /// Wall time of the volume correction, s.
     correction_seconds: f64,
-    /// Elements left out of a step because they collapsed.
+    /// Elements left out of a step (2D) or made flat for it (3D) because they collapsed.
     collapsed: u64,
     /// Size of the last step (BDF2).
     dt_prev: f64,
@@ -676,9 +676,9 @@ impl<D: Dim> Fluid<D> {
     }
 
     /// A step of `dt`, halved on failure at most `cuts_left` times. An element that inverts
-    /// while already flattened at the start of the attempt (a collapse the next remesh would
-    /// flip away) is left out of the rest of the step instead (a tetrahedron is kept as flat,
-    /// see [`element::flat`], by every scheme): no step is short enough for it. `flat` flags the
+    /// after starting the attempt as a sliver (below [`collapsed`]; a collapse the next remesh
+    /// would flip away) is left out of the rest of the step instead and the step retried (a
+    /// tetrahedron is kept as flat, see [`element::flat`], by every scheme). `flat` flags the
     /// elements.
     fn advance_from(
         &mut self,
@@ -735,9 +735,12 @@ fn active_elements<D: Dim>(elements: &[D::Simplex], flags: &[Flags]) -> Vec<D::S
 /// inversion (the next remesh replaces it) at the cost of the step twice over. The 3D lattice
 /// fill makes slivers everywhere: on the 3D dam break (`scenarios/dam_break_3d.toml`, to
 /// 0.3 s) the step was halved 81 times in 125 steps at 0.05, every time for a tetrahedron that
-/// started below 0.2 (67 below 0.1); 34 halvings at 0.1, 1 at 0.2 (26 s -> 21 s -> 20 s), the
-/// fronts within their run-to-run scatter (+15.1 / +18.2 / +14.0 % -> +15.6 / +19.3 / +16.1 %
-/// against Martin and Moyce), the largest volume change 1.07 % -> 0.88 %. A regular
+/// started below 0.2 (67 below 0.1); 34 halvings at 0.1, 1 at 0.2 (26 s -> 21 s -> 20 s, one
+/// run each), the fronts within their run-to-run scatter (+15.1 / +18.2 / +14.0 % -> +15.6 /
+/// +19.3 / +16.1 % against Martin and Moyce at T = 0.83 / 1.22 / 2.00; step safety 0.45 and
+/// 0.55 instead of 0.5 give +15.5 / +18.2 / +13.8 % and +15.6 / +19.9 / +12.0 %), the largest
+/// volume change 1.07 % -> 0.88 %. Each collapse retries the whole step (211 on that run, about
+/// as many as at 0.05). A regular
 /// tetrahedron has 0.82, a lattice cube's corner tetrahedron 0.41. 2D halved no step there.
 fn collapsed<D: Dim>() -> f64 {
     if D::N == 3 { 0.2 } else { 0.05 }
