@@ -738,7 +738,7 @@ fn active_elements<D: Dim>(elements: &[D::Simplex], flags: &[Flags]) -> Vec<D::S
 /// started below 0.2 (67 below 0.1); 34 halvings at 0.1, 1 at 0.2 (26 s -> 21 s -> 20 s, one
 /// run each); the fronts against Martin and Moyce at T = 0.83 / 1.22, over the step safeties
 /// 0.45 / 0.5 / 0.55, move from +15.0-15.1 / +17.6-18.7 % to +15.5-15.6 / +18.2-19.9 %
-/// (systematic, about +0.5 and +0.9 % on the means: the flat steps drop these slivers' viscous
+/// (systematic, about +0.5 and +0.9 % on the means, likely because a flat step drops a sliver's viscous
 /// and PSPG terms; at T = 2.00 the scatter, 12-19 %, hides any shift), still inside the issue's
 /// band (at most 20 % ahead); the largest volume change 1.07 % -> 0.88 %. Each collapse retries the whole step (211 on that run, about
 /// as many as at 0.05). A regular
