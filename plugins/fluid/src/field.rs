@@ -728,21 +728,21 @@ fn active_elements<D: Dim>(elements: &[D::Simplex], flags: &[Flags]) -> Vec<D::S
     elements.iter().filter(|s| s.as_ref().iter().any(|&v| !flags[v as usize].intersects(PRESCRIBED))).copied().collect()
 }
 
-/// Quality (smallest height over longest edge) at the start of a step below which an element
-/// that inverts during the step counts as collapsed: a triangle is dropped (the hole it leaves
-/// is conforming), a tetrahedron is treated as flat for the rest of the step (see
-/// [`element::flat`]), instead of halving the step. Halving only postpones such an element's
-/// inversion (the next remesh replaces it) at the cost of the step twice over. The 3D lattice
-/// fill makes slivers everywhere: on the 3D dam break (`scenarios/dam_break_3d.toml`, to
-/// 0.3 s) the step was halved 81 times in 125 steps at 0.05, every time for a tetrahedron that
-/// started below 0.2 (67 below 0.1); 34 halvings at 0.1, 1 at 0.2 (26 s -> 21 s -> 20 s, one
-/// run each); the fronts against Martin and Moyce at T = 0.83 / 1.22, over the step safeties
-/// 0.45 / 0.5 / 0.55, move from +15.0-15.1 / +17.6-18.7 % to +15.5-15.6 / +18.2-19.9 %
-/// (systematic, about +0.5 and +0.9 % on the means, likely because a flat step drops a sliver's viscous
-/// and PSPG terms; at T = 2.00 the scatter, 12-19 %, hides any shift), still inside the issue's
-/// band (at most 20 % ahead); the largest volume change 1.07 % -> 0.88 %. Each collapse retries the whole step (211 on that run, about
-/// as many as at 0.05). A regular
-/// tetrahedron has 0.82, a lattice cube's corner tetrahedron 0.41. 2D halved no step there.
+/// Quality (smallest height over longest edge) at the start of a step below which an element that
+/// inverts during the step counts as collapsed: a triangle is dropped (the hole it leaves is
+/// conforming), a tetrahedron is treated as flat for the rest of the step (see [`element::flat`]),
+/// instead of halving the step. Halving only postpones such an element's inversion (the next remesh
+/// replaces it) at the cost of the step twice over. The 3D lattice fill makes slivers everywhere:
+/// on the 3D dam break (`scenarios/dam_break_3d.toml`, to 0.3 s) the step was halved 81 times in
+/// 125 steps at 0.05, every time for a tetrahedron that started below 0.2 (67 below 0.1); 34
+/// halvings at 0.1, 1 at 0.2 (26 s -> 21 s -> 20 s, one run each); the fronts against Martin and
+/// Moyce at T = 0.83 / 1.22, over the step safeties 0.45 / 0.5 / 0.55, move from +15.0-15.1 /
+/// +17.6-18.7 % to +15.5-15.6 / +18.2-19.9 % (systematic, about +0.5 and +0.9 % on the means,
+/// likely because a flat step drops a sliver's viscous and PSPG terms; at T = 2.00 the scatter,
+/// 12-19 %, hides any shift), still inside the band (at most 20 % ahead); the largest
+/// volume change 1.07 % -> 0.88 %. Each collapse retries the whole step (211 on that run, about as
+/// many as at 0.05). A regular tetrahedron has 0.82, a lattice cube's corner tetrahedron 0.41. 2D
+/// halved no step there.
 fn collapsed<D: Dim>() -> f64 {
     if D::N == 3 { 0.2 } else { 0.05 }
 }
