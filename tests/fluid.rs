@@ -499,8 +499,8 @@ fn an_explicit_weakly_compressible_column_settles_to_hydrostatic_pressure() {
 
 #[test]
 #[ignore = "7 minutes: the 3D lattice's slivers (quality 0.01-0.05) set the acoustic limit on their \
-            heights, 2,063 sub-steps per 10 ms step. Measured 2026-12-15: 8.5e-4 of rho g H, \
-            4.8e-5 m/s after 2 s"]
+            heights, 2,089 sub-steps per 10 ms step. Measured 2026-12-15 (after the 3D perturbation \
+            and collapse threshold): 9.4e-4 of rho g H, 4.5e-5 m/s after 2 s (8.5e-4, 4.8e-5 before)"]
 fn an_explicit_3d_column_settles_to_hydrostatic_pressure_with_a_remesh_every_step() {
     // The 2D test above in 3D (the tank of the 3D tests, K = 1e5 Pa, c_L = 0.3, released with
     // p = 0, a remesh every 10 ms): flat tetrahedra take part as in the implicit schemes (their
