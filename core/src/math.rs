@@ -318,9 +318,29 @@ impl Dim for D2 {
     }
 }
 
-/// The order of the symbolic perturbation's ranks: lexicographic in (x, y, z).
-fn lexicographic(a: &Vector3<f64>, b: &Vector3<f64>) -> std::cmp::Ordering {
-    a.x.total_cmp(&b.x).then(a.y.total_cmp(&b.y)).then(a.z.total_cmp(&b.z))
+/// The symbolic perturbation's decision for a point `q` exactly on the sphere (or circle) of
+/// `vertices` (see `D3::conflicts_with`): the largest of the points in lexicographic (x, y, z)
+/// order decides; `q` itself means outside, vertex `k` means inside when `sign_with_q_at(k)`
+/// (the sign of `q`'s barycentric coordinate `k`) is positive, and a zero defers to the next.
+fn perturbed_inside(vertices: &[&Vector3<f64>], q: &Vector3<f64>, sign_with_q_at: impl Fn(usize) -> f64) -> bool {
+    let lexicographic =
+        |a: &Vector3<f64>, b: &Vector3<f64>| a.x.total_cmp(&b.x).then(a.y.total_cmp(&b.y)).then(a.z.total_cmp(&b.z));
+    let m = vertices.len();
+    let at = |r: usize| if r == m { q } else { vertices[r] };
+    // Roles 0..m: the vertices; m: q. Largest point first.
+    let mut roles = [0usize, 1, 2, 3, 4];
+    let roles = &mut roles[..=m];
+    roles.sort_unstable_by(|&a, &b| lexicographic(at(b), at(a)));
+    for &r in roles.iter() {
+        if r == m {
+            return false;
+        }
+        let o = sign_with_q_at(r);
+        if o != 0.0 {
+            return o > 0.0;
+        }
+    }
+    false
 }
 
 impl Dim for D3 {
@@ -390,22 +410,11 @@ impl Dim for D3 {
         if s != 0.0 {
             return s > 0.0;
         }
-        // Roles 0-3: the vertices; 4: q. Largest point first.
-        let mut roles = [0usize, 1, 2, 3, 4];
-        let at = |r: usize| if r == 4 { q } else { p[r] };
-        roles.sort_unstable_by(|&a, &b| lexicographic(at(b), at(a)));
-        for r in roles {
-            if r == 4 {
-                return false;
-            }
+        perturbed_inside(&p[..4], q, |r| {
             let mut t = [p[0], p[1], p[2], p[3]];
             t[r] = q;
-            let o = Self::orient(&t);
-            if o != 0.0 {
-                return o > 0.0;
-            }
-        }
-        false
+            Self::orient(&t)
+        })
     }
 
     fn inside_facet_circle(f: &[&Self::Point], q: &Self::Point) -> bool {
@@ -428,21 +437,11 @@ impl Dim for D3 {
                 // facet's plane), so that a hull facet and the cell behind it agree: the largest
                 // of the four points decides, `q` outside, a vertex by `q`'s barycentric
                 // coordinate in the triangle.
-                let at = |r: usize| if r == 3 { q } else { f[r] };
-                let mut roles = [0usize, 1, 2, 3];
-                roles.sort_unstable_by(|&a, &b| lexicographic(at(b), at(a)));
-                for r in roles {
-                    if r == 3 {
-                        return false;
-                    }
+                return perturbed_inside(&f[..3], q, |r| {
                     let mut t = [f[0], f[1], f[2], &apex];
                     t[r] = q;
-                    let ok = Self::orient(&t);
-                    if ok != 0.0 {
-                        return (ok > 0.0) == (o > 0.0);
-                    }
-                }
-                return false;
+                    Self::orient(&t) * o.signum()
+                });
             }
         }
         false

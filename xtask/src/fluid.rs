@@ -382,13 +382,17 @@ fn plot_study(path: &Path, points: &[(String, f64, f64)]) -> Result<(), String> 
         .label_style(("sans-serif", 16))
         .draw()
         .map_err(|e| e.to_string())?;
-    let schemes = ["monolithic", "fractional-step", "fractional-step/passes=1", "explicit"];
-    let colours = [BLUE, RED, MAGENTA, GREEN];
-    for (s, c) in schemes.iter().zip(colours) {
-        let pts: Vec<(f64, f64)> = points.iter().filter(|p| p.0 == *s).map(|p| (p.1, p.2)).collect();
-        if pts.is_empty() {
-            continue;
+    // One colour per scheme, in the order the study ran them.
+    let mut schemes: Vec<&str> = Vec::new();
+    for p in points {
+        if !schemes.contains(&p.0.as_str()) {
+            schemes.push(&p.0);
         }
+    }
+    let colours = [BLUE, RED, MAGENTA, GREEN, CYAN, BLACK];
+    for (k, s) in schemes.iter().enumerate() {
+        let c = colours[k % colours.len()];
+        let pts: Vec<(f64, f64)> = points.iter().filter(|p| p.0 == *s).map(|p| (p.1, p.2)).collect();
         chart
             .draw_series(pts.iter().map(|&(x, y)| Circle::new((x, y), 6, c.filled())))
             .map_err(|e| e.to_string())?

@@ -113,7 +113,7 @@ impl<D: Dim> Delaunay<D> {
         }
         let mut invalid: Vec<u32> = Vec::new();
         // A finite cell none of whose vertices moved is still positive.
-        let still = unmoved::<D>(&np, &self.pos);
+        let mut still = unmoved::<D>(&np, &self.pos);
         for c in 0..self.cells.len() as u32 {
             if !self.is_alive(c) {
                 continue;
@@ -144,7 +144,13 @@ impl<D: Dim> Delaunay<D> {
         report.relocated = moved_back.as_ref().map_or(0, |m| m.len());
         // `np` now holds the pulled-back positions: the tessellation is valid there.
         let ok = match moved_back {
-            Some(back) => self.flip_all(&np, &mut report) && self.relocate(&mut np, pts, &back, &mut report),
+            Some(back) => {
+                // The pulled-back vertices are at their last positions again.
+                for &l in &back {
+                    still[l as usize] = true;
+                }
+                self.flip_all(&np, &still, &mut report) && self.relocate(&mut np, pts, &back, &mut report)
+            }
             None => false,
         };
         if !ok {
@@ -333,15 +339,16 @@ impl<D: Dim> Delaunay<D> {
 
     /// Tests every facet once and flips until all are locally Delaunay. Returns false when a
     /// stuck facet could not be fixed locally.
-    fn flip_all(&mut self, pos: &[D::Point], report: &mut RepairReport) -> bool {
+    ///
+    /// `still`: per local vertex, whether `pos` has it where `self.pos` does. The tessellation
+    /// is Delaunay at `self.pos`, so a facet none of whose points moved is still locally
+    /// Delaunay and needs no test. That is every facet among wall particles, which never move;
+    /// their lattice cells are co-circular (co-spherical), so each test there would take the
+    /// slow exact path at every repair.
+    fn flip_all(&mut self, pos: &[D::Point], still: &[bool], report: &mut RepairReport) -> bool {
         let mut stack: Vec<u32> = Vec::new();
         let mut stuck: Vec<u32> = Vec::new();
-        // The tessellation is Delaunay at the last positions (`self.pos`), so a facet none of
-        // whose points moved is still locally Delaunay and needs no test. That is every facet
-        // among wall particles, which never move; their lattice cells are co-circular
-        // (co-spherical), so each test there would take the slow exact path at every repair.
-        let still = unmoved::<D>(pos, &self.pos);
-        let unmoved = |w: u32| w == INF || still[w as usize];
+        let at_rest = |w: u32| w == INF || still[w as usize];
         let mut c = 0u32;
         while (c as usize) < self.cells.len() {
             // The cell's in-sphere cofactors serve all its facets (computed on first need).
@@ -356,7 +363,7 @@ impl<D: Dim> Delaunay<D> {
                     continue;
                 }
                 let b = self.cells[n as usize].v[slot_of(e)];
-                if unmoved(b) && self.cells[c as usize].v.as_ref().iter().all(|&w| unmoved(w)) {
+                if at_rest(b) && self.cells[c as usize].v.as_ref().iter().all(|&w| at_rest(w)) {
                     continue;
                 }
                 if !self.is_ghost(c) {

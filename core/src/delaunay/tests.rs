@@ -275,11 +275,11 @@ fn a_frame_fixes_the_hull_and_leaves_small_cells_unchanged() {
 
 /// The tetrahedra of `t` as sorted coordinate tuples (independent of point order and ids).
 fn tetrahedra_by_coordinates(pts: &[<D3 as Dim>::Point], t: &Delaunay<D3>) -> Vec<[[u64; 3]; 4]> {
-    let key = |i: u32| pts[i as usize].map(|c| c.to_bits());
+    let key = |i: u32| -> [u64; 3] { pts[i as usize].map(|c| c.to_bits()).into() };
     let mut out: Vec<[[u64; 3]; 4]> = t
         .simplices()
         .map(|(_, s)| {
-            let mut k = s.map(|i| [key(i)[0], key(i)[1], key(i)[2]]);
+            let mut k = s.map(key);
             k.sort_unstable();
             k
         })
