@@ -205,7 +205,7 @@ fn probes_front_mass_and_kinetic_energy() {
     );
     let s = parse(&text);
     let b = s.build::<D2>(None).unwrap();
-    let v = |k: usize| b.probes[k].value(&b.sim.world);
+    let v = |k: usize| b.probes[k].value(&b.sim);
     // Cell-centred fill: the block's last column of particles is at x = 1 - h/2.
     assert!((v(0) - 0.975).abs() < 1e-12, "front {}", v(0));
     let area = b.sim.volume();

@@ -120,13 +120,13 @@ fn diffusion_conserves_the_integral() {
             .sum::<f64>()
     };
     let i0 = integral(&b.sim);
-    let peak0 = b.probes[1].value(&b.sim.world);
+    let peak0 = b.probes[1].value(&b.sim);
     for _ in 0..20 {
         b.sim.step().unwrap();
     }
     let i1 = integral(&b.sim);
     assert!((i1 - i0).abs() < 1e-12 * i0.abs().max(1.0), "{i0} -> {i1}");
-    assert!(b.probes[1].value(&b.sim.world) < peak0, "the peak spreads");
+    assert!(b.probes[1].value(&b.sim) < peak0, "the peak spreads");
 }
 
 /// A checkpoint's simulation state: without wall-clock figures and output bookkeeping (a

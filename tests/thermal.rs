@@ -107,6 +107,7 @@ fn check_warns_when_a_constant_is_off_the_table_and_unknown_fluids_are_refused()
     assert!(o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("warning:") && err.contains("warn.toml:7: materials.water.density"), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
@@ -182,8 +183,7 @@ fn the_heated_cavity_at_ra_1e3_gives_de_vahl_davis_nusselt_number() {
     // Measured: 1.1167 hot, 1.1167 cold (-0.12 %); at L/20 1.1125 (-0.49 %). (Before the
     // alpha shape kept the cavity's corner cells, 1.1145 and 1.1033.)
     pfem::link_plugins();
-    let c =
-        pfem::cases::thermal::cavity(1e3, 40, 0.5 / (40.0 * 0.25 * 1e3f64.sqrt()), 0.3, "monolithic", None).unwrap();
+    let c = pfem::cases::thermal::CavityCase::new(1e3, 40).run(None).unwrap();
     eprintln!("{c:?}");
     assert!((c.nu_hot / 1.118 - 1.0).abs() < 0.01, "{c:?}");
     assert!((c.nu_cold / c.nu_hot - 1.0).abs() < 1e-3, "steady: the heat in is the heat out: {c:?}");
@@ -371,7 +371,7 @@ type = "thermal"
 #[test]
 fn the_thermal_scenes_run_with_pfem_run() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
-    for (name, steps, probe) in [("hot_spot", 5, "peak"), ("heated_cavity", 3, "t_center")] {
+    for (name, steps, probe) in [("hot_spot", 5, "peak"), ("heated_cavity", 3, "nu_hot")] {
         let out = std::env::temp_dir().join(format!("pfem-thermal-scene-{}-{name}", std::process::id()));
         let o = std::process::Command::new(env!("CARGO_BIN_EXE_pfem"))
             .args(["run", "--quiet", "--no-stream", "--max-steps", &steps.to_string(), "-o"])
@@ -385,9 +385,28 @@ fn the_thermal_scenes_run_with_pfem_run() {
         assert!(header.contains(&probe), "{name}: {header:?}");
         let last: Vec<f64> = probes.lines().last().unwrap().split(',').map(|x| x.parse().unwrap()).collect();
         assert!(last.iter().all(|x| x.is_finite()), "{name}: {last:?}");
-        let summary = std::fs::read_to_string(out.join("summary.json")).unwrap();
-        assert!(summary.contains("\"heat_flow.hot\"") || name != "heated_cavity", "{summary}");
+        let summary: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+        if name == "heated_cavity" {
+            // The figure probe's last row is the figure summary.json ends with.
+            let column = header.iter().position(|&h| h == probe).unwrap();
+            let figure = summary["fields"]["thermal"]["heat_flow.hot"].as_f64().unwrap();
+            assert!(figure > 0.0 && last[column] == figure, "{} vs {figure}", last[column]);
+        }
+        std::fs::remove_dir_all(&out).unwrap();
     }
+}
+
+#[test]
+fn a_figure_probe_names_the_figures_there_are_when_it_names_none() {
+    let mats = "[materials.a]\ndensity = 1.0\nheat_capacity = 1.0\nconductivity = 1.0\ntemperature = 300.0\n[materials.b]\ndensity = 1.0\nheat_capacity = 1.0\nconductivity = 1.0\ntemperature = 300.0\n";
+    let probe = "[[probes]]\nname = \"q\"\nkind = \"figure\"\nfigure = \"thermal.heat_flow.middle\"\n";
+    let e = run_to_end(&(strip(1.0, 1, mats, ENDS) + probe)).err().unwrap();
+    assert!(e.contains("probes[0].figure") && e.contains("thermal.heat_flow.left"), "{e}");
+    let e = run_to_end(&(strip(1.0, 1, mats, ENDS) + &probe.replace("figure = \"thermal.heat_flow.middle\"\n", "")))
+        .err()
+        .unwrap();
+    assert!(e.contains("probes[0]") && e.contains("needs `figure`"), "{e}");
 }
 
 #[test]
@@ -468,9 +487,8 @@ fn the_strongly_coupled_cavity_iterates_the_thermo_fluid_cycle() {
     // number agrees with the staggered scheme's (L/20, Ra = 1e3; staggered 1.1125). Measured: 2
     // iterations per step, Nu 1.1127.
     pfem::link_plugins();
-    let n = 20;
-    let dt = 0.5 / (n as f64 * 0.25 * 1e3f64.sqrt());
-    let text = pfem::cases::thermal::cavity_scene(1e3, n, dt, 0.3, "monolithic")
+    let text = pfem::cases::thermal::CavityCase::new(1e3, 20)
+        .scene()
         .replace("[[fields]]\ntype = \"thermal\"\n", "[[fields]]\ntype = \"thermal\"\nafter_motion = true\n")
         + "[[couplers]]\ntype = \"iterated\"\ninterface = [\"temperature\"]\nconvergence = { measure = \"relative\", tolerance = 1e-6 }\naccelerator = { kind = \"aitken\", max_omega = 1.0 }\n";
     let s = pfem::core::scene::Scene::parse(std::path::Path::new("strong.toml"), &text).unwrap();

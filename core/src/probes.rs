@@ -4,6 +4,7 @@ use crate::math::{Dim, Vector, barycentric, gather};
 use crate::mesh::{Mesh, NO_ELEMENT};
 use crate::particles::{Attr, AttrKind, Flags};
 use crate::scene::spec::{ProbeKind, ProbeSpec};
+use crate::simulation::Simulation;
 use crate::world::World;
 
 /// A probe resolved against the scene (material ids, attribute kinds).
@@ -23,11 +24,15 @@ pub struct Probe {
     pub axis: usize,
     /// Material id filter.
     pub material: Option<u16>,
+    /// A figure probe's field (index into the simulation's fields) and key.
+    pub figure: Option<(usize, String)>,
 }
 
 impl Probe {
-    /// Resolves a scene probe; the attribute must be registered. Errors name the reason.
-    pub fn resolve<D: Dim>(spec: &ProbeSpec, world: &World<D>) -> Result<Self, String> {
+    /// Resolves a scene probe against a started simulation: the attribute must be registered,
+    /// the figure reported by a field. Errors name the reason.
+    pub fn resolve<D: Dim>(spec: &ProbeSpec, sim: &Simulation<D>) -> Result<Self, String> {
+        let world = &sim.world;
         let material = match &spec.material {
             None => None,
             Some(m) => {
@@ -54,7 +59,12 @@ impl Probe {
                 Some((a.clone(), found.kind))
             }
         };
+        let figure = match &spec.figure {
+            None => None,
+            Some(f) => Some(resolve_figure(f, sim)?),
+        };
         Ok(Self {
+            figure,
             name: spec.name.clone(),
             kind: spec.kind,
             attribute,
@@ -70,7 +80,8 @@ impl Probe {
     }
 
     /// The probe's value now (NaN when undefined, e.g. no particle selected).
-    pub fn value<D: Dim>(&self, world: &World<D>) -> f64 {
+    pub fn value<D: Dim>(&self, sim: &Simulation<D>) -> f64 {
+        let world = &sim.world;
         let p = &world.particles;
         let pts = p.positions();
         let scalar_at = |name: &str, kind: AttrKind| -> Vec<f64> {
@@ -110,6 +121,10 @@ impl Probe {
                     .sum()
             }
             ProbeKind::Front => front::<D>(world, self.axis, self.material),
+            ProbeKind::Figure => {
+                let (field, key) = self.figure.as_ref().expect("resolved");
+                sim.fields[*field].figures().get(key).copied().unwrap_or(f64::NAN)
+            }
             ProbeKind::Max | ProbeKind::Min | ProbeKind::Mean => {
                 let (name, kind) = self.attribute.as_ref().expect("resolved");
                 let vals = scalar_at(name, *kind);
@@ -142,6 +157,28 @@ impl Probe {
             }
         }
     }
+}
+
+/// A figure probe's `<field>.<key>`: the field's index and the key, or why not (with the
+/// figures the scene's fields report).
+fn resolve_figure<D: Dim>(name: &str, sim: &Simulation<D>) -> Result<(usize, String), String> {
+    for (i, f) in sim.fields.iter().enumerate() {
+        if let Some(key) = name.strip_prefix(f.name()).and_then(|k| k.strip_prefix('.')) {
+            if f.figures().contains_key(key) {
+                return Ok((i, key.to_string()));
+            }
+        }
+    }
+    let known = figure_names(sim);
+    Err(format!(
+        "no field reports a figure `{name}` (reported: {})",
+        if known.is_empty() { "none".into() } else { known.join(", ") }
+    ))
+}
+
+/// Every figure the simulation's fields report, as `<field>.<key>`.
+pub fn figure_names<D: Dim>(sim: &Simulation<D>) -> Vec<String> {
+    sim.fields.iter().flat_map(|f| f.figures().into_keys().map(move |k| format!("{}.{k}", f.name()))).collect()
 }
 
 /// Density of an element: its non-wall nodes' material (the first one found).

@@ -292,7 +292,7 @@ impl<'s, 'a, D: Dim + FromAny<D>> Runner<'s, 'a, D> {
 
     fn record_probes(&mut self) {
         let mut row = vec![self.sim.world.time];
-        row.extend(self.probes.iter().map(|p| p.value(&self.sim.world)));
+        row.extend(self.probes.iter().map(|p| p.value(&self.sim)));
         self.out.probes.rows.push(row);
     }
 

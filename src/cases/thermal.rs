@@ -142,19 +142,50 @@ pub fn hot_spot(at_rest: bool) -> Result<(f64, usize), String> {
 }
 
 /// The differentially heated cavity of `scenarios/heated_cavity.toml` at Rayleigh number `ra`
-/// and spacing `L / n`, run to `end` (in L^2 / alpha) with steps `dt`: the scene text.
-pub fn cavity_scene(ra: f64, n: usize, dt: f64, end: f64, scheme: &str) -> String {
-    cavity_scene_with(ra, n, dt, end, scheme, "")
+/// and spacing `L / n`, in units where L = rho = c_p = k = dT = 1 (so alpha = 1, nu = Pr = 0.71).
+#[derive(Debug, Clone, PartialEq)]
+pub struct CavityCase {
+    /// Rayleigh number.
+    pub ra: f64,
+    /// Resolution: h = L / n.
+    pub n: usize,
+    /// Step in L^2 / alpha.
+    pub dt: f64,
+    /// End time in L^2 / alpha.
+    pub end: f64,
+    /// Fluid scheme.
+    pub scheme: String,
+    /// Bulk modulus in rho alpha^2 / L^2.
+    pub bulk_modulus: f64,
+    /// Extra keys for the fluid field (for instance `passes = 1`).
+    pub fluid_extra: String,
 }
 
-/// [`cavity_scene`] with extra keys for the fluid field (for instance `tau_time = 5e-4`).
-pub fn cavity_scene_with(ra: f64, n: usize, dt: f64, end: f64, scheme: &str, fluid_extra: &str) -> String {
-    let h = 1.0 / n as f64;
-    let (a, b) = (0.5 * h, 1.0 - 0.5 * h);
-    let (w0, w1) = (-1.5 * h, 1.0 + 1.5 * h);
-    let beta = ra * 0.71;
-    format!(
-        r#"
+impl CavityCase {
+    /// The validation's defaults: the step `h / (2 u)` with `u = sqrt(Ra) / 4` (the particles move
+    /// about h / 2 per step at a quarter of the buoyancy velocity scale), to t = 0.3 (0.2 from
+    /// Ra = 1e5), monolithic, the bulk modulus of [`cavity_bulk_modulus`].
+    pub fn new(ra: f64, n: usize) -> Self {
+        Self {
+            ra,
+            n,
+            dt: (0.5 / (n as f64 * 0.25 * ra.sqrt())).min(0.01),
+            end: if ra >= 1e5 { 0.2 } else { 0.3 },
+            scheme: "monolithic".into(),
+            bulk_modulus: cavity_bulk_modulus(ra),
+            fluid_extra: String::new(),
+        }
+    }
+
+    /// The scene text.
+    pub fn scene(&self) -> String {
+        let Self { ra, n, dt, end, ref scheme, bulk_modulus, ref fluid_extra } = *self;
+        let h = 1.0 / n as f64;
+        let (a, b) = (0.5 * h, 1.0 - 0.5 * h);
+        let (w0, w1) = (-1.5 * h, 1.0 + 1.5 * h);
+        let beta = ra * 0.71;
+        format!(
+            r#"
 dim = 2
 h = {h}
 gravity = [0.0, -1.0]
@@ -173,7 +204,7 @@ viscosity = 0.71
 heat_capacity = 1.0
 conductivity = 1.0
 thermal_expansion = {beta}
-bulk_modulus = 1e5
+bulk_modulus = {bulk_modulus:e}
 temperature = 300.5
 [[bodies]]
 kind = "fluid"
@@ -219,9 +250,24 @@ box = {{ min = [{r}, -1.0], max = [2.0, 2.0] }}
 type = "buoyancy"
 reference_temperature = 300.5
 "#,
-        q = 0.25 * h,
-        r = 1.0 - 0.25 * h,
-    )
+            q = 0.25 * h,
+            r = 1.0 - 0.25 * h,
+        )
+    }
+
+    /// Runs the case; `png`: a picture of the final temperature field.
+    pub fn run(&self, png: Option<&Path>) -> Result<Cavity, String> {
+        cavity_text(&self.scene(), self.ra, self.n, png)
+    }
+}
+
+/// The cavity's bulk modulus: 10 Ra in rho alpha^2 / L^2, at least 1e5. The pressure of a closed
+/// cavity needs a finite one, and it sets the sound speed c = sqrt(10 Ra) against the largest
+/// velocity, about 0.22 sqrt(Ra) (de Vahl Davis): a Mach number near 0.07 at every Ra. A fixed
+/// 1e5 let the flow compress at Ra = 1e6 (Mach 0.7): Nu 2.6 % lower at L/40 than with 1e6 or
+/// 1e7, which agree to 0.1 % (docs/validation.md).
+pub fn cavity_bulk_modulus(ra: f64) -> f64 {
+    (10.0 * ra).max(1e5)
 }
 
 /// What a cavity run gives.
@@ -231,6 +277,14 @@ pub struct Cavity {
     pub nu_hot: f64,
     /// Of the cold wall (minus its heat flow): equal to `nu_hot` at steady state.
     pub nu_cold: f64,
+    /// `nu_hot` averaged over the second half of the run (by time). At Ra = 1e6 the remeshing
+    /// keeps the flow from settling: Nu wanders by about 0.6 % (one standard deviation) about a
+    /// mean that holds from t = 0.05 on, so the mean is the figure to compare.
+    pub nu_hot_mean: f64,
+    /// `nu_cold` averaged the same way.
+    pub nu_cold_mean: f64,
+    /// Standard deviation of `nu_hot` over the second half.
+    pub nu_hot_sd: f64,
     /// Particles.
     pub particles: usize,
     /// Steps.
@@ -241,18 +295,30 @@ pub struct Cavity {
     pub volume_change: f64,
 }
 
-/// Runs the cavity (see [`cavity_scene`]); `png`: a picture of the final temperature field.
-pub fn cavity(ra: f64, n: usize, dt: f64, end: f64, scheme: &str, png: Option<&Path>) -> Result<Cavity, String> {
-    cavity_text(&cavity_scene(ra, n, dt, end, scheme), ra, n, png)
-}
-
-/// Runs a cavity scene text (see [`cavity_scene_with`]).
+/// Runs a cavity scene text (see [`CavityCase::scene`]).
 pub fn cavity_text(text: &str, ra: f64, n: usize, png: Option<&Path>) -> Result<Cavity, String> {
     let scene = Scene::parse(Path::new("cavity.toml"), text).map_err(|e| e.to_string())?;
     let mut b = scene.build::<D2>(None).map_err(|e| e.to_string())?;
+    let thermal = b.sim.fields.iter().position(|f| f.name() == "thermal").ok_or("no thermal field")?;
+    let flows = |b: &crate::core::scene::build::Built<D2>| -> Result<(f64, f64), String> {
+        let fig = b.sim.fields[thermal].figures();
+        let q = |k: &str| fig.get(k).copied().ok_or(format!("no figure {k}"));
+        Ok((q("heat_flow.hot")?, -q("heat_flow.cold")?))
+    };
+    let half = 0.5 * b.sim.time.end;
+    // Time-weighted sums over the second half: weight, hot, hot squared, cold.
+    let mut sums = [0.0; 4];
     let t0 = std::time::Instant::now();
     while !b.sim.finished() {
+        let before = b.sim.world.time;
         b.sim.step().map_err(|e| e.to_string())?;
+        if b.sim.world.time > half {
+            let w = b.sim.world.time - before.max(half);
+            let (hot, cold) = flows(&b)?;
+            for (s, x) in sums.iter_mut().zip([1.0, hot, hot * hot, cold]) {
+                *s += w * x;
+            }
+        }
     }
     let seconds = t0.elapsed().as_secs_f64();
     if let Some(p) = png {
@@ -260,12 +326,15 @@ pub fn cavity_text(text: &str, ra: f64, n: usize, png: Option<&Path>) -> Result<
         let header = Header::of(&b.sim, "", &format!("heated cavity, Ra = {ra:.0e}, h = L/{n}"), seconds);
         crate::plot::snapshot(p, &Frame::particles(&b.sim, header), "temperature")?;
     }
-    let thermal = b.sim.fields.iter().find(|f| f.name() == "thermal").ok_or("no thermal field")?;
-    let fig = thermal.figures();
-    let q = |k: &str| fig.get(k).copied().ok_or(format!("no figure {k}"));
+    let (nu_hot, nu_cold) = flows(&b)?;
+    let [w, hot, hot2, cold] = sums;
+    let nu_hot_mean = hot / w;
     Ok(Cavity {
-        nu_hot: q("heat_flow.hot")?,
-        nu_cold: -q("heat_flow.cold")?,
+        nu_hot,
+        nu_cold,
+        nu_hot_mean,
+        nu_cold_mean: cold / w,
+        nu_hot_sd: (hot2 / w - nu_hot_mean * nu_hot_mean).max(0.0).sqrt(),
         particles: b.sim.world.particles.len(),
         steps: b.sim.world.step,
         seconds,

@@ -59,6 +59,9 @@ enum Validate {
         /// Fluid scheme.
         #[arg(long, default_value = "monolithic")]
         scheme: String,
+        /// The fractional step's pressure-velocity passes (1: the cheapest step).
+        #[arg(long)]
+        passes: Option<usize>,
         /// Output directory (default: docs/thermal).
         #[arg(long)]
         out: Option<PathBuf>,
@@ -178,8 +181,9 @@ fn main() {
         Task::Bench { what: Bench::Stream { json, particles, solver_repeat, subscriber: None } } => {
             bench_stream::bench(json.as_deref(), &particles, solver_repeat)
         }
-        Task::Validate { what: Validate::Thermal { ra, n, scheme, out, dt_scale, end } } => {
-            thermal::validate(&out.unwrap_or_else(thermal::default_out), &ra, &n, &scheme, dt_scale, end)
+        Task::Validate { what: Validate::Thermal { ra, n, scheme, passes, out, dt_scale, end } } => {
+            let o = thermal::Options { scheme, passes, dt_scale, end };
+            thermal::validate(&out.unwrap_or_else(thermal::default_out), &ra, &n, &o)
         }
         Task::Validate { what: Validate::Fluid { out, long } } => {
             fluid::validate(&out.unwrap_or_else(fluid::default_out), long)

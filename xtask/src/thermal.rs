@@ -2,7 +2,7 @@
 //! ../shared/reference/03_de_vahl_davis_cavity.csv): the mean Nusselt number of the hot wall.
 //! Writes validation-thermal.json and a picture of the temperature field per Rayleigh number.
 
-use pfem::cases::thermal::cavity;
+use pfem::cases::thermal::CavityCase;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 
@@ -13,8 +13,13 @@ struct Row {
     dt: f64,
     end: f64,
     scheme: String,
+    fluid_extra: String,
+    bulk_modulus: f64,
     nu_hot: f64,
     nu_cold: f64,
+    nu_hot_mean: f64,
+    nu_cold_mean: f64,
+    nu_hot_sd: f64,
     reference: f64,
     deviation: f64,
     particles: usize,
@@ -41,15 +46,22 @@ fn reference() -> Result<Vec<(f64, f64)>, String> {
         .collect())
 }
 
-/// Runs the cavity for the given Rayleigh numbers and resolutions.
-pub fn validate(
-    out: &Path,
-    ra: &[f64],
-    n: &[usize],
-    scheme: &str,
-    dt_scale: f64,
-    end: Option<f64>,
-) -> Result<(), String> {
+/// How the cavity is run: the scheme, the fluid's `passes` (fractional step), a factor on the
+/// step rule and the end time (None: the rule's).
+pub struct Options {
+    /// Fluid scheme.
+    pub scheme: String,
+    /// The fractional step's pressure-velocity passes (None: the field's default).
+    pub passes: Option<usize>,
+    /// Factor on the step rule.
+    pub dt_scale: f64,
+    /// End time in L^2 / alpha.
+    pub end: Option<f64>,
+}
+
+/// Runs the cavity for the given Rayleigh numbers and resolutions. The deviation is that of the
+/// hot wall's Nu averaged over the second half of the run.
+pub fn validate(out: &Path, ra: &[f64], n: &[usize], o: &Options) -> Result<(), String> {
     pfem::link_plugins();
     std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
     let refs = reference()?;
@@ -61,18 +73,23 @@ pub fn validate(
             .map(|x| x.1)
             .ok_or(format!("no reference for Ra = {r}"))?;
         for (i, &k) in n.iter().enumerate() {
-            // The step keeps the particles' motion per step near h / 2 at a quarter of the
-            // buoyancy velocity scale alpha / L sqrt(Ra); the stabilisation follows dt.
-            let u = 0.25 * r.sqrt();
-            let dt = dt_scale * (0.5 / (k as f64 * u)).min(0.01);
-            let end = end.unwrap_or(if r >= 1e5 { 0.2 } else { 0.3 });
+            let mut case = CavityCase::new(r, k);
+            case.dt *= o.dt_scale;
+            case.end = o.end.unwrap_or(case.end);
+            case.scheme = o.scheme.clone();
+            if let Some(p) = o.passes {
+                case.fluid_extra = format!("passes = {p}");
+            }
             let png = (i + 1 == n.len()).then(|| out.join(format!("cavity-ra{r:.0e}.png")));
-            let c = cavity(r, k, dt, end, scheme, png.as_deref())?;
-            let dev = c.nu_hot / nu_ref - 1.0;
+            let c = case.run(png.as_deref())?;
+            let dev = c.nu_hot_mean / nu_ref - 1.0;
             println!(
-                "Ra {r:.0e} h = L/{k:<4} dt {dt:.2e}: Nu hot {:.4} cold {:.4} (de Vahl Davis {nu_ref}: {:+.2} %)  {} particles, {} steps, {:.1} s",
+                "Ra {r:.0e} h = L/{k:<4} dt {:.2e}: Nu hot {:.4} (sd {:.4}) cold {:.4} over the 2nd half, last {:.4} (de Vahl Davis {nu_ref}: {:+.2} %)  {} particles, {} steps, {:.1} s",
+                case.dt,
+                c.nu_hot_mean,
+                c.nu_hot_sd,
+                c.nu_cold_mean,
                 c.nu_hot,
-                c.nu_cold,
                 100.0 * dev,
                 c.particles,
                 c.steps,
@@ -81,11 +98,16 @@ pub fn validate(
             rows.push(Row {
                 ra: r,
                 n: k,
-                dt,
-                end,
-                scheme: scheme.to_string(),
+                dt: case.dt,
+                end: case.end,
+                scheme: case.scheme.clone(),
+                fluid_extra: case.fluid_extra.clone(),
+                bulk_modulus: case.bulk_modulus,
                 nu_hot: c.nu_hot,
                 nu_cold: c.nu_cold,
+                nu_hot_mean: c.nu_hot_mean,
+                nu_cold_mean: c.nu_cold_mean,
+                nu_hot_sd: c.nu_hot_sd,
                 reference: nu_ref,
                 deviation: dev,
                 particles: c.particles,

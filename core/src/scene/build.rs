@@ -185,10 +185,16 @@ impl Scene {
         sim.start().map_err(|e| self.error("bodies", e.to_string()))?;
         let mut probes = Vec::new();
         for (i, ps) in s.probes.iter().enumerate() {
-            let pr = Probe::resolve(ps, &sim.world).map_err(|e| {
-                let names: Vec<String> = sim.world.particles.attributes().iter().map(|a| a.name.to_string()).collect();
-                let sugg = ps.attribute.as_ref().and_then(|a| closest(a, names.iter().map(String::as_str)));
-                self.error(&format!("probes[{i}].attribute"), e).suggest(sugg)
+            let pr = Probe::resolve(ps, &sim).map_err(|e| {
+                let (key, names, given) = match &ps.figure {
+                    Some(f) => ("figure", crate::probes::figure_names(&sim), Some(f)),
+                    None => {
+                        let names = sim.world.particles.attributes().iter().map(|a| a.name.to_string()).collect();
+                        ("attribute", names, ps.attribute.as_ref())
+                    }
+                };
+                let sugg = given.and_then(|a| closest(a, names.iter().map(String::as_str)));
+                self.error(&format!("probes[{i}].{key}"), e).suggest(sugg)
             })?;
             probes.push(pr);
         }

@@ -215,6 +215,14 @@ impl Scene {
                     Some(a) => length(self, &format!("{p}.at"), a.len(), dim)?,
                 }
             }
+            if (pr.kind == ProbeKind::Figure) != pr.figure.is_some() {
+                let why = if pr.figure.is_some() {
+                    format!("only a `figure` probe reads a field figure, not a `{}` probe", kind_name(pr.kind))
+                } else {
+                    "a `figure` probe needs `figure` (`<field>.<key>`, e.g. `thermal.heat_flow.hot`)".into()
+                };
+                return Err(self.error(&p, why));
+            }
             if pr.kind == ProbeKind::Front {
                 match pr.axis {
                     None => return Err(self.error(&p, "a `front` probe needs an `axis`")),
@@ -347,6 +355,7 @@ fn kind_name(k: ProbeKind) -> &'static str {
         ProbeKind::Min => "min",
         ProbeKind::Mean => "mean",
         ProbeKind::Count => "count",
+        ProbeKind::Figure => "figure",
     }
 }
 

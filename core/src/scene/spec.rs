@@ -337,6 +337,9 @@ pub enum ProbeKind {
     Mean,
     /// Number of particles.
     Count,
+    /// A figure a field reports (`figure = "<field>.<key>"`, as summary.json lists them), e.g.
+    /// `thermal.heat_flow.hot`: its time series, where summary.json keeps only the last value.
+    Figure,
 }
 
 /// Coordinate axis.
@@ -382,6 +385,9 @@ pub struct ProbeSpec {
     /// Axis of a front probe.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub axis: Option<Axis>,
+    /// Field figure of a `figure` probe: the field's name, a dot, the figure's key.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub figure: Option<String>,
     /// Only particles of this material (front, max, min, mean, count, kinetic-energy).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub material: Option<String>,
