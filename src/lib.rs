@@ -16,5 +16,6 @@ pub fn link_plugins() {
     pfem_tracer::link();
     pfem_tube::link();
     pfem_fluid::link();
+    #[cfg(feature = "thermal")]
     pfem_thermal::link();
 }

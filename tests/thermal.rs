@@ -1,4 +1,5 @@
 //! The thermal field, its couplers and the CoolProp tables (issue 5).
+#![cfg(feature = "thermal")]
 
 use pfem::cases::thermal::{conduction_error, conduction_time_error, erfc, orders};
 
