@@ -6,6 +6,7 @@ use pfem::core::scene::Scene;
 use pfem::core::scene::registry::FromAny;
 use pfem::core::{D2, D3};
 use std::path::Path;
+mod common;
 
 fn parse(text: &str) -> Result<Scene, String> {
     pfem::link_plugins();
@@ -1173,7 +1174,7 @@ fn a_resumed_run_with_an_inlet_and_an_outflow_ends_where_an_uninterrupted_one_do
         .unwrap()
         .replace("end = 0.5", "end = 0.4");
     let s = parse(&text).unwrap();
-    let dir = std::env::temp_dir().join(format!("pfem-inlet-restart-{}", std::process::id()));
+    let dir = common::tmp("inlet-restart");
     let (full, part) = (dir.join("full"), dir.join("part"));
     run_scene(&s, RunOptions::new(&full)).unwrap();
     let mut o = RunOptions::new(&part);
@@ -1193,7 +1194,6 @@ fn a_resumed_run_with_an_inlet_and_an_outflow_ends_where_an_uninterrupted_one_do
         ck.encode(0).unwrap()
     };
     assert!(state(&full) == state(&part), "the resumed run's state differs from the uninterrupted one");
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]

@@ -215,3 +215,34 @@ fn probes_front_mass_and_kinetic_energy() {
     assert!(v(2) > 0.0 && v(2) < 0.5 * 2.0 * area * 4.0);
     assert_eq!(v(3) as usize, b.sim.world.particles.len());
 }
+
+#[test]
+fn a_figure_probe_records_a_field_figure_and_refuses_what_it_cannot_read() {
+    // The tracer takes its initial integral at the first step: the column is NaN before, then
+    // the figure summary.json reports.
+    let tracer = "[[fields]]\ntype = \"tracer\"\nname = \"a\"\nattribute = \"a\"\ndecay_rate = 0.0\ninitial = 2.0\n";
+    let probe = "[[probes]]\nname = \"i0\"\nkind = \"figure\"\nfigure = \"a.initial_integral\"\n";
+    let mut b = parse(&format!("{BLOCK}{tracer}{probe}")).build::<D2>(None).unwrap();
+    assert!(b.probes[0].value(&b.sim).is_nan());
+    b.sim.step().unwrap();
+    let figure = b.sim.fields[0].figures()["initial_integral"];
+    assert!((figure - 2.0 * b.sim.volume()).abs() < 1e-12 && b.probes[0].value(&b.sim) == figure, "{figure}");
+    // A figure no field reports, named with the key, the line and the figures there are.
+    let e = parse(&format!("{BLOCK}{tracer}{}", probe.replace("initial_integral", "integral")))
+        .build::<D2>(None)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("probes[0].figure") && e.contains("a.initial_integral") && e.contains(":21:"), "{e}");
+    // Keys of other probe kinds on a figure probe, and a figure on another kind.
+    let file = Path::new("scene.toml");
+    let err = |text: String| Scene::parse(file, &text).err().unwrap().to_string();
+    pfem::link_plugins();
+    let e = err(format!("{BLOCK}{tracer}{probe}attribute = \"a\"\n"));
+    assert!(e.contains("probes[0].attribute") && e.contains("figure only"), "{e}");
+    let e = err(format!("{BLOCK}{tracer}{}", probe.replace("kind = \"figure\"", "kind = \"volume\"")));
+    assert!(e.contains("probes[0].figure") && e.contains("not a `volume` probe"), "{e}");
+    // Figure names split at the field's name, so a field name cannot hold a dot.
+    let e = err(format!("{BLOCK}{}", tracer.replace("name = \"a\"", "name = \"a.b\"")));
+    assert!(e.contains("fields[0].name") && e.contains("without dots"), "{e}");
+}

@@ -1,6 +1,5 @@
 //! The binary links every built-in plugin: their types are registered, listed and documented.
 
-use pfem::core::scene::docs::reference_markdown;
 use pfem::core::scene::registry::{ConfigKind, registered};
 
 #[test]
@@ -11,6 +10,7 @@ fn every_built_in_type_is_registered() {
     let expected = [
         (ConfigKind::Field, "drift"),
         (ConfigKind::Field, "fluid"),
+        #[cfg(feature = "thermal")]
         (ConfigKind::Field, "thermal"),
         (ConfigKind::Field, "tracer"),
         (ConfigKind::Field, "tube-flow"),
@@ -30,9 +30,13 @@ fn every_built_in_type_is_registered() {
 }
 
 #[test]
+#[cfg(feature = "thermal")] // the committed reference documents every default plugin
 fn docs_scene_reference_is_fresh() {
     pfem::link_plugins();
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/scene-reference.md");
     let on_disk = std::fs::read_to_string(&path).unwrap_or_default();
-    assert!(on_disk == reference_markdown(), "docs/scene-reference.md is stale: run `cargo xtask scene-docs`");
+    assert!(
+        on_disk == pfem::core::scene::docs::reference_markdown(),
+        "docs/scene-reference.md is stale: run `cargo xtask scene-docs`"
+    );
 }

@@ -2,11 +2,12 @@
 //! and the volume (issue 4); here the first steps of each, through the command line.
 
 use std::path::Path;
+mod common;
 
 #[test]
 fn the_fluid_scenes_run_and_write_front_and_volume_probes() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let tmp = std::env::temp_dir().join(format!("pfem-scenes-{}", std::process::id()));
+    let tmp = common::tmp("scenes");
     for name in [
         "dam_break",
         "dam_break_obstacle",
@@ -31,5 +32,4 @@ fn the_fluid_scenes_run_and_write_front_and_volume_probes() {
         let last: Vec<f64> = probes.lines().last().unwrap().split(',').map(|x| x.parse().unwrap()).collect();
         assert!(last.iter().all(|v| v.is_finite()), "{name}: {last:?}");
     }
-    std::fs::remove_dir_all(&tmp).ok();
 }

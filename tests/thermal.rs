@@ -1,6 +1,8 @@
 //! The thermal field, its couplers and the CoolProp tables (issue 5).
 #![cfg(feature = "thermal")]
 
+mod common;
+
 use pfem::cases::thermal::{conduction_error, conduction_time_error, erfc, orders};
 
 #[test]
@@ -100,15 +102,13 @@ fn check_warns_when_a_constant_is_off_the_table_and_unknown_fluids_are_refused()
     let e = parse(&format!("{BOX}[materials.w]\nfluid = \"Water\"\ntemperature = 500.0\n")).unwrap_err();
     assert!(e.contains("materials.w.temperature") && e.contains("outside the Water table"), "{e}");
     // Through the command.
-    let dir = std::env::temp_dir().join(format!("pfem-check-warn-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = common::tmp("check-warn");
     let file = dir.join("warn.toml");
     std::fs::write(&file, format!("{BOX}[materials.water]\ndensity = 1100.0\n")).unwrap();
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_pfem")).arg("check").arg(&file).output().unwrap();
     assert!(o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("warning:") && err.contains("warn.toml:7: materials.water.density"), "{err}");
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
@@ -188,6 +188,8 @@ fn the_heated_cavity_at_ra_1e3_gives_de_vahl_davis_nusselt_number() {
     eprintln!("{c:?}");
     assert!((c.nu_hot / 1.118 - 1.0).abs() < 0.01, "{c:?}");
     assert!((c.nu_cold / c.nu_hot - 1.0).abs() < 1e-3, "steady: the heat in is the heat out: {c:?}");
+    // Nearly steady over the last tenth: its mean is the last value, and it hardly varies.
+    assert!((c.nu_hot_mean / c.nu_hot - 1.0).abs() < 1e-3 && c.nu_hot_sd < 1e-3 * c.nu_hot, "{c:?}");
     assert!(c.volume_change.abs() < 1e-3, "{c:?}");
 }
 
@@ -373,10 +375,10 @@ type = "thermal"
 fn the_thermal_scenes_run_with_pfem_run() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     for (name, steps, probe) in [("hot_spot", 5, "peak"), ("heated_cavity", 3, "nu_hot")] {
-        let out = std::env::temp_dir().join(format!("pfem-thermal-scene-{}-{name}", std::process::id()));
+        let out = common::tmp(name);
         let o = std::process::Command::new(env!("CARGO_BIN_EXE_pfem"))
             .args(["run", "--quiet", "--no-stream", "--max-steps", &steps.to_string(), "-o"])
-            .arg(&out)
+            .arg(&*out)
             .arg(root.join("scenarios").join(format!("{name}.toml")))
             .output()
             .unwrap();
@@ -394,7 +396,6 @@ fn the_thermal_scenes_run_with_pfem_run() {
             let figure = summary["fields"]["thermal"]["heat_flow.hot"].as_f64().unwrap();
             assert!(figure > 0.0 && last[column] == figure, "{} vs {figure}", last[column]);
         }
-        std::fs::remove_dir_all(&out).unwrap();
     }
 }
 

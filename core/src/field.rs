@@ -114,6 +114,12 @@ pub trait Field<D: Dim>: Send {
         BTreeMap::new()
     }
 
+    /// Every key `figures` reports at some point, also those it has only after a step: `figure`
+    /// probes are checked against these before the run starts.
+    fn figure_keys(&self) -> Vec<String> {
+        self.figures().into_keys().collect()
+    }
+
     /// Internal state not held in particle attributes, for checkpoints.
     fn save_state(&self) -> Vec<f64> {
         Vec::new()

@@ -164,7 +164,7 @@ impl Probe {
 fn resolve_figure<D: Dim>(name: &str, sim: &Simulation<D>) -> Result<(usize, String), String> {
     for (i, f) in sim.fields.iter().enumerate() {
         if let Some(key) = name.strip_prefix(f.name()).and_then(|k| k.strip_prefix('.')) {
-            if f.figures().contains_key(key) {
+            if f.figure_keys().iter().any(|k| k == key) {
                 return Ok((i, key.to_string()));
             }
         }
@@ -178,7 +178,7 @@ fn resolve_figure<D: Dim>(name: &str, sim: &Simulation<D>) -> Result<(usize, Str
 
 /// Every figure the simulation's fields report, as `<field>.<key>`.
 pub fn figure_names<D: Dim>(sim: &Simulation<D>) -> Vec<String> {
-    sim.fields.iter().flat_map(|f| f.figures().into_keys().map(move |k| format!("{}.{k}", f.name()))).collect()
+    sim.fields.iter().flat_map(|f| f.figure_keys().into_iter().map(move |k| format!("{}.{k}", f.name()))).collect()
 }
 
 /// Density of an element: its non-wall nodes' material (the first one found).

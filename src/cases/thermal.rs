@@ -263,9 +263,9 @@ reference_temperature = 300.5
 
 /// The cavity's bulk modulus: 10 Ra in rho alpha^2 / L^2, at least 1e5. The pressure of a closed
 /// cavity needs a finite one, and it sets the sound speed c = sqrt(10 Ra) against the largest
-/// velocity, about 0.22 sqrt(Ra) (de Vahl Davis): a Mach number near 0.07 at every Ra. A fixed
-/// 1e5 let the flow compress at Ra = 1e6 (Mach 0.7): Nu 2.6 % lower at L/40 than with 1e6 or
-/// 1e7, which agree to 0.1 % (docs/validation.md).
+/// velocity, about 0.22 sqrt(Ra) (de Vahl Davis): a Mach number near 0.07 from Ra = 1e4 up (less
+/// below). A fixed 1e5 let the flow compress at Ra = 1e6 (Mach 0.7): over the second half of a
+/// run at L/40, Nu 7.66 against 7.86-7.87 with 1e6, 1e7 or 1e8 (docs/validation.md).
 pub fn cavity_bulk_modulus(ra: f64) -> f64 {
     (10.0 * ra).max(1e5)
 }
@@ -277,13 +277,15 @@ pub struct Cavity {
     pub nu_hot: f64,
     /// Of the cold wall (minus its heat flow): equal to `nu_hot` at steady state.
     pub nu_cold: f64,
-    /// `nu_hot` averaged over the second half of the run (by time). At Ra = 1e6 the remeshing
-    /// keeps the flow from settling: Nu wanders by about 0.6 % (one standard deviation) about a
-    /// mean that holds from t = 0.05 on, so the mean is the figure to compare.
+    /// `nu_hot` averaged over the last tenth of the run (by time). At Ra = 1e6 the flow does not
+    /// settle: Nu wanders by about 0.6 % at L/40 and 0.1 % at L/80 (one standard deviation) about
+    /// a mean that holds from t = 0.05 on, so the mean is the figure to compare. A longer window
+    /// would catch the slow approach to steady state at low Ra (at Ra = 1e3, L/40, Nu still rises
+    /// by 0.5 % from t = 0.2 to 0.3; the last tenth's mean is 0.03 % below the last value).
     pub nu_hot_mean: f64,
     /// `nu_cold` averaged the same way.
     pub nu_cold_mean: f64,
-    /// Standard deviation of `nu_hot` over the second half.
+    /// Standard deviation of `nu_hot` over the last tenth.
     pub nu_hot_sd: f64,
     /// Particles.
     pub particles: usize,
@@ -305,15 +307,15 @@ pub fn cavity_text(text: &str, ra: f64, n: usize, png: Option<&Path>) -> Result<
         let q = |k: &str| fig.get(k).copied().ok_or(format!("no figure {k}"));
         Ok((q("heat_flow.hot")?, -q("heat_flow.cold")?))
     };
-    let half = 0.5 * b.sim.time.end;
-    // Time-weighted sums over the second half: weight, hot, hot squared, cold.
+    let from = 0.9 * b.sim.time.end;
+    // Time-weighted sums over the last tenth: weight, hot, hot squared, cold.
     let mut sums = [0.0; 4];
     let t0 = std::time::Instant::now();
     while !b.sim.finished() {
         let before = b.sim.world.time;
         b.sim.step().map_err(|e| e.to_string())?;
-        if b.sim.world.time > half {
-            let w = b.sim.world.time - before.max(half);
+        if b.sim.world.time > from {
+            let w = b.sim.world.time - before.max(from);
             let (hot, cold) = flows(&b)?;
             for (s, x) in sums.iter_mut().zip([1.0, hot, hot * hot, cold]) {
                 *s += w * x;
@@ -328,6 +330,9 @@ pub fn cavity_text(text: &str, ra: f64, n: usize, png: Option<&Path>) -> Result<
     }
     let (nu_hot, nu_cold) = flows(&b)?;
     let [w, hot, hot2, cold] = sums;
+    if w <= 0.0 {
+        return Err(format!("the run stopped at t = {} before the last tenth of its time", b.sim.world.time));
+    }
     let nu_hot_mean = hot / w;
     Ok(Cavity {
         nu_hot,

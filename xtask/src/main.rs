@@ -59,7 +59,8 @@ enum Validate {
         /// Fluid scheme.
         #[arg(long, default_value = "monolithic")]
         scheme: String,
-        /// The fractional step's pressure-velocity passes (1: the cheapest step).
+        /// The fractional step's pressure-velocity passes (1: the cheapest step; needs
+        /// `--scheme fractional-step`).
         #[arg(long)]
         passes: Option<usize>,
         /// Output directory (default: docs/thermal).

@@ -60,8 +60,11 @@ pub struct Options {
 }
 
 /// Runs the cavity for the given Rayleigh numbers and resolutions. The deviation is that of the
-/// hot wall's Nu averaged over the second half of the run.
+/// hot wall's Nu averaged over the last tenth of the run.
 pub fn validate(out: &Path, ra: &[f64], n: &[usize], o: &Options) -> Result<(), String> {
+    if o.passes.is_some() && o.scheme != "fractional-step" {
+        return Err(format!("--passes is a fractional-step option, and the scheme is {}", o.scheme));
+    }
     pfem::link_plugins();
     std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
     let refs = reference()?;
@@ -84,7 +87,7 @@ pub fn validate(out: &Path, ra: &[f64], n: &[usize], o: &Options) -> Result<(), 
             let c = case.run(png.as_deref())?;
             let dev = c.nu_hot_mean / nu_ref - 1.0;
             println!(
-                "Ra {r:.0e} h = L/{k:<4} dt {:.2e}: Nu hot {:.4} (sd {:.4}) cold {:.4} over the 2nd half, last {:.4} (de Vahl Davis {nu_ref}: {:+.2} %)  {} particles, {} steps, {:.1} s",
+                "Ra {r:.0e} h = L/{k:<4} dt {:.2e}: Nu hot {:.4} (sd {:.4}) cold {:.4} over the last tenth, last {:.4} (de Vahl Davis {nu_ref}: {:+.2} %)  {} particles, {} steps, {:.1} s",
                 case.dt,
                 c.nu_hot_mean,
                 c.nu_hot_sd,

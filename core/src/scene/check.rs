@@ -215,13 +215,26 @@ impl Scene {
                     Some(a) => length(self, &format!("{p}.at"), a.len(), dim)?,
                 }
             }
-            if (pr.kind == ProbeKind::Figure) != pr.figure.is_some() {
-                let why = if pr.figure.is_some() {
-                    format!("only a `figure` probe reads a field figure, not a `{}` probe", kind_name(pr.kind))
-                } else {
-                    "a `figure` probe needs `figure` (`<field>.<key>`, e.g. `thermal.heat_flow.hot`)".into()
-                };
-                return Err(self.error(&p, why));
+            if pr.kind == ProbeKind::Figure {
+                if pr.figure.is_none() {
+                    return Err(self
+                        .error(&p, "a `figure` probe needs `figure` (`<field>.<key>`, e.g. `thermal.heat_flow.hot`)"));
+                }
+                let others = [
+                    ("attribute", pr.attribute.is_some()),
+                    ("component", pr.component.is_some()),
+                    ("at", pr.at.is_some()),
+                    ("axis", pr.axis.is_some()),
+                    ("material", pr.material.is_some()),
+                ];
+                if let Some((key, _)) = others.iter().find(|x| x.1) {
+                    return Err(self.error(&format!("{p}.{key}"), "a `figure` probe reads a field figure only"));
+                }
+            } else if pr.figure.is_some() {
+                return Err(self.error(
+                    &format!("{p}.figure"),
+                    format!("only a `figure` probe reads a field figure, not a `{}` probe", kind_name(pr.kind)),
+                ));
             }
             if pr.kind == ProbeKind::Front {
                 match pr.axis {

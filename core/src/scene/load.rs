@@ -191,12 +191,12 @@ impl Scene {
         let name = match t.remove("name") {
             None => ty_name.clone(),
             Some(n) => match n.get_ref() {
-                DeValue::String(s) if !s.is_empty() => s.to_string(),
+                DeValue::String(s) if !s.is_empty() && !s.contains('.') => s.to_string(),
                 _ => {
                     return Err(self.error_span(
                         n.span(),
                         &format!("{path}.name"),
-                        "`name` must be a non-empty string",
+                        "`name` must be a non-empty string without dots (figure probes name `<field>.<key>`)",
                     ));
                 }
             },

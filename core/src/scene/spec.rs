@@ -337,8 +337,10 @@ pub enum ProbeKind {
     Mean,
     /// Number of particles.
     Count,
-    /// A figure a field reports (`figure = "<field>.<key>"`, as summary.json lists them), e.g.
-    /// `thermal.heat_flow.hot`: its time series, where summary.json keeps only the last value.
+    /// A figure a field reports (`figure = "<field>.<key>"`: the field's name, a dot and the
+    /// figure's key under `fields.<field>` in summary.json), e.g. `thermal.heat_flow.hot`: its
+    /// time series, where summary.json keeps only the last value. NaN while the field has not
+    /// computed it yet.
     Figure,
 }
 

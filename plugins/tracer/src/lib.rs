@@ -189,6 +189,11 @@ impl<D: Dim> Field<D> for Tracer {
         m
     }
 
+    fn figure_keys(&self) -> Vec<String> {
+        // The initial integral is taken at the first step (after the regions set the values).
+        vec!["initial_integral".into()]
+    }
+
     fn save_state(&self) -> Vec<f64> {
         self.total0.into_iter().collect()
     }
