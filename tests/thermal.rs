@@ -181,8 +181,10 @@ fn a_hot_spot_carried_over_ten_diameters_keeps_its_peak() {
 fn the_heated_cavity_at_ra_1e3_gives_de_vahl_davis_nusselt_number() {
     // ../shared/reference/03_de_vahl_davis_cavity.csv: Nu = 1.118 at Ra = 1e3 (benchmark accuracy
     // 0.1 %). h = L/40, dt = 1.58e-3 (cargo xtask validate thermal's rule), to t = 0.3 L^2/alpha.
-    // Measured: 1.1167 hot, 1.1167 cold (-0.12 %); at L/20 1.1125 (-0.49 %). (Before the
-    // alpha shape kept the cavity's corner cells, 1.1145 and 1.1033.)
+    // Measured: 1.1158 hot and cold (-0.20 %; 1.1154 over the last tenth), at L/20 1.1113
+    // (-0.60 %). (1.1167 and 1.1125 before last session's remeshing changes picked other
+    // diagonals in the lattice's co-circular squares; 1.1145 and 1.1033 before the alpha shape
+    // kept the cavity's corner cells.)
     pfem::link_plugins();
     let c = pfem::cases::thermal::CavityCase::new(1e3, 40).run(None).unwrap();
     eprintln!("{c:?}");
