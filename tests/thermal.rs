@@ -539,6 +539,49 @@ fn conduction_in_3d_matches_the_erfc_solution() {
 }
 
 #[test]
+fn a_heat_flux_enters_through_the_facets_it_names() {
+    // 1. A strip (k = 1 W/(m K), 1 m long, 0.1 m high) with 1000 W/m^2 into its left end and
+    // 300 K held at its right: at steady state T = 300 + 1000 (1 - x), linear, which P1 elements
+    // reproduce, and 100 W/m in at the left and out at the right.
+    let mats = "[materials.a]\ndensity = 1.0\nheat_capacity = 1.0\nconductivity = 1.0\ntemperature = 300.0\n[materials.b]\ndensity = 1.0\nheat_capacity = 1.0\nconductivity = 1.0\ntemperature = 300.0\n";
+    let bcs = "[[fields.boundary]]\nname = \"left\"\nkind = \"flux\"\nflux = 1000.0\nbox = { min = [-1.0, -1.0], max = [0.006, 1.0] }\n[[fields.boundary]]\nname = \"right\"\nkind = \"temperature\"\ntemperature = 300.0\nbox = { min = [0.994, -1.0], max = [2.0, 1.0] }\n";
+    let b = run_to_end(&strip(1e9, 2, mats, bcs)).unwrap();
+    let t = temperatures(&b);
+    for (p, v) in b.sim.world.particles.positions().iter().zip(&t) {
+        assert!((v - (300.0 + 1000.0 * (1.0 - p[0]))).abs() < 1e-6, "x {}: {v}", p[0]);
+    }
+    let fig = b.sim.fields[0].figures();
+    assert!((fig["heat_flow.left"] - 100.0).abs() < 1e-9 && (fig["heat_flow.right"] + 100.0).abs() < 1e-6, "{fig:?}");
+    // 2. On walls: 5000 W/m^2 through a tank's floor facets only (the box leaves the side walls
+    // out), under water at rest. Backward Euler: the energy gained in a step is that heat times
+    // dt, and the heat is the flux times the floor's 0.2 m.
+    let text = water_tank(
+        0.02,
+        0.005,
+        r#"[[fields]]
+type = "fluid"
+[[fields]]
+type = "thermal"
+[[fields.boundary]]
+name = "floor"
+kind = "flux"
+on = "walls"
+flux = 5000.0
+box = { min = [-1.0, -1.0], max = [1.0, 0.001] }
+"#,
+    );
+    let mut b = parse(&text).unwrap().build::<pfem::core::D2>(None).unwrap();
+    b.sim.step().unwrap();
+    let e1 = b.sim.fields[1].figures()["energy"];
+    b.sim.step().unwrap();
+    let fig = b.sim.fields[1].figures();
+    let (e2, q) = (fig["energy"], fig["heat_flow.floor"]);
+    eprintln!("floor heat {q} W/m, energy change {:.6e} J/m", e2 - e1);
+    assert!((q / (5000.0 * 0.2) - 1.0).abs() < 1e-9, "{q}");
+    assert!(((e2 - e1) / (q * 0.01) - 1.0).abs() < 1e-6, "{} vs {}", e2 - e1, q * 0.01);
+}
+
+#[test]
 fn convection_on_the_free_surface_cools_only_through_it() {
     // A pool of water at 300 K in a tank, air at 290 K above, h = 1000 W/(m^2 K) on the free
     // surface only: the energy lost is the heat through the surface, and the floor's water does
