@@ -22,6 +22,8 @@ struct Row {
     nu_hot_sd: f64,
     reference: f64,
     deviation: f64,
+    /// The tolerance at this Ra (1 % at 1e3 and 1e4, 2 % at 1e5, 3 % at 1e6).
+    target: f64,
     particles: usize,
     steps: u64,
     seconds: f64,
@@ -59,6 +61,15 @@ pub struct Options {
     pub end: Option<f64>,
 }
 
+/// The tolerance on Nu at Rayleigh number `ra`.
+fn target(ra: f64) -> f64 {
+    match ra {
+        r if r <= 1e4 => 0.01,
+        r if r <= 1e5 => 0.02,
+        _ => 0.03,
+    }
+}
+
 /// Runs the cavity for the given Rayleigh numbers and resolutions. The deviation is that of the
 /// hot wall's Nu averaged over the last tenth of the run.
 pub fn validate(out: &Path, ra: &[f64], n: &[usize], o: &Options) -> Result<(), String> {
@@ -86,14 +97,17 @@ pub fn validate(out: &Path, ra: &[f64], n: &[usize], o: &Options) -> Result<(), 
             let png = (i + 1 == n.len()).then(|| out.join(format!("cavity-ra{r:.0e}.png")));
             let c = case.run(png.as_deref())?;
             let dev = c.nu_hot_mean / nu_ref - 1.0;
+            let target = target(r);
             println!(
-                "Ra {r:.0e} h = L/{k:<4} dt {:.2e}: Nu hot {:.4} (sd {:.4}) cold {:.4} over the last tenth, last {:.4} (de Vahl Davis {nu_ref}: {:+.2} %)  {} particles, {} steps, {:.1} s",
+                "Ra {r:.0e} h = L/{k:<4} dt {:.2e}: Nu hot {:.4} (sd {:.4}) cold {:.4} over the last tenth, last {:.4} (de Vahl Davis {nu_ref}: {:+.2} %, {} the {} % target)  {} particles, {} steps, {:.1} s",
                 case.dt,
                 c.nu_hot_mean,
                 c.nu_hot_sd,
                 c.nu_cold_mean,
                 c.nu_hot,
                 100.0 * dev,
+                if dev.abs() <= target { "within" } else { "outside" },
+                100.0 * target,
                 c.particles,
                 c.steps,
                 c.seconds
@@ -113,6 +127,7 @@ pub fn validate(out: &Path, ra: &[f64], n: &[usize], o: &Options) -> Result<(), 
                 nu_hot_sd: c.nu_hot_sd,
                 reference: nu_ref,
                 deviation: dev,
+                target,
                 particles: c.particles,
                 steps: c.steps,
                 seconds: c.seconds,
