@@ -308,18 +308,15 @@ pub fn cavity_text(text: &str, ra: f64, n: usize, png: Option<&Path>) -> Result<
         Ok((q("heat_flow.hot")?, -q("heat_flow.cold")?))
     };
     let from = 0.9 * b.sim.time.end;
-    // Time-weighted sums over the last tenth: weight, hot, hot squared, cold.
-    let mut sums = [0.0; 4];
+    let (mut hot, mut cold) = (WindowMean::new(from), WindowMean::new(from));
     let t0 = std::time::Instant::now();
     while !b.sim.finished() {
         let before = b.sim.world.time;
         b.sim.step().map_err(|e| e.to_string())?;
         if b.sim.world.time > from {
-            let w = b.sim.world.time - before.max(from);
-            let (hot, cold) = flows(&b)?;
-            for (s, x) in sums.iter_mut().zip([1.0, hot, hot * hot, cold]) {
-                *s += w * x;
-            }
+            let (q_hot, q_cold) = flows(&b)?;
+            hot.add(before, b.sim.world.time, q_hot);
+            cold.add(before, b.sim.world.time, q_cold);
         }
     }
     let seconds = t0.elapsed().as_secs_f64();
@@ -329,20 +326,69 @@ pub fn cavity_text(text: &str, ra: f64, n: usize, png: Option<&Path>) -> Result<
         crate::plot::snapshot(p, &Frame::particles(&b.sim, header), "temperature")?;
     }
     let (nu_hot, nu_cold) = flows(&b)?;
-    let [w, hot, hot2, cold] = sums;
-    if w <= 0.0 {
+    let (Some((nu_hot_mean, nu_hot_sd)), Some((nu_cold_mean, _))) = (hot.finish(), cold.finish()) else {
         return Err(format!("the run stopped at t = {} before the last tenth of its time", b.sim.world.time));
-    }
-    let nu_hot_mean = hot / w;
+    };
     Ok(Cavity {
         nu_hot,
         nu_cold,
         nu_hot_mean,
-        nu_cold_mean: cold / w,
-        nu_hot_sd: (hot2 / w - nu_hot_mean * nu_hot_mean).max(0.0).sqrt(),
+        nu_cold_mean,
+        nu_hot_sd,
         particles: b.sim.world.particles.len(),
         steps: b.sim.world.step,
         seconds,
         volume_change: b.sim.volume() / b.sim.initial_volume - 1.0,
     })
+}
+
+/// The time-weighted mean and standard deviation of a quantity sampled at the end of each step,
+/// over the part of the run from `from` on: a step is weighted by its time after `from` (a step
+/// that crosses it counts only that part).
+#[derive(Debug, Clone, Copy)]
+struct WindowMean {
+    from: f64,
+    weight: f64,
+    sum: f64,
+    sum_sq: f64,
+}
+
+impl WindowMean {
+    fn new(from: f64) -> Self {
+        Self { from, weight: 0.0, sum: 0.0, sum_sq: 0.0 }
+    }
+
+    /// The value `x` at the end of the step from `t0` to `t1`.
+    fn add(&mut self, t0: f64, t1: f64, x: f64) {
+        let w = (t1 - t0.max(self.from)).max(0.0);
+        self.weight += w;
+        self.sum += w * x;
+        self.sum_sq += w * x * x;
+    }
+
+    /// Mean and standard deviation; None when no step reached the window.
+    fn finish(&self) -> Option<(f64, f64)> {
+        (self.weight > 0.0).then(|| {
+            let mean = self.sum / self.weight;
+            (mean, (self.sum_sq / self.weight - mean * mean).max(0.0).sqrt())
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::WindowMean;
+
+    #[test]
+    fn the_window_mean_weights_steps_by_their_time_inside_it() {
+        let mut m = WindowMean::new(1.0);
+        assert_eq!(m.finish(), None);
+        m.add(0.0, 0.5, 100.0); // before the window: no weight
+        m.add(0.5, 1.5, 2.0); // half inside
+        m.add(1.5, 3.0, 4.0); // inside, three times the weight of the last
+        let (mean, sd) = m.finish().unwrap();
+        // Weights 0.5 and 1.5: mean (1 + 6) / 2, variance (0.5 * 4 + 1.5 * 16) / 2 - mean^2.
+        assert!((mean - 3.5).abs() < 1e-15, "{mean}");
+        assert!((sd - (13.0f64 - 12.25).sqrt()).abs() < 1e-12, "{sd}");
+    }
 }
