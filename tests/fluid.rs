@@ -133,6 +133,8 @@ fn unavailable_options_are_refused_with_the_key() {
     assert!(e.contains("passes") && e.contains("fractional-step"), "{e}");
     let e = parse(&tank(0.2, 0.1, 0.01, "scheme = \"fractional-step\"\npasses = 0")).unwrap_err();
     assert!(e.contains("passes") && e.contains("from 1"), "{e}");
+    let e = parse(&tank(0.2, 0.1, 0.01, "pressure_solver = \"cg\"")).unwrap_err();
+    assert!(e.contains("pressure_solver") && e.contains("fractional-step"), "{e}");
 }
 
 #[test]
@@ -279,6 +281,22 @@ fn dam_break_volume(extra: &str) -> (f64, Vec<f64>) {
         }
     }
     (b.sim.max_volume_change, fronts)
+}
+
+#[test]
+fn the_pressure_by_conjugate_gradients_takes_the_cholesky_step() {
+    // `pressure_solver = "cg"` solves with the pressure operator's symmetric part by conjugate
+    // gradients (to 1e-4) inside the same Richardson iterations (to 1e-3) that the Cholesky
+    // factor drives: the step is the same to those tolerances. Measured on the default dam break
+    // with `passes = 1` to 0.25 s: fronts equal to 1e-8, the same volume change; a hydrostatic
+    // tank at rest stays so.
+    hydrostatic_tank("scheme = \"fractional-step\"\npressure_solver = \"cg\"");
+    let (v_chol, f_chol) = dam_break_volume("scheme = \"fractional-step\"\npasses = 1");
+    let (v_cg, f_cg) = dam_break_volume("scheme = \"fractional-step\"\npasses = 1\npressure_solver = \"cg\"");
+    let gap = f_cg.iter().zip(&f_chol).map(|(a, b)| (a / b - 1.0).abs()).fold(0.0, f64::max);
+    println!("cg vs Cholesky: largest front gap {gap:.2e}, volume {v_cg:.5} vs {v_chol:.5}");
+    assert!(gap < 1e-6, "fronts {f_cg:?} vs {f_chol:?}");
+    assert!((v_cg - v_chol).abs() < 1e-4, "volume {v_cg} vs {v_chol}");
 }
 
 #[test]

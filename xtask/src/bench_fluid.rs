@@ -3,7 +3,7 @@
 //! counters. Each resolution runs a few steps after the first (which builds the first mesh); one
 //! process, the sizes one after the other.
 
-use crate::fluid::dam_break_scene;
+use crate::fluid::{dam_break_scene, scheme_keys};
 use pfem_core::scene::Scene;
 use pfem_core::{D2, D3};
 use serde::Serialize;
@@ -28,6 +28,7 @@ struct Row {
 /// sides) with spacing `L / n` and the given fluid scheme.
 pub fn dam_break_3d_scene(n: u32, scheme: &str) -> String {
     const L: f64 = 0.146;
+    let (scheme, keys) = scheme_keys(scheme);
     let h = L / n as f64;
     let w = 0.4 * L;
     let (a, b) = (0.5 * h, 1.5 * h);
@@ -66,7 +67,7 @@ box = {{ min = [{a}, {fy}, {a}], max = [{rx}, {yw}, {side}] }}
 [[fields]]
 type = "fluid"
 scheme = "{scheme}"
-"#,
+{keys}"#,
         m = -3.0 * h,
         mb = -b,
         dt0 = 1e-4 * (10.0 / n as f64),

@@ -15,13 +15,11 @@ const G: f64 = 9.81;
 
 /// The dam break of scenarios/dam_break.toml with spacing `L / n`: the same geometry (inner
 /// walls on x = 0, x = 4L and y = 0, column faces on x = L and y = 2L, cell-centred fill),
-/// scheme `scheme` (`fractional-step/passes=K`: the fractional step with `passes = K`), until
-/// `end`, with the adaptive step's safety factor `safety`.
+/// scheme `scheme` (see [`scheme_keys`]), until `end`, with the adaptive step's safety factor
+/// `safety`.
 pub fn dam_break_scene(n: u32, scheme: &str, end: f64, safety: f64) -> String {
-    let (scheme, passes) = match scheme.split_once("/passes=") {
-        Some((s, k)) => (s, format!("passes = {k}\n")),
-        None => (scheme, String::new()),
-    };
+    let (scheme, passes) = scheme_keys(scheme);
+    let scheme = scheme.as_str();
     let h = L / n as f64;
     let (a, b) = (0.5 * h, 1.5 * h);
     let compressible = if scheme == "explicit" {
@@ -69,6 +67,24 @@ scheme = "{scheme}"
         rx = 4.0 * L - a,
         rr = 4.0 * L + b,
     )
+}
+
+/// A scheme name with options after slashes, as the study and the bench take them: the scheme and
+/// the fluid table's extra keys. `KEY=VALUE` adds `KEY = VALUE` (`fractional-step/passes=1`),
+/// `cg` adds `pressure_solver = "cg"`; they may follow one another (`fractional-step/passes=1/cg`).
+pub fn scheme_keys(spec: &str) -> (String, String) {
+    let mut parts = spec.split('/');
+    let scheme = parts.next().unwrap_or_default().to_string();
+    let mut keys = String::new();
+    for p in parts {
+        match p.split_once('=') {
+            Some((k, v)) => keys += &format!("{k} = {v}\n"),
+            None if p == "cg" => keys += "pressure_solver = \"cg\"\n",
+            // Left to the scene's check, which names the unknown key.
+            None => keys += &format!("{p} = true\n"),
+        }
+    }
+    (scheme, keys)
 }
 
 /// One run: the front and volume after every step, and its cost.

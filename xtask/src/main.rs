@@ -93,7 +93,8 @@ enum Study {
         /// Output directory (default: docs/fluid).
         #[arg(long)]
         out: Option<PathBuf>,
-        /// Schemes (`fractional-step/passes=K`: the fractional step with `passes = K`).
+        /// Schemes (`fractional-step/passes=K`: the fractional step with `passes = K`; `/cg`: its
+        /// pressure by conjugate gradients; see `scheme_keys`).
         #[arg(
             long,
             value_delimiter = ',',
@@ -137,7 +138,7 @@ enum Bench {
         /// Also write the results as JSON.
         #[arg(long)]
         json: Option<PathBuf>,
-        /// Schemes.
+        /// Schemes, with options after slashes as the study takes them (`fractional-step/passes=1/cg`).
         #[arg(long, value_delimiter = ',', default_value = "fractional-step,monolithic")]
         schemes: Vec<String>,
         /// Resolutions n in h = L / n.

@@ -44,6 +44,13 @@ pub struct FluidConfig {
     /// step). Not set: iterate.
     #[serde(default)]
     pub passes: Option<usize>,
+    /// Fractional step: how each pressure iteration solves with the symmetric part of the
+    /// pressure operator. `cholesky` (sparse, exact, symbolic analysis per mesh) is the fastest
+    /// on 2D and small 3D meshes; its fill grows fast in 3D (the operator couples second
+    /// neighbours), where `cg` (Jacobi-preconditioned conjugate gradients, matrix-free, to a
+    /// relative residual of 1e-4) costs less from some tens of thousands of particles on.
+    #[serde(default)]
+    pub pressure_solver: PressureSolver,
     /// Iteration limit per step; a step that does not converge (or inverts an element) is
     /// retried as two half steps, at most `max_cuts` times.
     #[serde(default = "default_max_iterations")]
@@ -128,6 +135,17 @@ pub struct FluidConfig {
     /// drops leaving take no volume and do not stop it).
     #[serde(default = "yes")]
     pub volume_correction: bool,
+}
+
+/// Solver of the fractional step's pressure equation (see `pressure_solver`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "kebab-case")]
+pub enum PressureSolver {
+    /// Sparse Cholesky factorisation.
+    #[default]
+    Cholesky,
+    /// Jacobi-preconditioned conjugate gradients.
+    Cg,
 }
 
 /// Velocity-pressure scheme.
@@ -331,6 +349,9 @@ impl FluidConfig {
                     format!("{k}: from 1 to max_iterations ({})", self.max_iterations),
                 ));
             }
+        }
+        if self.pressure_solver != PressureSolver::Cholesky && self.scheme != Scheme::FractionalStep {
+            return Err(ConfigError::new("pressure_solver", "a fractional-step option"));
         }
         if self.max_cuts > 30 {
             return Err(ConfigError::new("max_cuts", format!("{}: at most 30 halvings", self.max_cuts)));

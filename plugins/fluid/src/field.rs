@@ -2,7 +2,7 @@
 //! of isolated particles, and the volume bookkeeping.
 
 use crate::config::FluidConfig;
-use crate::config::{Nonlinear, Scheme, TimeIntegration};
+use crate::config::{Nonlinear, PressureSolver, Scheme, TimeIntegration};
 use crate::element::{self, ElementInput};
 use crate::fractional::Fractional;
 use crate::monolithic::{Dofs, FIXED, Iterate, Local, NONE, System};
@@ -147,6 +147,8 @@ pub struct Fluid<D: Dim> {
     /// Inner iterations of the fractional-step scheme (conjugate gradients, pressure).
     cg_iterations: u64,
     pressure_iterations: u64,
+    /// Conjugate-gradient iterations inside the pressure iterations (`pressure_solver = "cg"`).
+    pressure_cg_iterations: u64,
     assemble_seconds: f64,
     contacts: u64,
     /// Steps whose Newton iterations fell back to Picard.
@@ -193,6 +195,7 @@ impl<D: Dim> Fluid<D> {
             order_pending: None,
             cg_iterations: 0,
             pressure_iterations: 0,
+            pressure_cg_iterations: 0,
             assemble_seconds: 0.0,
             contacts: 0,
             newton_fallbacks: 0,
@@ -340,9 +343,9 @@ impl<D: Dim> Fluid<D> {
                     Scheme::FractionalStep => {
                         let rank = self.pressure_order.rank(p.ids());
                         self.order_pending = Some(rank.is_some());
-                        Linear::Fractional(Box::new(
-                            Fractional::new::<D>(elements, &dofs, graph, rank.as_deref()).map_err(solver)?,
-                        ))
+                        let mut fs = Fractional::new::<D>(elements, &dofs, graph, rank.as_deref()).map_err(solver)?;
+                        fs.pressure_cg = self.c.pressure_solver == PressureSolver::Cg;
+                        Linear::Fractional(Box::new(fs))
                     }
                     _ => Linear::Monolithic(Box::new(
                         System::new::<D>(elements, &dofs, &graph, old_system).map_err(solver)?,
@@ -444,7 +447,7 @@ impl<D: Dim> Fluid<D> {
                     self.factorisations += u64::from(f);
                 }),
                 Linear::Fractional(fs) => {
-                    let before = (fs.cg_iterations, fs.pressure_iterations);
+                    let before = (fs.cg_iterations, fs.pressure_iterations, fs.pressure_cg_iterations);
                     let r = fs.solve::<D>(local, &mut x, cg_tolerance);
                     // Recorded once S has been factorised (a solve that failed before keeps the
                     // last order).
@@ -455,6 +458,7 @@ impl<D: Dim> Fluid<D> {
                     }
                     self.cg_iterations += fs.cg_iterations - before.0;
                     self.pressure_iterations += fs.pressure_iterations - before.1;
+                    self.pressure_cg_iterations += fs.pressure_cg_iterations - before.2;
                     r
                 }
             }
@@ -1208,6 +1212,10 @@ impl<D: Dim> Field<D> for Fluid<D> {
             let per = |x: u64| x as f64 / self.iterations.max(1) as f64;
             m.insert("cg_iterations_per_iteration".into(), per(self.cg_iterations));
             m.insert("pressure_iterations_per_iteration".into(), per(self.pressure_iterations));
+            if self.c.pressure_solver == PressureSolver::Cg {
+                let per_solve = self.pressure_cg_iterations as f64 / self.pressure_iterations.max(1) as f64;
+                m.insert("pressure_cg_iterations_per_solve".into(), per_solve);
+            }
         }
         m.insert("sparse_patterns".into(), self.patterns as f64);
         if self.c.scheme == Scheme::Monolithic {

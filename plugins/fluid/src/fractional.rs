@@ -115,6 +115,10 @@ pub struct Fractional {
     pub cg_iterations: u64,
     /// Pressure (Richardson) iterations so far.
     pub pressure_iterations: u64,
+    /// Solve with the symmetric part of `S` by conjugate gradients instead of its Cholesky.
+    pub pressure_cg: bool,
+    /// Conjugate-gradient iterations of the pressure solves so far (with `pressure_cg`).
+    pub pressure_cg_iterations: u64,
 }
 
 impl Fractional {
@@ -267,6 +271,8 @@ impl Fractional {
             a_direct: None,
             cg_iterations: 0,
             pressure_iterations: 0,
+            pressure_cg: false,
+            pressure_cg_iterations: 0,
         })
     }
 
@@ -366,20 +372,31 @@ impl Fractional {
         }
     }
 
-    /// Solves `S dp = r` (in place) by Richardson iterations preconditioned with the Cholesky
-    /// factor of the symmetric part of `S`: `S` is not symmetric (mid-step divergence, PSPG
-    /// acceleration term), and its symmetric part alone leaves the splitting converging at
-    /// 0.2-0.3 per iteration instead of the monolithic 0.03 (measured on the dam break).
+    /// Solves `S dp = r` (in place) by Richardson iterations preconditioned with the symmetric
+    /// part of `S` (its Cholesky factor, or conjugate gradients on it): `S` is not symmetric
+    /// (mid-step divergence, PSPG acceleration term), and its symmetric part alone leaves the
+    /// splitting converging at 0.2-0.3 per iteration instead of the monolithic 0.03 (measured on
+    /// the dam break).
     fn pressure(&mut self, r: &mut [f64]) -> Result<(), SparseError> {
         const MAX_INNER: usize = 10;
         const INNER_TOLERANCE: f64 = 1e-3;
-        let f = self.s.cholesky(&self.s_lower_values)?;
+        let factor = if self.pressure_cg { None } else { Some(self.s.cholesky(&self.s_lower_values)?) };
+        let diag = if self.pressure_cg { self.s_diagonal() } else { Vec::new() };
         let norm = |x: &[f64]| x.iter().map(|v| v * v).sum::<f64>().sqrt();
         let r0 = r.to_vec();
         let n0 = norm(&r0);
         let (mut dp, mut res, mut sx) = (vec![0.0; r.len()], r0.clone(), vec![0.0; r.len()]);
+        let mut z = vec![0.0; r.len()];
         for _ in 0..MAX_INNER {
-            f.solve(&mut res)?;
+            match &factor {
+                Some(f) => f.solve(&mut res)?,
+                None => {
+                    z.iter_mut().for_each(|v| *v = 0.0);
+                    let it = self.symmetric_cg(&diag, &res, &mut z)?;
+                    self.pressure_cg_iterations += it as u64;
+                    res.copy_from_slice(&z);
+                }
+            }
             dp.iter_mut().zip(&res).for_each(|(d, z)| *d += z);
             // res = r0 - S dp, with S stored by columns.
             self.s_full.mul_t(&dp, &mut sx);
@@ -391,6 +408,32 @@ impl Fractional {
         }
         r.copy_from_slice(&dp);
         Ok(())
+    }
+
+    /// The diagonal of `S`.
+    fn s_diagonal(&self) -> Vec<f64> {
+        (0..self.p_node.len())
+            .map(|pc| {
+                let own = self.p_node[pc];
+                self.s_full.range(pc).find(|&k| self.s_row_node[k] == own).map_or(1.0, |k| self.s_full.val[k])
+            })
+            .collect()
+    }
+
+    /// `(S + S^T) / 2 z = b` by Jacobi-preconditioned conjugate gradients, matrix-free (from
+    /// `S` by columns and its transpose); the iterations taken.
+    fn symmetric_cg(&self, diag: &[f64], b: &[f64], z: &mut [f64]) -> Result<usize, SparseError> {
+        const MAX_CG: usize = 5000;
+        const TOLERANCE: f64 = 1e-4;
+        let mut t = vec![0.0; b.len()];
+        let op = |x: &[f64], y: &mut [f64]| {
+            self.s_full.mul(x, y);
+            self.s_full.mul_t(x, &mut t);
+            y.iter_mut().zip(&t).for_each(|(a, b)| *a = 0.5 * (*a + b));
+        };
+        pcg_with(op, diag, b, z, TOLERANCE, MAX_CG).ok_or_else(|| {
+            SparseError::Factor(format!("pressure conjugate gradients did not converge in {MAX_CG} iterations"))
+        })
     }
 
     /// One splitting iteration on the element matrices in `local`: `x` holds the last iterate
@@ -466,6 +509,18 @@ impl Fractional {
 /// Jacobi-preconditioned conjugate gradients for `A x = b` from the guess in `x`, until
 /// `|r| <= tol |b|`; the iterations taken, or `None` after `max` without converging.
 pub(crate) fn pcg(a: &Csr, diag: &[f64], b: &[f64], x: &mut [f64], tol: f64, max: usize) -> Option<usize> {
+    pcg_with(|x, y| a.mul(x, y), diag, b, x, tol, max)
+}
+
+/// [`pcg`] with the operator given as `op(x, y)`: `y = A x`.
+fn pcg_with(
+    mut op: impl FnMut(&[f64], &mut [f64]),
+    diag: &[f64],
+    b: &[f64],
+    x: &mut [f64],
+    tol: f64,
+    max: usize,
+) -> Option<usize> {
     let n = b.len();
     let dot = |u: &[f64], w: &[f64]| u.iter().zip(w).map(|(a, b)| a * b).sum::<f64>();
     let bn = dot(b, b).sqrt();
@@ -474,7 +529,7 @@ pub(crate) fn pcg(a: &Csr, diag: &[f64], b: &[f64], x: &mut [f64], tol: f64, max
         return Some(0);
     }
     let mut r = vec![0.0; n];
-    a.mul(x, &mut r);
+    op(x, &mut r);
     r.iter_mut().zip(b).for_each(|(ri, bi)| *ri = bi - *ri);
     let mut z: Vec<f64> = r.iter().zip(diag).map(|(ri, d)| ri / d).collect();
     let mut p = z.clone();
@@ -487,7 +542,7 @@ pub(crate) fn pcg(a: &Csr, diag: &[f64], b: &[f64], x: &mut [f64], tol: f64, max
         if it == max {
             break;
         }
-        a.mul(&p, &mut q);
+        op(&p, &mut q);
         let pq = dot(&p, &q);
         if pq.is_nan() || pq <= 0.0 {
             return None;
