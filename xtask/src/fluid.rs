@@ -76,11 +76,13 @@ pub fn scheme_keys(spec: &str) -> (String, String) {
     let mut parts = spec.split('/');
     let scheme = parts.next().unwrap_or_default().to_string();
     let mut keys = String::new();
-    for p in parts {
+    for p in parts.filter(|p| !p.is_empty()) {
         match p.split_once('=') {
-            Some((k, v)) => keys += &format!("{k} = {v}\n"),
+            // Numbers and booleans as they are, anything else as a string.
+            Some((k, v)) if v.parse::<f64>().is_ok() || v == "true" || v == "false" => keys += &format!("{k} = {v}\n"),
+            Some((k, v)) => keys += &format!("{k} = \"{v}\"\n"),
             None if p == "cg" => keys += "pressure_solver = \"cg\"\n",
-            // Left to the scene's check, which names the unknown key.
+            // A flag; left to the scene's check, which names an unknown key.
             None => keys += &format!("{p} = true\n"),
         }
     }

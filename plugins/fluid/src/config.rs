@@ -11,7 +11,8 @@ use serde::{Deserialize, Serialize};
 #[serde(deny_unknown_fields)]
 pub struct FluidConfig {
     /// How velocity and pressure are solved: `monolithic` (coupled, sparse LU), `fractional-step`
-    /// (velocity, then a pressure equation by sparse Cholesky) or `explicit` (weakly
+    /// (velocity, then a pressure equation by sparse Cholesky or, with `pressure_solver`,
+    /// conjugate gradients) or `explicit` (weakly
     /// compressible, no linear solve, acoustic time-step limit).
     #[serde(default)]
     pub scheme: Scheme,
@@ -48,7 +49,8 @@ pub struct FluidConfig {
     /// pressure operator. `cholesky` (sparse, exact, symbolic analysis per mesh) is the fastest
     /// on 2D and small 3D meshes; its fill grows fast in 3D (the operator couples second
     /// neighbours), where `cg` (Jacobi-preconditioned conjugate gradients, matrix-free, to a
-    /// relative residual of 1e-4) costs less from some tens of thousands of particles on.
+    /// relative residual of 1e-4) costs less from some 25,000 particles on. When CG does not
+    /// converge in 2,000 iterations the solve falls back to the Cholesky factor.
     #[serde(default)]
     pub pressure_solver: PressureSolver,
     /// Iteration limit per step; a step that does not converge (or inverts an element) is

@@ -8,7 +8,9 @@
 //! 1. momentum with the old pressure: `A v~ = f - G p*` (symmetric positive definite: Jacobi
 //!    preconditioned conjugate gradients, a sparse Cholesky of `A` if they stall);
 //! 2. pressure increment: `S dp = g - D v~ - C p*` with `S = C - D diag(A)^-1 G` (the SIMPLE
-//!    approximation of the Schur complement), symmetrised and factorised by sparse Cholesky;
+//!    approximation of the Schur complement), by Richardson iterations preconditioned with its
+//!    symmetric part (its sparse Cholesky factor, or conjugate gradients on it with
+//!    `pressure_solver = "cg"`);
 //! 3. correction: `v = v~ - diag(A)^-1 G dp`, `p = p* + dp`.
 //!
 //! `S` is the discrete `B M^-1 B^T` of the splitting plus the PSPG term, so the free surface
@@ -380,22 +382,27 @@ impl Fractional {
     fn pressure(&mut self, r: &mut [f64]) -> Result<(), SparseError> {
         const MAX_INNER: usize = 10;
         const INNER_TOLERANCE: f64 = 1e-3;
-        let factor = if self.pressure_cg { None } else { Some(self.s.cholesky(&self.s_lower_values)?) };
-        let diag = if self.pressure_cg { self.s_diagonal() } else { Vec::new() };
+        let mut factor = if self.pressure_cg { None } else { Some(self.s.cholesky(&self.s_lower_values)?) };
+        let diag = if self.pressure_cg { self.s_diagonal()? } else { Vec::new() };
         let norm = |x: &[f64]| x.iter().map(|v| v * v).sum::<f64>().sqrt();
         let r0 = r.to_vec();
         let n0 = norm(&r0);
         let (mut dp, mut res, mut sx) = (vec![0.0; r.len()], r0.clone(), vec![0.0; r.len()]);
         let mut z = vec![0.0; r.len()];
         for _ in 0..MAX_INNER {
-            match &factor {
-                Some(f) => f.solve(&mut res)?,
-                None => {
-                    z.iter_mut().for_each(|v| *v = 0.0);
-                    let it = self.symmetric_cg(&diag, &res, &mut z)?;
-                    self.pressure_cg_iterations += it as u64;
+            if factor.is_none() {
+                z.iter_mut().for_each(|v| *v = 0.0);
+                let (it, converged) = self.symmetric_cg(&diag, &res, &mut z);
+                self.pressure_cg_iterations += it as u64;
+                if converged {
                     res.copy_from_slice(&z);
+                } else {
+                    // As the momentum solve does: the exact factor for the rest of this solve.
+                    factor = Some(self.s.cholesky(&self.s_lower_values)?);
                 }
+            }
+            if let Some(f) = &factor {
+                f.solve(&mut res)?;
             }
             dp.iter_mut().zip(&res).for_each(|(d, z)| *d += z);
             // res = r0 - S dp, with S stored by columns.
@@ -410,20 +417,28 @@ impl Fractional {
         Ok(())
     }
 
-    /// The diagonal of `S`.
-    fn s_diagonal(&self) -> Vec<f64> {
+    /// The diagonal of `S` (every node is its own neighbour in the pattern), which must be
+    /// positive for Jacobi's preconditioner.
+    fn s_diagonal(&self) -> Result<Vec<f64>, SparseError> {
         (0..self.p_node.len())
             .map(|pc| {
                 let own = self.p_node[pc];
-                self.s_full.range(pc).find(|&k| self.s_row_node[k] == own).map_or(1.0, |k| self.s_full.val[k])
+                let k = self.s_full.range(pc).find(|&k| self.s_row_node[k] == own).expect("the diagonal is in S");
+                let d = self.s_full.val[k];
+                if d.is_finite() && d > 0.0 {
+                    Ok(d)
+                } else {
+                    Err(SparseError::Factor(format!("pressure operator: diagonal {d} at node {own}, not positive")))
+                }
             })
             .collect()
     }
 
     /// `(S + S^T) / 2 z = b` by Jacobi-preconditioned conjugate gradients, matrix-free (from
-    /// `S` by columns and its transpose); the iterations taken.
-    fn symmetric_cg(&self, diag: &[f64], b: &[f64], z: &mut [f64]) -> Result<usize, SparseError> {
-        const MAX_CG: usize = 5000;
+    /// `S` by columns and its transpose): the iterations taken and whether they converged (not
+    /// within the limit, or broke down on a symmetric part that is not positive definite).
+    fn symmetric_cg(&self, diag: &[f64], b: &[f64], z: &mut [f64]) -> (usize, bool) {
+        const MAX_CG: usize = 2000;
         const TOLERANCE: f64 = 1e-4;
         let mut t = vec![0.0; b.len()];
         let op = |x: &[f64], y: &mut [f64]| {
@@ -431,9 +446,10 @@ impl Fractional {
             self.s_full.mul_t(x, &mut t);
             y.iter_mut().zip(&t).for_each(|(a, b)| *a = 0.5 * (*a + b));
         };
-        pcg_with(op, diag, b, z, TOLERANCE, MAX_CG).ok_or_else(|| {
-            SparseError::Factor(format!("pressure conjugate gradients did not converge in {MAX_CG} iterations"))
-        })
+        match pcg_with(op, diag, b, z, TOLERANCE, MAX_CG) {
+            Some(it) => (it, true),
+            None => (MAX_CG, false),
+        }
     }
 
     /// One splitting iteration on the element matrices in `local`: `x` holds the last iterate
@@ -545,6 +561,9 @@ fn pcg_with(
         op(&p, &mut q);
         let pq = dot(&p, &q);
         if pq.is_nan() || pq <= 0.0 {
+            return None;
+        }
+        if rz.is_nan() || rz <= 0.0 {
             return None;
         }
         let alpha = rz / pq;
