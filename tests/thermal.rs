@@ -208,6 +208,22 @@ fn temperatures(b: &pfem::core::scene::build::Built<pfem::core::D2>) -> Vec<f64>
     b.sim.world.particles.get(&pfem::core::particles::Attr::<f64>::new("temperature")).unwrap().to_vec()
 }
 
+/// Materials `a` and `b` of [`strip`] with unit density, capacity and conductivity, at 300 K.
+const UNIT_MATERIALS: &str = "[materials.a]\ndensity = 1.0\nheat_capacity = 1.0\nconductivity = 1.0\ntemperature = 300.0\n[materials.b]\ndensity = 1.0\nheat_capacity = 1.0\nconductivity = 1.0\ntemperature = 300.0\n";
+
+/// Steps `b` twice: the energy change over the second step of its field `field` (the thermal
+/// one) and that field's figures after it (the first step settles the mesh).
+fn second_step_energy(
+    b: &mut pfem::core::scene::build::Built<pfem::core::D2>,
+    field: usize,
+) -> (f64, std::collections::BTreeMap<String, f64>) {
+    b.sim.step().unwrap();
+    let e1 = b.sim.fields[field].figures()["energy"];
+    b.sim.step().unwrap();
+    let fig = b.sim.fields[field].figures();
+    (fig["energy"] - e1, fig)
+}
+
 /// A solid strip [0, 1] x [0, 0.1] at h = 0.025 (particles every h from 0), material `a` up to
 /// x = 0.475 and `b` from x = 0.5, with the given materials table and field extras.
 fn strip(dt: f64, steps: u32, materials: &str, field: &str) -> String {
@@ -222,9 +238,8 @@ const ENDS: &str = "[[fields.boundary]]\nname = \"left\"\nkind = \"temperature\"
 #[test]
 fn fourier_numbers_far_above_one_stay_bounded() {
     // dt = 100 s on h = 0.025 m with alpha = 1: Fourier number 1.6e5.
-    let mats = "[materials.a]\ndensity = 1.0\nheat_capacity = 1.0\nconductivity = 1.0\ntemperature = 300.0\n[materials.b]\ndensity = 1.0\nheat_capacity = 1.0\nconductivity = 1.0\ntemperature = 300.0\n";
     for theta in [1.0, 0.5] {
-        let b = run_to_end(&strip(100.0, 5, mats, &format!("theta = {theta}\n{ENDS}"))).unwrap();
+        let b = run_to_end(&strip(100.0, 5, UNIT_MATERIALS, &format!("theta = {theta}\n{ENDS}"))).unwrap();
         let t = temperatures(&b);
         assert!(t.iter().all(|x| x.is_finite()), "theta {theta}");
         if theta == 1.0 {
@@ -403,13 +418,14 @@ fn the_thermal_scenes_run_with_pfem_run() {
 
 #[test]
 fn a_figure_probe_names_the_figures_there_are_when_it_names_none() {
-    let mats = "[materials.a]\ndensity = 1.0\nheat_capacity = 1.0\nconductivity = 1.0\ntemperature = 300.0\n[materials.b]\ndensity = 1.0\nheat_capacity = 1.0\nconductivity = 1.0\ntemperature = 300.0\n";
     let probe = "[[probes]]\nname = \"q\"\nkind = \"figure\"\nfigure = \"thermal.heat_flow.middle\"\n";
-    let e = run_to_end(&(strip(1.0, 1, mats, ENDS) + probe)).err().unwrap();
+    let e = run_to_end(&(strip(1.0, 1, UNIT_MATERIALS, ENDS) + probe)).err().unwrap();
     assert!(e.contains("probes[0].figure") && e.contains("thermal.heat_flow.left"), "{e}");
-    let e = run_to_end(&(strip(1.0, 1, mats, ENDS) + &probe.replace("figure = \"thermal.heat_flow.middle\"\n", "")))
-        .err()
-        .unwrap();
+    let e = run_to_end(
+        &(strip(1.0, 1, UNIT_MATERIALS, ENDS) + &probe.replace("figure = \"thermal.heat_flow.middle\"\n", "")),
+    )
+    .err()
+    .unwrap();
     assert!(e.contains("probes[0]") && e.contains("needs `figure`"), "{e}");
 }
 
@@ -543,9 +559,8 @@ fn a_heat_flux_enters_through_the_facets_it_names() {
     // 1. A strip (k = 1 W/(m K), 1 m long, 0.1 m high) with 1000 W/m^2 into its left end and
     // 300 K held at its right: at steady state T = 300 + 1000 (1 - x), linear, which P1 elements
     // reproduce, and 100 W/m in at the left and out at the right.
-    let mats = "[materials.a]\ndensity = 1.0\nheat_capacity = 1.0\nconductivity = 1.0\ntemperature = 300.0\n[materials.b]\ndensity = 1.0\nheat_capacity = 1.0\nconductivity = 1.0\ntemperature = 300.0\n";
     let bcs = "[[fields.boundary]]\nname = \"left\"\nkind = \"flux\"\nflux = 1000.0\nbox = { min = [-1.0, -1.0], max = [0.006, 1.0] }\n[[fields.boundary]]\nname = \"right\"\nkind = \"temperature\"\ntemperature = 300.0\nbox = { min = [0.994, -1.0], max = [2.0, 1.0] }\n";
-    let b = run_to_end(&strip(1e9, 2, mats, bcs)).unwrap();
+    let b = run_to_end(&strip(1e9, 2, UNIT_MATERIALS, bcs)).unwrap();
     let t = temperatures(&b);
     for (p, v) in b.sim.world.particles.positions().iter().zip(&t) {
         assert!((v - (300.0 + 1000.0 * (1.0 - p[0]))).abs() < 1e-6, "x {}: {v}", p[0]);
@@ -571,14 +586,11 @@ box = { min = [-1.0, -1.0], max = [1.0, 0.001] }
 "#,
     );
     let mut b = parse(&text).unwrap().build::<pfem::core::D2>(None).unwrap();
-    b.sim.step().unwrap();
-    let e1 = b.sim.fields[1].figures()["energy"];
-    b.sim.step().unwrap();
-    let fig = b.sim.fields[1].figures();
-    let (e2, q) = (fig["energy"], fig["heat_flow.floor"]);
-    eprintln!("floor heat {q} W/m, energy change {:.6e} J/m", e2 - e1);
+    let (de, fig) = second_step_energy(&mut b, 1);
+    let q = fig["heat_flow.floor"];
+    eprintln!("floor heat {q} W/m, energy change {de:.6e} J/m");
     assert!((q / (5000.0 * 0.2) - 1.0).abs() < 1e-9, "{q}");
-    assert!(((e2 - e1) / (q * 0.01) - 1.0).abs() < 1e-6, "{} vs {}", e2 - e1, q * 0.01);
+    assert!((de / (q * 0.01) - 1.0).abs() < 1e-6, "{de} vs {}", q * 0.01);
 }
 
 #[test]
@@ -600,17 +612,13 @@ coefficient = 1000.0
 temperature = 290.0
 "#,
     );
-    let s = parse(&text).unwrap();
-    let mut b = s.build::<pfem::core::D2>(None).unwrap();
-    b.sim.step().unwrap();
-    let e1 = b.sim.fields[1].figures()["energy"];
-    b.sim.step().unwrap();
-    let fig = b.sim.fields[1].figures();
+    let mut b = parse(&text).unwrap().build::<pfem::core::D2>(None).unwrap();
     // Backward Euler: the energy change of the step is the heat through the surface at the new
     // temperatures, times dt.
-    let (e2, q) = (fig["energy"], fig["heat_flow.boundary0"]);
-    eprintln!("energy change {:.6e} J/m, heat in x dt {:.6e} J/m", e2 - e1, q * 0.01);
-    assert!(((e2 - e1) / (q * 0.01) - 1.0).abs() < 1e-6, "{} vs {}", e2 - e1, q * 0.01);
+    let (de, fig) = second_step_energy(&mut b, 1);
+    let q = fig["heat_flow.boundary0"];
+    eprintln!("energy change {de:.6e} J/m, heat in x dt {:.6e} J/m", q * 0.01);
+    assert!((de / (q * 0.01) - 1.0).abs() < 1e-6, "{de} vs {}", q * 0.01);
     // About h A (T - T_inf) with A the pool's width, 0.2 m between the inner wall particles
     // (measured -1998 W/m: the surface has cooled by a few mK).
     assert!((q / (-1000.0 * 0.2 * 10.0) - 1.0).abs() < 0.01, "{q}");
@@ -644,19 +652,15 @@ fn table_properties_give_the_kirchhoff_flux_and_sources_heat_as_declared() {
     assert!((q / exact - 1.0).abs() < 1e-4, "{q} vs {exact}");
     assert!((q / -fig["heat_flow.right"] - 1.0).abs() < 1e-6);
     // A source in an insulated strip: the energy grows by Q V dt per step.
-    let mats1 = "[materials.a]\ndensity = 1.0\nheat_capacity = 1.0\nconductivity = 1.0\ntemperature = 300.0\n[materials.b]\ndensity = 1.0\nheat_capacity = 1.0\nconductivity = 1.0\ntemperature = 300.0\n";
     let src = "[[fields.sources]]\npower = 50.0\nbox = { min = [0.2, -1.0], max = [0.4, 1.0] }\n";
-    let text = strip(0.1, 1, mats1, src);
+    let text = strip(0.1, 1, UNIT_MATERIALS, src);
     let s = parse(&text).unwrap();
     let mut b = s.build::<pfem::core::D2>(None).unwrap();
     b.sim.time.end = 0.3;
-    b.sim.step().unwrap();
-    let e1 = b.sim.fields[0].figures()["energy"];
-    b.sim.step().unwrap();
-    let e2 = b.sim.fields[0].figures()["energy"];
+    let (de, _) = second_step_energy(&mut b, 0);
     // Elements with their centroid in [0.2, 0.4] x [0, 0.1]: 0.2 x 0.1 of area (the lattice's
     // columns at 0.2 and 0.4 bound it).
-    let power = (e2 - e1) / 0.1;
+    let power = de / 0.1;
     eprintln!("source power {power:.6e} W/m vs {:.6e}", 50.0 * 0.2 * 0.1);
     assert!((power / (50.0 * 0.2 * 0.1) - 1.0).abs() < 1e-9, "{power}");
 }
