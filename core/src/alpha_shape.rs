@@ -60,6 +60,9 @@ pub struct LastMesh<'a> {
     pub ids: &'a [u64],
     /// Last step's simplices (sorted ids, padded with `u64::MAX`).
     pub previous: &'a rustc_hash::FxHashSet<[u64; 4]>,
+    /// Last step's simplices whose particles all remain, in today's particle numbering, `D + 1`
+    /// nodes each: the wall-corner coverage walks them by node without looking ids up.
+    pub nodes: &'a [u32],
 }
 
 /// Whether every node of `ids` is a wall particle.
@@ -268,21 +271,39 @@ fn fill_wall_corners<D: Dim>(
     }
     let Some(last) = last.filter(|_| !candidates.is_empty()) else { return out };
     let key = |s: &D::Simplex| id_key(last.ids, s.as_ref());
-    // Last step's simplices through the candidates' vertices.
-    let mut around: rustc_hash::FxHashMap<u64, Vec<[u64; 4]>> = Default::default();
+    // Last step's simplices through the candidates' nodes, by node (compressed rows over the
+    // candidates' nodes only: no hashing of ids per simplex).
+    const NOT_ASKED: u32 = u32::MAX;
+    let mut row = vec![NOT_ASKED; pts.len()];
+    let mut rows = 0u32;
     for &c in &candidates {
         for &v in tess.cell(c as u32).as_ref() {
-            around.entry(last.ids[v as usize]).or_default();
-        }
-    }
-    for k in last.previous.iter() {
-        for id in k.iter().take(D::V) {
-            if let Some(list) = around.get_mut(id) {
-                list.push(*k);
+            if row[v as usize] == NOT_ASKED {
+                row[v as usize] = rows;
+                rows += 1;
             }
         }
     }
-    let index = |id: u64| last.ids.binary_search(&id).ok();
+    let mut start = vec![0u32; rows as usize + 1];
+    let simplices = last.nodes.chunks_exact(D::V);
+    for s in simplices.clone() {
+        for &v in s.iter().filter(|&&v| row[v as usize] != NOT_ASKED) {
+            start[row[v as usize] as usize + 1] += 1;
+        }
+    }
+    for r in 0..rows as usize {
+        start[r + 1] += start[r];
+    }
+    let mut fill = start.clone();
+    let mut around = vec![0u32; start[rows as usize] as usize];
+    for (k, s) in simplices.enumerate() {
+        for &v in s.iter().filter(|&&v| row[v as usize] != NOT_ASKED) {
+            let r = row[v as usize] as usize;
+            around[fill[r] as usize] = k as u32;
+            fill[r] += 1;
+        }
+    }
+    let mut q: [&D::Point; 4] = [&pts[0]; 4];
     for c in candidates {
         let s = tess.cell(c as u32);
         if last.previous.contains(&key(&s)) {
@@ -291,12 +312,12 @@ fn fill_wall_corners<D: Dim>(
         }
         gather::<D>(pts, s.as_ref(), &mut r);
         let centre = centroid::<D>(&r[..D::V]);
-        let covered = s.as_ref().iter().flat_map(|&v| &around[&last.ids[v as usize]]).any(|k| {
-            let Some(nodes) = k.iter().take(D::V).map(|&id| index(id)).collect::<Option<Vec<usize>>>() else {
-                return false;
-            };
-            let w = barycentric::<D>(&nodes.iter().map(|&i| &pts[i]).collect::<Vec<_>>(), &centre);
-            w[..D::V].iter().all(|&x| x >= 0.0)
+        let covered = s.as_ref().iter().any(|&v| {
+            let r = row[v as usize] as usize;
+            around[start[r] as usize..start[r + 1] as usize].iter().any(|&k| {
+                gather::<D>(pts, &last.nodes[k as usize * D::V..(k as usize + 1) * D::V], &mut q);
+                barycentric::<D>(&q[..D::V], &centre)[..D::V].iter().all(|&x| x >= 0.0)
+            })
         });
         if covered {
             out[c] = true;

@@ -423,7 +423,9 @@ impl<D: Dim> Remesher<D> {
         // 3. Alpha shape.
         let (hs, alphas) = self.local_fields(particles.positions());
         let previous = self.previous_keys();
-        let mut mesh = self.shape(&tess, particles, hs.as_deref(), alphas.as_deref(), previous.as_ref());
+        let nodes = self.previous_nodes(particles.ids());
+        let previous = previous.as_ref().map(|keys| (keys, &nodes[..]));
+        let mut mesh = self.shape(&tess, particles, hs.as_deref(), alphas.as_deref(), previous);
         // 4. Insert particles into large elements, then recover the shape again.
         if self.config.insert_size > 0.0 {
             let limit = if self.config.constant_count { report.removed } else { usize::MAX };
@@ -432,7 +434,7 @@ impl<D: Dim> Remesher<D> {
                 report.inserted = added.len();
                 change.added = added;
                 let (hs, alphas) = self.local_fields(particles.positions());
-                mesh = self.shape(&tess, particles, hs.as_deref(), alphas.as_deref(), previous.as_ref());
+                mesh = self.shape(&tess, particles, hs.as_deref(), alphas.as_deref(), previous);
             }
         }
         // 5. Flags and diagnostics.
@@ -458,13 +460,41 @@ impl<D: Dim> Remesher<D> {
         Some(self.previous.iter().map(|s| crate::alpha_shape::id_key(&self.ids, s.as_ref())).collect())
     }
 
+    /// Last step's simplices whose particles all remain, in today's numbering (`ids`, sorted as
+    /// particle ids always are), flat with `D + 1` nodes each.
+    fn previous_nodes(&self, ids: &[u64]) -> Vec<u32> {
+        // Last step's index -> today's (`GONE`: removed), merging the two sorted id lists.
+        const GONE: u32 = u32::MAX;
+        let mut now = vec![GONE; self.ids.len()];
+        let mut j = 0;
+        for (i, id) in self.ids.iter().enumerate() {
+            while j < ids.len() && ids[j] < *id {
+                j += 1;
+            }
+            if j < ids.len() && ids[j] == *id {
+                now[i] = j as u32;
+            }
+        }
+        let mut nodes = Vec::with_capacity(self.previous.len() * D::V);
+        for s in &self.previous {
+            let mut m = [GONE; 4];
+            for (k, &v) in s.as_ref().iter().enumerate() {
+                m[k] = now[v as usize];
+            }
+            if !m[..D::V].contains(&GONE) {
+                nodes.extend_from_slice(&m[..D::V]);
+            }
+        }
+        nodes
+    }
+
     fn shape(
         &self,
         tess: &Delaunay<D>,
         particles: &Particles<D>,
         hs: Option<&[f64]>,
         alphas: Option<&[f64]>,
-        previous: Option<&HashSet<[u64; 4]>>,
+        previous: Option<(&HashSet<[u64; 4]>, &[u32])>,
     ) -> Mesh<D> {
         let spacing = match hs {
             Some(h) => Spacing::PerNode(h),
@@ -477,10 +507,11 @@ impl<D: Dim> Remesher<D> {
             alpha_per_node: alphas,
             spacing,
             // Without `alpha_bridge` the last step still serves the wall-corner rule.
-            last_mesh: previous.map(|previous| LastMesh {
+            last_mesh: previous.map(|(previous, nodes)| LastMesh {
                 bridge_alpha: self.config.alpha_bridge.unwrap_or(f64::INFINITY),
                 ids: particles.ids(),
                 previous,
+                nodes,
             }),
             up: self.up,
         };
