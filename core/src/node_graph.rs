@@ -24,11 +24,15 @@ impl Graph {
         let (count, of) = crate::mesh::node_elements::<D>(elements, nodes);
         let mut ptr = vec![0u32; nodes + 1];
         let mut nbr = Vec::with_capacity(elements.len() * v * 2);
-        // Each neighbour once (a mark per node), then the short list sorted.
+        // Each neighbour once (a mark per node), then the short list sorted; then the slots of
+        // the node's elements' rows, from each neighbour's place in the list (no search).
         let mut mark = vec![u32::MAX; nodes];
+        let mut at = vec![0u32; nodes];
+        let mut slot = vec![0u32; elements.len() * v * v];
         for u in 0..nodes {
             let start = nbr.len();
-            for &e in &of[count[u] as usize..count[u + 1] as usize] {
+            let around = &of[count[u] as usize..count[u + 1] as usize];
+            for &e in around {
                 for &w in elements[e as usize].as_ref() {
                     if mark[w as usize] != u as u32 {
                         mark[w as usize] = u as u32;
@@ -38,15 +42,15 @@ impl Graph {
             }
             nbr[start..].sort_unstable();
             ptr[u + 1] = nbr.len() as u32;
-        }
-        let mut slot = vec![0u32; elements.len() * v * v];
-        for (e, el) in elements.iter().enumerate() {
-            let ids = el.as_ref();
-            for a in 0..v {
-                let (lo, hi) = (ptr[ids[a] as usize] as usize, ptr[ids[a] as usize + 1] as usize);
+            for (k, &w) in nbr[start..].iter().enumerate() {
+                at[w as usize] = (start + k) as u32;
+            }
+            for &e in around {
+                let ids = elements[e as usize].as_ref();
+                let a = ids.iter().position(|&w| w as usize == u).expect("node of its element");
+                let row = e as usize * v * v + a * v;
                 for b in 0..v {
-                    let k = nbr[lo..hi].binary_search(&ids[b]).expect("neighbour listed");
-                    slot[e * v * v + a * v + b] = (lo + k) as u32;
+                    slot[row + b] = at[ids[b] as usize];
                 }
             }
         }
@@ -58,27 +62,65 @@ impl Graph {
         &self.nbr[self.ptr[u] as usize..self.ptr[u + 1] as usize]
     }
 
-    /// Appends to `out`, ascending and each once, the nodes within two steps of `u`: its
-    /// neighbours, and the neighbours of those for which `through` holds (the pattern of a
-    /// product of two matrices laid out on the graph). `mark` has an entry per node, stamped
-    /// with `u` on the way: `u32::MAX` or other nodes' stamps on entry.
-    pub fn two_ring(&self, u: usize, through: impl Fn(u32) -> bool, mark: &mut [u32], out: &mut Vec<u32>) {
-        let start = out.len();
-        let mut add = |b: u32, out: &mut Vec<u32>| {
-            if mark[b as usize] != u as u32 {
-                mark[b as usize] = u as u32;
-                out.push(b);
-            }
-        };
-        for &a in self.neighbours(u) {
-            add(a, out);
-            if through(a) {
-                for &b in self.neighbours(a as usize) {
-                    add(b, out);
+    /// The pattern of the graph's square over `nodes` (closed: every node within two steps of
+    /// one of them is one of them; `index[nodes[i]] = i`): list `i` holds, ascending and each
+    /// once, the numbers `index[b]` of the nodes `b` within two steps of `nodes[i]`: its neighbours,
+    /// and the neighbours of those for which `through` holds (the pattern of a product of two
+    /// matrices laid out on the graph). Returned as compressed lists (`ptr`, `rows`).
+    ///
+    /// The relation is symmetric, so the lists gathered in any order and then transposed by
+    /// counting come out sorted: no sort per list (sorting them was 5 % of a fractional-step
+    /// dam-break step).
+    pub fn square(&self, nodes: &[u32], index: &[u32], through: impl Fn(u32) -> bool) -> (Vec<usize>, Vec<u32>) {
+        let mut mark = vec![u32::MAX; self.ptr.len() - 1];
+        let (mut met_ptr, mut met) = (Vec::with_capacity(nodes.len() + 1), Vec::new());
+        met_ptr.push(0);
+        for &u in nodes {
+            let mut add = |b: u32| {
+                if mark[b as usize] != u {
+                    mark[b as usize] = u;
+                    met.push(index[b as usize]);
+                }
+            };
+            for &a in self.neighbours(u as usize) {
+                add(a);
+                if through(a) {
+                    self.neighbours(a as usize).iter().for_each(|&b| add(b));
                 }
             }
+            met_ptr.push(met.len());
         }
-        out[start..].sort_unstable();
+        let mut ptr = vec![0usize; nodes.len() + 1];
+        for &r in &met {
+            ptr[r as usize + 1] += 1;
+        }
+        for i in 0..nodes.len() {
+            ptr[i + 1] += ptr[i];
+        }
+        let mut next = ptr.clone();
+        let mut rows = vec![0u32; met.len()];
+        for i in 0..nodes.len() {
+            for &r in &met[met_ptr[i]..met_ptr[i + 1]] {
+                rows[next[r as usize]] = i as u32;
+                next[r as usize] += 1;
+            }
+        }
+        (ptr, rows)
+    }
+
+    /// For each entry `u -> w` of the lists, the index of the entry `w -> u` (the graph is
+    /// symmetric). Row `w` meets the rows `u` in ascending order, so a cursor per row finds
+    /// each without a search.
+    pub fn transpose(&self) -> Vec<u32> {
+        let mut next: Vec<u32> = self.ptr[..self.ptr.len() - 1].to_vec();
+        self.nbr
+            .iter()
+            .map(|&w| {
+                let k = next[w as usize];
+                next[w as usize] += 1;
+                k
+            })
+            .collect()
     }
 
     /// The index in `nbr` of node `b` in the list of node `a` (they must be neighbours).
@@ -154,6 +196,34 @@ pub fn order_by_rank(graph: &Graph, nodes: &[u32], rank: &[u32]) -> Vec<usize> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_square_lists_second_neighbours_sorted_and_the_transpose_pairs_entries() {
+        // A strip of four triangles over nodes 0-5.
+        let elements = [[0u32, 1, 2], [1, 3, 2], [2, 3, 4], [3, 5, 4]];
+        let graph = Graph::new::<crate::D2>(&elements, 6);
+        let t = graph.transpose();
+        for u in 0..6 {
+            for (k, &w) in graph.neighbours(u).iter().enumerate() {
+                let at = t[graph.ptr[u] as usize + k] as usize;
+                assert_eq!((graph.nbr[at], at), (u as u32, graph.find(w as usize, u as u32)));
+            }
+        }
+        // Through every node: node 0 reaches 3 and 4 through 1 and 2, not 5.
+        let nodes: Vec<u32> = (0..6).collect();
+        let (ptr, rows) = graph.square(&nodes, &nodes, |_| true);
+        assert_eq!(&rows[ptr[0]..ptr[1]], &[0, 1, 2, 3, 4]);
+        assert_eq!(&rows[ptr[5]..ptr[6]], &[1, 2, 3, 4, 5]);
+        // Through node 2 only, numbered backwards: 0 (number 5) reaches 3 and 4 (2 and 1).
+        let back: Vec<u32> = (0..6).rev().collect();
+        let (ptr, rows) = graph.square(&back, &back, |a| a == 2);
+        assert_eq!(&rows[ptr[5]..ptr[6]], &[1, 2, 3, 4, 5]);
+        // Node 5 (number 0) has neighbours 3 and 4, neither passed through.
+        assert_eq!(&rows[ptr[0]..ptr[1]], &[0, 1, 2]);
+        for i in 0..6 {
+            assert!(rows[ptr[i]..ptr[i + 1]].windows(2).all(|w| w[0] < w[1]));
+        }
+    }
 
     #[test]
     fn a_reused_order_places_new_nodes_after_their_lowest_ranked_neighbour() {

@@ -203,26 +203,23 @@ impl Fractional {
         }
         // S by columns: rows among c's neighbours and the neighbours of c's velocity
         // neighbours.
-        let mut mark = vec![u32::MAX; nodes];
-        let (mut s_col_ptr, mut s_rows, mut s_row_node) = (vec![0usize], Vec::new(), Vec::new());
-        let mut list = Vec::new();
-        for &c in &p_node {
-            list.clear();
-            graph.two_ring(c as usize, has_vel, &mut mark, &mut list);
-            s_rows.extend(list.iter().map(|&b| p_of[b as usize] as usize));
-            s_row_node.extend_from_slice(&list);
-            s_col_ptr.push(s_rows.len());
-        }
+        let (s_col_ptr, s_rows) = graph.square(&p_node, &p_of, has_vel);
+        let s_row_node: Vec<u32> = s_rows.iter().map(|&r| p_node[r as usize]).collect();
         // Its lower triangle, symmetrised, for the Cholesky factorisation: each entry with the
-        // full entry of (b, c) and of (c, b).
+        // full entry of (b, c) and of (c, b). The pattern is symmetric and sorted, so column
+        // `pb` is asked for its rows `pc <= pb` in ascending order: a cursor per column finds
+        // them.
+        let mut next: Vec<usize> = s_col_ptr[..np as usize].to_vec();
         let (mut l_col_ptr, mut l_rows, mut s_lower) = (vec![0usize], Vec::new(), Vec::new());
         for pc in 0..np as usize {
             for k in s_col_ptr[pc]..s_col_ptr[pc + 1] {
-                let pb = s_rows[k];
+                let pb = s_rows[k] as usize;
                 if pb >= pc {
-                    let t = s_rows[s_col_ptr[pb]..s_col_ptr[pb + 1]].binary_search(&pc).expect("symmetric pattern");
+                    let t = next[pb];
+                    debug_assert_eq!(s_rows[t] as usize, pc, "symmetric pattern");
+                    next[pb] += 1;
                     l_rows.push(pb);
-                    s_lower.push((k as u32, (s_col_ptr[pb] + t) as u32));
+                    s_lower.push((k as u32, t as u32));
                 }
             }
             l_col_ptr.push(l_rows.len());
@@ -231,19 +228,13 @@ impl Fractional {
         if let Some(rank) = rank {
             sp.set_ordering(order_by_rank(&graph, &p_node, rank))?;
         }
-        let s_full = Csr {
-            row_ptr: s_col_ptr.iter().map(|&k| k as u32).collect(),
-            col: s_rows.iter().map(|&r| r as u32).collect(),
-            val: vec![0.0; s_rows.len()],
-        };
+        let s_full =
+            Csr { row_ptr: s_col_ptr.iter().map(|&k| k as u32).collect(), val: vec![0.0; s_rows.len()], col: s_rows };
         let csr = |row_ptr: Vec<u32>, col: Vec<u32>| {
             let val = vec![0.0; col.len()];
             Csr { row_ptr, col, val }
         };
-        let transpose = (0..nodes)
-            .flat_map(|u| graph.neighbours(u).iter().map(move |&w| (u, w)))
-            .map(|(u, w)| graph.find(w as usize, u as u32) as u32)
-            .collect();
+        let transpose = graph.transpose();
         Ok(Self {
             block,
             is_pressure,

@@ -316,14 +316,8 @@ fn lu_order<D: Dim>(graph: &Graph, dofs: &Dofs) -> Result<Vec<usize>, SparseErro
         local[u as usize] = i as u32;
     }
     // The graph's nodes are the meshed ones (both come from the same elements).
-    let (mut ptr, mut rows) = (vec![0usize], Vec::new());
-    let (mut mark, mut list) = (vec![u32::MAX; nodes], Vec::new());
-    for &u in &meshed {
-        list.clear();
-        graph.two_ring(u as usize, |_| true, &mut mark, &mut list);
-        rows.extend(list.iter().map(|&b| local[b as usize] as usize));
-        ptr.push(rows.len());
-    }
+    let (ptr, rows) = graph.square(&meshed, &local, |_| true);
+    let rows: Vec<usize> = rows.iter().map(|&r| r as usize).collect();
     let order = pfem_core::sparse::amd_order(meshed.len(), &ptr, &rows)?;
     Ok(order
         .iter()
