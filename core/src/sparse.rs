@@ -18,7 +18,7 @@ use faer::sparse::linalg::lu::supernodal::{
     factorize_supernodal_symbolic_lu, factorize_supernodal_symbolic_lu_scratch,
 };
 use faer::sparse::linalg::{colamd, qr};
-use faer::sparse::{Pair, SparseColMat, SymbolicSparseColMat};
+use faer::sparse::{Pair, SparseColMat, SparseColMatRef, SymbolicSparseColMat};
 use faer::{Conj, Par, Side};
 use std::sync::Arc;
 
@@ -34,6 +34,42 @@ pub enum SparseError {
     /// The solution is not finite.
     #[error("the solution is not finite (singular system?)")]
     NonFinite,
+}
+
+/// The matrix of a pattern and its values: the values in place when they are given one per
+/// entry of the pattern, or summed into a new matrix from triplets (copying the pattern and
+/// values of every factorisation was 2-3 % of a dam-break step).
+enum Matrix<'a> {
+    Borrowed(SparseColMatRef<'a, usize, f64>),
+    Summed(SparseColMat<usize, f64>),
+}
+
+impl<'a> Matrix<'a> {
+    /// The matrix of a pattern's parts (its fields, so that the caller may borrow the others
+    /// mutably meanwhile).
+    fn of(
+        symbolic: &'a SymbolicSparseColMat<usize>,
+        argsort: Option<&faer::sparse::Argsort<usize>>,
+        entries: usize,
+        values: &'a [f64],
+    ) -> Result<Self, SparseError> {
+        if values.len() != entries {
+            return Err(SparseError::Pattern(format!("{} values for a pattern of {entries}", values.len())));
+        }
+        match argsort {
+            Some(a) => SparseColMat::new_from_argsort(symbolic.clone(), a, values)
+                .map(Matrix::Summed)
+                .map_err(|e| SparseError::Pattern(format!("{e:?}"))),
+            None => Ok(Matrix::Borrowed(SparseColMatRef::new(symbolic.as_ref(), values))),
+        }
+    }
+
+    fn as_ref(&self) -> SparseColMatRef<'_, usize, f64> {
+        match self {
+            Matrix::Borrowed(m) => *m,
+            Matrix::Summed(m) => m.as_ref(),
+        }
+    }
 }
 
 /// The sparsity pattern of an assembly, with its symbolic factorisations.
@@ -172,15 +208,8 @@ impl Pattern {
         self.entries
     }
 
-    fn matrix(&self, values: &[f64]) -> Result<SparseColMat<usize, f64>, SparseError> {
-        if values.len() != self.entries {
-            return Err(SparseError::Pattern(format!("{} values for a pattern of {}", values.len(), self.entries)));
-        }
-        match &self.argsort {
-            Some(a) => SparseColMat::new_from_argsort(self.symbolic.clone(), a, values)
-                .map_err(|e| SparseError::Pattern(format!("{e:?}"))),
-            None => Ok(SparseColMat::new(self.symbolic.clone(), values.to_vec())),
-        }
+    fn matrix<'a>(&'a self, values: &'a [f64]) -> Result<Matrix<'a>, SparseError> {
+        Matrix::of(&self.symbolic, self.argsort.as_ref(), self.entries, values)
     }
 
     /// Factorises with LU (partial pivoting); the symbolic part is computed on first use. The
@@ -241,21 +270,41 @@ impl Pattern {
         match &self.ordering {
             Some((f, i)) => {
                 // A given order is postordered on its column elimination tree, as COLAMD's is,
-                // so that the supernodes are contiguous.
+                // so that the supernodes are contiguous. Postordering renumbers the tree and
+                // keeps it (Liu 1990, "The role of elimination trees in sparse
+                // factorization"), so the reordered matrix's tree is this one renumbered, and
+                // its postorder is the identity: no second tree (it was 1.3 % of a monolithic
+                // dam-break step).
                 let et = qr::col_etree(a, Some(PermRef::new_checked(f, i, n)), &mut etree, st);
                 qr::postorder(&mut post, et, st);
                 for (k, &p) in post.iter().enumerate() {
                     fwd[k] = f[p];
+                    inv[p] = k; // (`inv` first holds the renumbering)
+                }
+                let parent: Vec<isize> = et.into_inner().to_vec();
+                for (k, &p) in post.iter().enumerate() {
+                    etree[k] = match parent[p] {
+                        r if r < 0 => r as usize,
+                        r => inv[r as usize],
+                    };
                 }
                 for (k, &u) in fwd.iter().enumerate() {
                     inv[u] = k;
                 }
+                post.iter_mut().enumerate().for_each(|(k, p)| *p = k);
             }
-            None => colamd::order(&mut fwd, &mut inv, a, Default::default(), st).map_err(fail)?,
+            None => {
+                colamd::order(&mut fwd, &mut inv, a, Default::default(), st).map_err(fail)?;
+                let perm = PermRef::new_checked(&fwd, &inv, n);
+                let et = qr::col_etree(a, Some(perm), &mut etree, st);
+                qr::postorder(&mut post, et, st);
+            }
         }
         let perm = PermRef::new_checked(&fwd, &inv, n);
-        let et = qr::col_etree(a, Some(perm), &mut etree, st);
-        qr::postorder(&mut post, et, st);
+        let parent: Vec<isize> = etree.iter().map(|&p| p as isize).collect();
+        // SAFETY: `parent` is a column elimination tree of `a` in the order `perm` (computed or
+        // renumbered above): each node's parent above it, or a negative root mark.
+        let et = unsafe { faer::sparse::linalg::cholesky::simplicial::EliminationTreeRef::from_inner(&parent) };
         // The transpose's pattern, and where each of its entries is in the matrix's values
         // (transposing the entries' indices): the numeric factorisation, which reads the
         // transpose, then gathers it instead of transposing anew.
@@ -286,7 +335,8 @@ impl Pattern {
         values: &[f64],
         numeric: &mut LuNumeric,
     ) -> Result<(), SparseError> {
-        let a = self.matrix(values)?;
+        let a = Matrix::of(&self.symbolic, self.argsort.as_ref(), self.entries, values)?;
+        let a = a.as_ref();
         let n = self.n;
         let req = factorize_supernodal_numeric_lu_scratch::<usize, f64>(&sym.supernodal, Default::default());
         let st = stack(&mut self.scratch, req)?;
@@ -317,7 +367,8 @@ impl Pattern {
     /// read); the symbolic part (AMD ordering) is computed on first use. Supernodal kernels are
     /// forced for the same reason as in [`Pattern::lu`].
     pub fn cholesky(&mut self, values: &[f64]) -> Result<Factor, SparseError> {
-        let a = self.matrix(values)?;
+        let a = Matrix::of(&self.symbolic, self.argsort.as_ref(), self.entries, values)?;
+        let a = a.as_ref();
         if self.llt.is_none() {
             let params = CholeskySymbolicParams {
                 supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
