@@ -32,14 +32,18 @@ impl Graph {
         for u in 0..nodes {
             let start = nbr.len();
             let around = &of[count[u] as usize..count[u + 1] as usize];
+            // Branch-free: every node is written, and counted only when new (whether it is new
+            // cannot be predicted: the branch missed often enough to be most of the time).
+            nbr.resize(start + around.len() * v, 0);
+            let mut len = start;
             for &e in around {
                 for &w in elements[e as usize].as_ref() {
-                    if mark[w as usize] != u as u32 {
-                        mark[w as usize] = u as u32;
-                        nbr.push(w);
-                    }
+                    nbr[len] = w;
+                    len += usize::from(mark[w as usize] != u as u32);
+                    mark[w as usize] = u as u32;
                 }
             }
+            nbr.truncate(len);
             nbr[start..].sort_unstable();
             ptr[u + 1] = nbr.len() as u32;
             for (k, &w) in nbr[start..].iter().enumerate() {
@@ -76,18 +80,24 @@ impl Graph {
         let (mut met_ptr, mut met) = (Vec::with_capacity(nodes.len() + 1), Vec::new());
         met_ptr.push(0);
         for &u in nodes {
+            // Branch-free, as in `Graph::new`: each node is written, and kept only when new.
+            let nb = self.neighbours(u as usize);
+            let bound: usize =
+                nb.iter().map(|&a| if through(a) { 1 + self.neighbours(a as usize).len() } else { 1 }).sum();
+            let mut len = met.len();
+            met.resize(len + bound, 0);
             let mut add = |b: u32| {
-                if mark[b as usize] != u {
-                    mark[b as usize] = u;
-                    met.push(index[b as usize]);
-                }
+                met[len] = index[b as usize];
+                len += usize::from(mark[b as usize] != u);
+                mark[b as usize] = u;
             };
-            for &a in self.neighbours(u as usize) {
+            for &a in nb {
                 add(a);
                 if through(a) {
                     self.neighbours(a as usize).iter().for_each(|&b| add(b));
                 }
             }
+            met.truncate(len);
             met_ptr.push(met.len());
         }
         let mut ptr = vec![0usize; nodes.len() + 1];
