@@ -538,12 +538,12 @@ fn pcg_with(
     let mut r = vec![0.0; n];
     op(x, &mut r);
     r.iter_mut().zip(b).for_each(|(ri, bi)| *ri = bi - *ri);
-    let mut z: Vec<f64> = r.iter().zip(diag).map(|(ri, d)| ri / d).collect();
-    let mut p = z.clone();
-    let mut rz = dot(&r, &z);
+    let mut p: Vec<f64> = r.iter().zip(diag).map(|(ri, d)| ri / d).collect();
+    let mut rz = dot(&r, &p);
+    let mut rr = dot(&r, &r);
     let mut q = vec![0.0; n];
     for it in 0..=max {
-        if dot(&r, &r).sqrt() <= tol * bn {
+        if rr.sqrt() <= tol * bn {
             return Some(it);
         }
         if it == max {
@@ -558,16 +558,21 @@ fn pcg_with(
             return None;
         }
         let alpha = rz / pq;
+        // One pass for the update and both reductions; the preconditioned residual
+        // `z = r / diag` is formed again where the direction needs it instead of stored (three
+        // passes over the vectors per iteration instead of five, the same sums in the same
+        // order).
+        let (mut rz_new, mut rr_new) = (0.0, 0.0);
         for i in 0..n {
             x[i] += alpha * p[i];
             r[i] -= alpha * q[i];
-            z[i] = r[i] / diag[i];
+            rz_new += r[i] * (r[i] / diag[i]);
+            rr_new += r[i] * r[i];
         }
-        let rz_new = dot(&r, &z);
         let beta = rz_new / rz;
-        rz = rz_new;
+        (rz, rr) = (rz_new, rr_new);
         for i in 0..n {
-            p[i] = z[i] + beta * p[i];
+            p[i] = r[i] / diag[i] + beta * p[i];
         }
     }
     None
