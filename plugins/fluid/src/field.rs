@@ -2,7 +2,7 @@
 //! of isolated particles, and the volume bookkeeping.
 
 use crate::config::FluidConfig;
-use crate::config::{Nonlinear, PressureSolver, Scheme, TimeIntegration};
+use crate::config::{Nonlinear, PressureSolver, RheologyModel, Scheme, TimeIntegration};
 use crate::element::{self, ElementInput};
 use crate::fractional::Fractional;
 use crate::monolithic::{Dofs, FIXED, Iterate, Local, NONE, System};
@@ -138,6 +138,9 @@ pub struct Fluid<D: Dim> {
     system: Option<Cache>,
     /// A void cache whose buffers the next one reuses.
     spare: Option<Cache>,
+    /// The node graph the volume correction built this step, with its elements and node
+    /// count: the solver takes it instead of building it again when its mesh is the same.
+    volume_graph: Option<(Vec<D::Simplex>, Graph)>,
     elements: Vec<D::Simplex>,
     patterns: u64,
     /// The fractional step's pressure ordering, and, until the current mesh's is recorded
@@ -189,6 +192,7 @@ impl<D: Dim> Fluid<D> {
             velocity_scale: 1e-3,
             system: None,
             spare: None,
+            volume_graph: None,
             elements: Vec::new(),
             patterns: 0,
             pressure_order: OrderMemory::default(),
@@ -332,7 +336,10 @@ impl<D: Dim> Fluid<D> {
                 self.system.as_mut().expect("cached").mesh_version = world.mesh_version;
             } else {
                 let solver = |e: pfem_core::sparse::SparseError| Failure::Solver(e.to_string());
-                let graph = Graph::new::<D>(elements, p.len());
+                let graph = match self.volume_graph.take() {
+                    Some((els, g)) if els == elements && g.ptr.len() == p.len() + 1 => g,
+                    _ => Graph::new::<D>(elements, p.len()),
+                };
                 // The last mesh's buffers are reused.
                 let (old_local, old_system) = match self.system.take().or(self.spare.take()) {
                     Some(Cache { local, linear: Linear::Monolithic(sys), .. }) => (Some(local), Some(*sys)),
@@ -539,7 +546,10 @@ impl<D: Dim> Fluid<D> {
         let flags = world.particles.flags().to_vec();
         let active = active_elements::<D>(&world.mesh.elements, &flags);
         let free = |i: usize| !flags[i].intersects(PRESCRIBED);
-        let made = volume::give_back::<D>(&active, world.particles.positions_mut(), &flags, free, -debt, world.h);
+        let mut graph = None;
+        let made =
+            volume::give_back::<D>(&active, world.particles.positions_mut(), &flags, free, -debt, world.h, &mut graph);
+        self.volume_graph = graph.map(|g| (active, g));
         self.corrected_volume -= made;
         self.correction_seconds += t0.elapsed().as_secs_f64();
     }
@@ -884,7 +894,11 @@ fn element_material<D: Dim>(
     pm: f64,
 ) -> (f64, f64, f64) {
     let (rho, mu0, m) = element_props(laws, ids, flags, mats, visc);
-    let mu = laws.get(m).map_or(mu0, |l| l.apparent(mu0, element::strain_rate_norm::<D>(g, v), pm));
+    // A Newtonian law needs no strain rate (it was 0.8 % of a dam-break step).
+    let mu = match laws.get(m) {
+        Some(l) if l.model != RheologyModel::Newtonian => l.apparent(mu0, element::strain_rate_norm::<D>(g, v), pm),
+        _ => mu0,
+    };
     (rho, mu, inv_bulk.get(m).copied().unwrap_or(0.0))
 }
 

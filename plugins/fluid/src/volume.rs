@@ -33,7 +33,9 @@ const MAX_SHIFT: f64 = 0.1;
 
 /// Moves the particles `free` selects so that the measure of `elements` changes by `change`
 /// (at most [`MAX_SHIFT`] spacings per particle; nothing below [`TOLERANCE`] of the measure);
-/// returns the change made.
+/// returns the change made. The node graph of `elements` it builds (when it solves over them
+/// all: in 2D, or in 3D with no flat element) is left in `graph`, for the solver of the same
+/// mesh.
 pub fn give_back<D: Dim>(
     elements: &[D::Simplex],
     pos: &mut [D::Point],
@@ -41,23 +43,28 @@ pub fn give_back<D: Dim>(
     free: impl Fn(usize) -> bool,
     change: f64,
     h: f64,
+    graph: &mut Option<Graph>,
 ) -> f64 {
     let x: Vec<[f64; 3]> = pos.iter().map(to_array::<D>).collect();
     // Flat tetrahedra hold no volume, and their gradients are unbounded (in 2D none is flat).
     let solid: Vec<D::Simplex>;
+    let all = elements.len();
     let elements = if D::N == 3 {
         solid = elements.iter().filter(|e| !element::flat::<D>(e.as_ref(), &x)).copied().collect();
         &solid[..]
     } else {
         elements
     };
+    let mut own = None;
+    let graph = if elements.len() == all { graph } else { &mut own };
     let before = total_measure::<D>(pos, elements);
     if before <= 0.0 || elements.is_empty() || change.abs() < TOLERANCE * before {
         return 0.0;
     }
     let geo: Vec<Geometry> =
         elements.iter().map(|e| element::geometry::<D>(&element::gather::<D>(e.as_ref(), &x)[..D::V])).collect();
-    let phi = potential::<D>(elements, &geo, flags, x.len(), change / before);
+    let graph = graph.get_or_insert_with(|| Graph::new::<D>(elements, x.len()));
+    let phi = potential::<D>(elements, &geo, graph, flags, x.len(), change / before);
     let d = nodal_gradient::<D>(elements, &geo, &phi, &free);
     let largest = d.iter().map(|v| v.iter().map(|c| c * c).sum::<f64>().sqrt()).fold(0.0, f64::max);
     if largest == 0.0 {
@@ -95,9 +102,15 @@ pub fn give_back<D: Dim>(
 
 /// `phi` (over `n` particles) with `lap phi = s` on the bodies that have a free surface
 /// (`phi = 0` there and on the others), by Jacobi-preconditioned conjugate gradients.
-fn potential<D: Dim>(elements: &[D::Simplex], geo: &[Geometry], flags: &[Flags], n: usize, s: f64) -> Vec<f64> {
+fn potential<D: Dim>(
+    elements: &[D::Simplex],
+    geo: &[Geometry],
+    graph: &Graph,
+    flags: &[Flags],
+    n: usize,
+    s: f64,
+) -> Vec<f64> {
     let held = held_nodes::<D>(elements, flags, n);
-    let graph = Graph::new::<D>(elements, n);
     let (v, vv) = (D::V, D::V * D::V);
     let mut val = vec![0.0; graph.nbr.len()];
     let mut rhs = vec![0.0; n];
@@ -129,7 +142,7 @@ fn potential<D: Dim>(elements: &[D::Simplex], geo: &[Geometry], flags: &[Flags],
             diag[i] = val[at];
         }
     }
-    let a = Csr { row_ptr: graph.ptr, col: graph.nbr, val };
+    let a = Csr { row_ptr: graph.ptr.clone(), col: graph.nbr.clone(), val };
     let mut phi = vec![0.0; n];
     // A loose solve is enough: the scale of the displacement is fitted to the measure after.
     if pcg(&a, &diag, &rhs, &mut phi, 1e-2, 10 * n.max(10)).is_none() {
@@ -236,7 +249,7 @@ mod tests {
         let (el, mut pos, flags) = square(10);
         let elements = el;
         let v0 = total_measure::<D2>(&pos, &elements);
-        let made = give_back::<D2>(&elements, &mut pos, &flags, |_| true, -0.01, 0.1);
+        let made = give_back::<D2>(&elements, &mut pos, &flags, |_| true, -0.01, 0.1, &mut None);
         let v1 = total_measure::<D2>(&pos, &elements);
         assert!((made - (v1 - v0)).abs() < 1e-15, "reported {made}, made {}", v1 - v0);
         assert!((made + 0.01).abs() < 1e-4, "asked -0.01, made {made}");
@@ -251,7 +264,7 @@ mod tests {
         let elements = el;
         let start = pos.clone();
         // Only particle 0 may move.
-        give_back::<D2>(&elements, &mut pos, &flags, |i| i == 0, -0.01, 1.0 / 6.0);
+        give_back::<D2>(&elements, &mut pos, &flags, |i| i == 0, -0.01, 1.0 / 6.0, &mut None);
         assert!(pos.iter().zip(&start).skip(1).all(|(a, b)| a == b));
         assert!(pos[0] != start[0]);
         // No free surface: nothing to give back.
@@ -259,7 +272,7 @@ mod tests {
             f.remove(Flags::FREE_SURFACE);
         }
         let mut closed = start.clone();
-        assert_eq!(give_back::<D2>(&elements, &mut closed, &flags, |_| true, -0.01, 1.0 / 6.0), 0.0);
+        assert_eq!(give_back::<D2>(&elements, &mut closed, &flags, |_| true, -0.01, 1.0 / 6.0, &mut None), 0.0);
         assert_eq!(closed, start);
     }
 
@@ -268,7 +281,7 @@ mod tests {
         let (el, mut pos, flags) = square(10);
         let elements = el;
         let start = pos.clone();
-        let made = give_back::<D2>(&elements, &mut pos, &flags, |_| true, -0.3, 0.1);
+        let made = give_back::<D2>(&elements, &mut pos, &flags, |_| true, -0.3, 0.1, &mut None);
         let shift = pos.iter().zip(&start).map(|(a, b)| (*a - *b).length()).fold(0.0, f64::max);
         assert!((shift - 0.01).abs() < 1e-12, "largest shift {shift}");
         assert!(made < 0.0 && made > -0.3, "made {made}");
