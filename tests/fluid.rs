@@ -135,6 +135,10 @@ fn unavailable_options_are_refused_with_the_key() {
     assert!(e.contains("passes") && e.contains("from 1"), "{e}");
     let e = parse(&tank(0.2, 0.1, 0.01, "pressure_solver = \"cg\"")).unwrap_err();
     assert!(e.contains("pressure_solver") && e.contains("fractional-step"), "{e}");
+    // `auto` (the default) and `cholesky` mean Cholesky outside the fractional step: accepted.
+    for solver in ["auto", "cholesky"] {
+        assert!(parse(&tank(0.2, 0.1, 0.01, &format!("pressure_solver = \"{solver}\""))).is_ok(), "{solver}");
+    }
 }
 
 #[test]

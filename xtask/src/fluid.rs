@@ -71,7 +71,8 @@ scheme = "{scheme}"
 
 /// A scheme name with options after slashes, as the study and the bench take them: the scheme and
 /// the fluid table's extra keys. `KEY=VALUE` adds `KEY = VALUE` (`fractional-step/passes=1`),
-/// `cg` adds `pressure_solver = "cg"`; they may follow one another (`fractional-step/passes=1/cg`).
+/// `cg` and `cholesky` set `pressure_solver` (the default, `auto`, picks per mesh); they may
+/// follow one another (`fractional-step/passes=1/cg`).
 pub fn scheme_keys(spec: &str) -> (String, String) {
     let mut parts = spec.split('/');
     let scheme = parts.next().unwrap_or_default().to_string();
@@ -81,7 +82,7 @@ pub fn scheme_keys(spec: &str) -> (String, String) {
             // Numbers and booleans as they are, anything else as a string.
             Some((k, v)) if v.parse::<f64>().is_ok() || v == "true" || v == "false" => keys += &format!("{k} = {v}\n"),
             Some((k, v)) => keys += &format!("{k} = \"{v}\"\n"),
-            None if p == "cg" => keys += "pressure_solver = \"cg\"\n",
+            None if p == "cg" || p == "cholesky" => keys += &format!("pressure_solver = \"{p}\"\n"),
             // A flag; left to the scene's check, which names an unknown key.
             None => keys += &format!("{p} = true\n"),
         }

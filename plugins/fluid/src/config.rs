@@ -49,8 +49,10 @@ pub struct FluidConfig {
     /// pressure operator. `cholesky` (sparse, exact, symbolic analysis per mesh) is the fastest
     /// on 2D and small 3D meshes; its fill grows fast in 3D (the operator couples second
     /// neighbours), where `cg` (Jacobi-preconditioned conjugate gradients, matrix-free, to a
-    /// relative residual of 1e-4) costs less from some 25,000 particles on. When CG does not
-    /// converge in 2,000 iterations the solve falls back to the Cholesky factor.
+    /// relative residual of 1e-4) costs less from some 8,000 pressure unknowns on. `auto` (the
+    /// default) takes `cg` for 3D meshes with at least 8,000 pressure unknowns and `cholesky`
+    /// otherwise, mesh by mesh. When CG does not converge in 2,000 iterations the solve falls
+    /// back to the Cholesky factor.
     #[serde(default)]
     pub pressure_solver: PressureSolver,
     /// Iteration limit per step; a step that does not converge (or inverts an element) is
@@ -143,11 +145,34 @@ pub struct FluidConfig {
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum PressureSolver {
-    /// Sparse Cholesky factorisation.
+    /// Conjugate gradients on 3D meshes from [`AUTO_CG_UNKNOWNS`] pressure unknowns, Cholesky
+    /// otherwise.
     #[default]
+    Auto,
+    /// Sparse Cholesky factorisation.
     Cholesky,
     /// Jacobi-preconditioned conjugate gradients.
     Cg,
+}
+
+/// Pressure unknowns from which `auto` solves a 3D mesh's pressure by conjugate gradients: the
+/// crossover measured on the 3D dam break (`cargo xtask bench fluid --dim 3`, `passes = 1`,
+/// one thread). At h = L/15 (about 4,000 pressure unknowns) Cholesky took 278 ms per step and
+/// CG 380; at L/20 (about 8,700) 898 against 854; at L/30 16,178 against 2,612. In 2D the
+/// Cholesky factor's fill stays small and it was faster on every mesh measured (2.5 x on the
+/// default dam break).
+pub const AUTO_CG_UNKNOWNS: usize = 8_000;
+
+impl PressureSolver {
+    /// Whether a mesh of dimension `dim` with `unknowns` pressure unknowns is solved by
+    /// conjugate gradients.
+    pub fn uses_cg(self, dim: usize, unknowns: usize) -> bool {
+        match self {
+            PressureSolver::Auto => dim == 3 && unknowns >= AUTO_CG_UNKNOWNS,
+            PressureSolver::Cholesky => false,
+            PressureSolver::Cg => true,
+        }
+    }
 }
 
 /// Velocity-pressure scheme.
@@ -352,7 +377,7 @@ impl FluidConfig {
                 ));
             }
         }
-        if self.pressure_solver != PressureSolver::Cholesky && self.scheme != Scheme::FractionalStep {
+        if self.pressure_solver == PressureSolver::Cg && self.scheme != Scheme::FractionalStep {
             return Err(ConfigError::new("pressure_solver", "a fractional-step option"));
         }
         if self.max_cuts > 30 {
@@ -513,5 +538,21 @@ impl FluidConfig {
             }
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn auto_solves_the_pressure_by_cg_only_on_large_3d_meshes() {
+        let auto = PressureSolver::default();
+        assert_eq!(auto, PressureSolver::Auto);
+        assert!(!auto.uses_cg(3, AUTO_CG_UNKNOWNS - 1));
+        assert!(auto.uses_cg(3, AUTO_CG_UNKNOWNS));
+        assert!(!auto.uses_cg(2, 10 * AUTO_CG_UNKNOWNS), "2D keeps Cholesky");
+        assert!(PressureSolver::Cg.uses_cg(2, 10));
+        assert!(!PressureSolver::Cholesky.uses_cg(3, 10 * AUTO_CG_UNKNOWNS));
     }
 }

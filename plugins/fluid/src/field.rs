@@ -351,7 +351,7 @@ impl<D: Dim> Fluid<D> {
                         let rank = self.pressure_order.rank(p.ids());
                         self.order_pending = Some(rank.is_some());
                         let mut fs = Fractional::new::<D>(elements, &dofs, graph, rank.as_deref()).map_err(solver)?;
-                        fs.pressure_cg = self.c.pressure_solver == PressureSolver::Cg;
+                        fs.pressure_cg = self.c.pressure_solver.uses_cg(D::N, fs.pressure_unknowns());
                         Linear::Fractional(Box::new(fs))
                     }
                     _ => Linear::Monolithic(Box::new(
@@ -1226,7 +1226,7 @@ impl<D: Dim> Field<D> for Fluid<D> {
             let per = |x: u64| x as f64 / self.iterations.max(1) as f64;
             m.insert("cg_iterations_per_iteration".into(), per(self.cg_iterations));
             m.insert("pressure_iterations_per_iteration".into(), per(self.pressure_iterations));
-            if self.c.pressure_solver == PressureSolver::Cg {
+            if self.pressure_cg_iterations > 0 || self.c.pressure_solver == PressureSolver::Cg {
                 let per_solve = self.pressure_cg_iterations as f64 / self.pressure_iterations.max(1) as f64;
                 m.insert("pressure_cg_iterations_per_solve".into(), per_solve);
             }
