@@ -45,18 +45,9 @@ impl Csr {
         self.row_ptr[i] as usize..self.row_ptr[i + 1] as usize
     }
 
-    /// `y = A x`, in parallel only for large blocks: a rayon call costs a thread wake-up, more
-    /// than a product with a few thousand rows (measured on the dam break's conjugate gradients).
+    /// `y = A x` (see [`mul_rows`]).
     fn mul(&self, x: &[f64], y: &mut [f64]) {
-        let row = |(i, yi): (usize, &mut f64)| {
-            let r = self.range(i);
-            *yi = self.col[r.clone()].iter().zip(&self.val[r]).map(|(&c, v)| v * x[c as usize]).sum();
-        };
-        if self.val.len() > PARALLEL_ENTRIES {
-            y.par_iter_mut().enumerate().for_each(row);
-        } else {
-            y.iter_mut().enumerate().for_each(row);
-        }
+        mul_rows(&self.row_ptr, &self.col, &self.val, x, y);
     }
 
     /// `y = A^T x` (sequential scatter).
@@ -67,6 +58,22 @@ impl Csr {
                 y[self.col[k] as usize] += self.val[k] * x[i];
             }
         }
+    }
+}
+
+/// `y = A x` for compressed rows (`row_ptr`, `col`) and values `val` (a pattern, such as a node
+/// graph's, need not be copied into a [`Csr`]), in parallel only for large blocks: a rayon call
+/// costs a thread wake-up, more than a product with a few thousand rows (measured on the dam
+/// break's conjugate gradients).
+pub(crate) fn mul_rows(row_ptr: &[u32], col: &[u32], val: &[f64], x: &[f64], y: &mut [f64]) {
+    let row = |(i, yi): (usize, &mut f64)| {
+        let r = row_ptr[i] as usize..row_ptr[i + 1] as usize;
+        *yi = col[r.clone()].iter().zip(&val[r]).map(|(&c, v)| v * x[c as usize]).sum();
+    };
+    if val.len() > PARALLEL_ENTRIES {
+        y.par_iter_mut().enumerate().for_each(row);
+    } else {
+        y.iter_mut().enumerate().for_each(row);
     }
 }
 
@@ -525,7 +532,7 @@ pub(crate) fn pcg(a: &Csr, diag: &[f64], b: &[f64], x: &mut [f64], tol: f64, max
 }
 
 /// [`pcg`] with the operator given as `op(x, y)`: `y = A x`.
-fn pcg_with(
+pub(crate) fn pcg_with(
     mut op: impl FnMut(&[f64], &mut [f64]),
     diag: &[f64],
     b: &[f64],

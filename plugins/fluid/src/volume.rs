@@ -16,7 +16,7 @@
 
 use crate::element::{self, Geometry};
 use crate::field::to_array;
-use crate::fractional::{Csr, pcg};
+use crate::fractional::{mul_rows, pcg_with};
 use pfem_core::math::Dim;
 use pfem_core::mesh::total_measure;
 use pfem_core::node_graph::Graph;
@@ -142,10 +142,11 @@ fn potential<D: Dim>(
             diag[i] = val[at];
         }
     }
-    let a = Csr { row_ptr: graph.ptr.clone(), col: graph.nbr.clone(), val };
     let mut phi = vec![0.0; n];
     // A loose solve is enough: the scale of the displacement is fitted to the measure after.
-    if pcg(&a, &diag, &rhs, &mut phi, 1e-2, 10 * n.max(10)).is_none() {
+    // The matrix has the graph's layout, which it reads in place.
+    let op = |x: &[f64], y: &mut [f64]| mul_rows(&graph.ptr, &graph.nbr, &val, x, y);
+    if pcg_with(op, &diag, &rhs, &mut phi, 1e-2, 10 * n.max(10)).is_none() {
         phi.iter_mut().for_each(|p| *p = 0.0);
     }
     phi
