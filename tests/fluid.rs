@@ -133,6 +133,17 @@ fn unavailable_options_are_refused_with_the_key() {
     assert!(e.contains("passes") && e.contains("fractional-step"), "{e}");
     let e = parse(&tank(0.2, 0.1, 0.01, "scheme = \"fractional-step\"\npasses = 0")).unwrap_err();
     assert!(e.contains("passes") && e.contains("from 1"), "{e}");
+    // A word other than "iterate" names the key, its line and what is accepted.
+    let e = parse(&tank(0.2, 0.1, 0.01, "scheme = \"fractional-step\"\npasses = \"iterated\"")).unwrap_err();
+    assert!(
+        e.contains("fields[0].passes") && e.contains("a number of passes (1, 2, ...), ") && e.contains("line: "),
+        "{e}"
+    );
+    let e = parse(&tank(0.2, 0.1, 0.01, "passes = \"iterate\"")).unwrap_err();
+    assert!(e.contains("passes") && e.contains("fractional-step"), "{e}");
+    for word in ["auto", "iterate"] {
+        assert!(parse(&tank(0.2, 0.1, 0.01, &format!("scheme = \"fractional-step\"\npasses = \"{word}\""))).is_ok());
+    }
     let e = parse(&tank(0.2, 0.1, 0.01, "pressure_solver = \"cg\"")).unwrap_err();
     assert!(e.contains("pressure_solver") && e.contains("fractional-step"), "{e}");
     // `auto` (the default) and `cholesky` mean Cholesky outside the fractional step: accepted.
@@ -303,6 +314,85 @@ fn the_pressure_by_conjugate_gradients_takes_the_cholesky_step() {
     assert!((v_cg - v_chol).abs() < 1e-4, "volume {v_cg} vs {v_chol}");
 }
 
+/// A column of liquid `material` (0.05 x 0.1 m, h = 0.01) on a floor against a left wall, run
+/// to `end` at a fixed `dt` with `fluid` in the fluid table.
+fn column(fluid: &str, material: &str, dt: f64, end: f64) -> String {
+    format!(
+        r#"dim = 2
+h = 0.01
+gravity = [0.0, -9.81]
+[time]
+end = {end}
+dt = {dt}
+[remesh]
+every = 1
+[materials.m]
+{material}
+[[bodies]]
+kind = "fluid"
+material = "m"
+box = {{ min = [0.0, 0.0], max = [0.05, 0.1] }}
+[[bodies]]
+kind = "wall"
+box = {{ min = [-0.02, -0.02], max = [0.0, 0.2] }}
+[[bodies]]
+kind = "wall"
+box = {{ min = [0.0, -0.02], max = [0.3, 0.0] }}
+[[fields]]
+type = "fluid"
+{fluid}
+"#
+    )
+}
+
+/// The [`column`] of a viscous liquid (rho = 998.2, viscosity `mu`) collapsing for 0.1 s at a
+/// fixed `dt` with the fractional step's `passes`: the particle positions, the nonlinear
+/// iterations per step and the steps retried iterated.
+fn viscous_column(mu: f64, dt: f64, passes: &str) -> (Vec<[f64; 2]>, f64, f64) {
+    let fluid = format!("scheme = \"fractional-step\"\npasses = {passes}");
+    let text = column(&fluid, &format!("density = 998.2\nviscosity = {mu}"), dt, 0.1);
+    let mut b = parse(&text).unwrap().build::<D2>(None).unwrap();
+    while !b.sim.finished() {
+        b.sim.step().unwrap();
+    }
+    let x = b.sim.world.particles.positions().iter().map(|q| [q.x, q.y]).collect();
+    let f = b.sim.fields[0].figures();
+    (x, f["nonlinear_iterations_per_step"], f.get("iterated_retries").copied().unwrap_or(0.0))
+}
+
+#[test]
+fn the_fractional_step_iterates_where_viscosity_dominates() {
+    // One splitting pass solves the momentum with the last pressure and corrects through
+    // diag(A)^-1: right while the mass dominates A, wrong once viscosity does. `passes = "auto"`
+    // (the default) takes one pass up to viscous number nu dt / h^2 = 0.3 and iterates above.
+    // Measured (h = 0.01, dt = 1e-3 and 2.5e-3, viscosity 1 to 100 Pa s): one pass ends within
+    // 0.016 h of the iterated run up to 0.25 (5-10 x cheaper); with a fixed single pass, from
+    // 0.75 on steps invert and are retried iterated (16 of 100 at viscous number 1), and at 10
+    // the column ran off at 6 m/s where the iterated step gives 7e-3.
+    let gap = |a: &[[f64; 2]], b: &[[f64; 2]]| {
+        assert_eq!(a.len(), b.len(), "particles inserted or removed differently");
+        a.iter().zip(b).map(|(p, q)| (p[0] - q[0]).hypot(p[1] - q[1])).fold(0.0, f64::max) / 0.01
+    };
+    // Viscous number 0.1: one pass per step, close to the iterated run.
+    let (xi, iters_i, _) = viscous_column(10.0, 1e-3, "\"iterate\"");
+    let (xa, iters_a, retries) = viscous_column(10.0, 1e-3, "\"auto\"");
+    let g = gap(&xa, &xi);
+    println!("viscous number 0.1: auto {iters_a} iterations per step (iterated {iters_i:.2}), gap {g:.4} h");
+    assert!(iters_a == 1.0 && retries == 0.0, "{iters_a} iterations, {retries} retries");
+    assert!(g < 0.05, "one pass is {g} h from the iterated run");
+    // Viscous number 1: auto iterates, as "iterate" does (both halve every step three times:
+    // the splitting, iterated, converges slowly there too); one fixed pass fails.
+    let (xi, iters_i, _) = viscous_column(100.0, 1e-3, "\"iterate\"");
+    let (xa, iters_a, _) = viscous_column(100.0, 1e-3, "\"auto\"");
+    let (_, _, retries_one) = viscous_column(100.0, 1e-3, "1");
+    let g = gap(&xa, &xi);
+    println!(
+        "viscous number 1: auto {iters_a:.2} iterations per step (iterated {iters_i:.2}), gap {g:.2e} h; one pass: {retries_one} steps retried iterated"
+    );
+    assert!(g < 1e-3, "auto is {g} h from the iterated run");
+    assert!(retries_one > 0.0, "a single pass should fail here");
+}
+
 #[test]
 fn one_fractional_step_pass_per_step_follows_the_iterated_splitting() {
     // `passes = 1`: one momentum solve, one pressure solve and the correction per step (the
@@ -312,7 +402,7 @@ fn one_fractional_step_pass_per_step_follows_the_iterated_splitting() {
     // volume test below), largest volume change 0.25 % (0.27 % iterated), 1.8 x cheaper per
     // step (docs/performance.md). Bounds: the issue's 1 % for the volume and a third of the
     // L/20-L/40 convergence gap (3 %) for the fronts.
-    let (v_it, f_it) = dam_break_volume("scheme = \"fractional-step\"");
+    let (v_it, f_it) = dam_break_volume("scheme = \"fractional-step\"\npasses = \"iterate\"");
     let (v_one, f_one) = dam_break_volume("scheme = \"fractional-step\"\npasses = 1");
     let gaps: Vec<f64> = f_one.iter().zip(&f_it).take(3).map(|(a, b)| (a / b - 1.0).abs()).collect();
     println!("one pass vs iterated: front gaps {gaps:.4?}, volume {v_one:.4} vs {v_it:.4}");
@@ -395,7 +485,7 @@ fn the_fractional_step_converges_to_the_monolithic_solution() {
     // nonlinear tolerance (1e-6): measured 6e-11 m in positions and 3e-9 of rho g 2L in
     // pressure.
     let (xm, pm, _) = dam_break_state("", 0.04);
-    let (xf, pf, _) = dam_break_state("scheme = \"fractional-step\"", 0.04);
+    let (xf, pf, _) = dam_break_state("scheme = \"fractional-step\"\npasses = \"iterate\"", 0.04);
     let (dx, dp) = state_difference((&xm, &pm), (&xf, &pf));
     println!("fractional vs monolithic after 0.04 s: positions {dx:.2e} m, pressure {dp:.2e} of rho g 2L");
     assert!(dx < 1e-6, "positions differ by {dx} m");
@@ -698,35 +788,8 @@ fn extreme_parameters_run_stably_or_stop_with_a_diagnostic_never_writing_nan() {
     // mesh behind), tau0 = 1e6 Pa with the fractional step (viscous number 5e6) and with the
     // explicit scheme (a viscous stability limit of 2e-11 s).
     let column = |scheme: &str, material: &str, rheology: &str, dt: f64, steps: f64| {
-        format!(
-            r#"dim = 2
-h = 0.01
-gravity = [0.0, -9.81]
-[time]
-end = {end}
-dt = {dt}
-[remesh]
-every = 1
-[materials.m]
-{material}
-[[bodies]]
-kind = "fluid"
-material = "m"
-box = {{ min = [0.0, 0.0], max = [0.05, 0.1] }}
-[[bodies]]
-kind = "wall"
-box = {{ min = [-0.02, -0.02], max = [0.0, 0.2] }}
-[[bodies]]
-kind = "wall"
-box = {{ min = [0.0, -0.02], max = [0.3, 0.0] }}
-[[fields]]
-type = "fluid"
-scheme = "{scheme}"
-bulk_modulus = 1e6
-rheology = {{ {rheology} }}
-"#,
-            end = dt * steps
-        )
+        let fluid = format!("scheme = \"{scheme}\"\nbulk_modulus = 1e6\nrheology = {{ {rheology} }}");
+        column(&fluid, material, dt, dt * steps)
     };
     let water = "density = 998.2\nviscosity = 1.002e-3";
     let cases: Vec<(String, String, f64, f64)> = vec![
@@ -945,7 +1008,8 @@ fn a_symmetry_plane_gives_the_half_of_a_symmetric_collapse() {
     assert!((half / full - 1.0).abs() < 0.01, "half {half} against full {full}");
     // The fractional step's half run (its velocity blocks hold the plane's component as an
     // identity row) ends where the monolithic half run does, to its inner tolerances.
-    let (half_fs, half_fs_left) = symmetric_collapse(true, 0.15, "scheme = \"fractional-step\"", 0.5);
+    let (half_fs, half_fs_left) =
+        symmetric_collapse(true, 0.15, "scheme = \"fractional-step\"\npasses = \"iterate\"", 0.5);
     eprintln!("fractional step: half {half_fs:.7} m against {half_mono:.7}");
     // Measured: the same front to the printed digits.
     assert!(half_fs_left >= 0.0, "crossed the plane: {half_fs_left}");

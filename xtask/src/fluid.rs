@@ -70,7 +70,8 @@ scheme = "{scheme}"
 }
 
 /// A scheme name with options after slashes, as the study and the bench take them: the scheme and
-/// the fluid table's extra keys. `KEY=VALUE` adds `KEY = VALUE` (`fractional-step/passes=1`),
+/// the fluid table's extra keys. `KEY=VALUE` adds `KEY = VALUE` (`fractional-step/passes=2`; a
+/// value that is not a number or a boolean is quoted: `fractional-step/passes=iterate`),
 /// `cg` and `cholesky` set `pressure_solver` (the default, `auto`, picks per mesh); they may
 /// follow one another (`fractional-step/passes=1/cg`).
 pub fn scheme_keys(spec: &str) -> (String, String) {
@@ -218,8 +219,8 @@ pub fn validate(out: &Path, long: bool) -> Result<(), String> {
     let end = 0.25;
     let mut runs = Vec::new();
     for n in [20u32, 40] {
-        println!("dam break h = L/{n}, fractional step, to t = {end} s ...");
-        let r = run_scene(&dam_break_scene(n, "fractional-step", end, 0.5))?;
+        println!("dam break h = L/{n}, fractional step (iterated), to t = {end} s ...");
+        let r = run_scene(&dam_break_scene(n, "fractional-step/passes=iterate", end, 0.5))?;
         println!("  {} steps, {:.1} s, {} particles, {}", r.steps, r.seconds, r.particles, r.status);
         runs.push((n, r));
     }
@@ -266,7 +267,7 @@ pub fn validate(out: &Path, long: bool) -> Result<(), String> {
         // With the volume correction (the default) and without it: the share remeshing makes.
         for (key, extra) in [("volume_4s", ""), ("volume_4s_uncorrected", "volume_correction = false\n")] {
             println!("\nvolume to t = 4 s at h = L/20 {extra}...");
-            let r = run_scene(&(dam_break_scene(20, "fractional-step", 4.0, 0.5) + extra))?;
+            let r = run_scene(&(dam_break_scene(20, "fractional-step/passes=iterate", 4.0, 0.5) + extra))?;
             let at = |t: f64| r.volume_change_until(t);
             println!(
                 "  {}: largest volume change to 0.25 s {:.2} %, to 1 s {:.2} %, to 2 s {:.2} %, to 4 s {:.2} % ({} steps, {:.0} s wall)",

@@ -59,10 +59,10 @@ enum Validate {
         /// Fluid scheme.
         #[arg(long, default_value = "monolithic")]
         scheme: String,
-        /// The fractional step's pressure-velocity passes (1: the cheapest step; needs
-        /// `--scheme fractional-step`).
+        /// The fractional step's pressure-velocity passes: a number (1, the field's default:
+        /// the cheapest step) or `iterate` (to the tolerance); needs `--scheme fractional-step`.
         #[arg(long)]
-        passes: Option<usize>,
+        passes: Option<String>,
         /// Output directory (default: docs/thermal).
         #[arg(long)]
         out: Option<PathBuf>,
@@ -98,7 +98,7 @@ enum Study {
         #[arg(
             long,
             value_delimiter = ',',
-            default_value = "monolithic,fractional-step,fractional-step/passes=1,explicit"
+            default_value = "monolithic,fractional-step/passes=iterate,fractional-step/passes=1,explicit"
         )]
         schemes: Vec<String>,
         /// Resolutions n in h = L / n.
@@ -139,7 +139,7 @@ enum Bench {
         #[arg(long)]
         json: Option<PathBuf>,
         /// Schemes, with options after slashes as the study takes them (`fractional-step/passes=1/cg`).
-        #[arg(long, value_delimiter = ',', default_value = "fractional-step,monolithic")]
+        #[arg(long, value_delimiter = ',', default_value = "fractional-step/passes=iterate,monolithic")]
         schemes: Vec<String>,
         /// Resolutions n in h = L / n.
         #[arg(long, value_delimiter = ',', default_value = "20,40,80,160,320")]

@@ -54,7 +54,7 @@ pub struct Options {
     /// Fluid scheme.
     pub scheme: String,
     /// The fractional step's pressure-velocity passes (None: the field's default).
-    pub passes: Option<usize>,
+    pub passes: Option<String>,
     /// Factor on the step rule.
     pub dt_scale: f64,
     /// End time in L^2 / alpha.
@@ -91,8 +91,9 @@ pub fn validate(out: &Path, ra: &[f64], n: &[usize], o: &Options) -> Result<(), 
             case.dt *= o.dt_scale;
             case.end = o.end.unwrap_or(case.end);
             case.scheme = o.scheme.clone();
-            if let Some(p) = o.passes {
-                case.fluid_extra = format!("passes = {p}");
+            if let Some(p) = &o.passes {
+                let quoted = if p.parse::<usize>().is_ok() { p.clone() } else { format!("\"{p}\"") };
+                case.fluid_extra = format!("passes = {quoted}");
             }
             let png = (i + 1 == n.len()).then(|| out.join(format!("cavity-ra{r:.0e}.png")));
             let c = case.run(png.as_deref())?;

@@ -38,13 +38,20 @@ pub struct FluidConfig {
     /// iteration (Newton then converges quadratically).
     #[serde(default = "yes")]
     pub chord: bool,
-    /// Fractional step: take exactly this many splitting passes per step (each a momentum
-    /// solve, a pressure solve and the correction, on the geometry of the last pass) instead of
-    /// iterating to `tolerance`. `1` is the classic incremental projection: cheapest, with a
-    /// splitting error of first order in dt (the iterated default converges to the monolithic
-    /// step). Not set: iterate.
-    #[serde(default)]
-    pub passes: Option<usize>,
+    /// Fractional step: the splitting passes per step (each a momentum solve, a pressure solve
+    /// and the correction, on the geometry of the last pass). A number takes exactly that many;
+    /// `1` is the classic incremental projection: the cheapest step, with a splitting error of
+    /// first order in dt, as close to the finest run as the iterated splitting at the same h on
+    /// the dam break (docs/validation.md, the study), but wrong once viscosity dominates the
+    /// step (viscous numbers nu dt / h^2 from about 0.75 on). `"iterate"` repeats the pass
+    /// until `tolerance`, up to `max_iterations`: the step then converges to the monolithic
+    /// one, at 2.5 times the cost on the dam break and up to 12 times at viscous number 0.3.
+    /// `"auto"` (the default) takes one pass while the step's largest element viscous number
+    /// (with the apparent viscosity) stays at most 0.3, and iterates above. A step whose fixed
+    /// passes fail (an element inverts, a solver breaks down) is retried iterated before it is
+    /// halved.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub passes: Option<Passes>,
     /// Fractional step: how each pressure iteration solves with the symmetric part of the
     /// pressure operator. `cholesky` (sparse, exact, symbolic analysis per mesh) is the fastest
     /// on 2D and small 3D meshes; its fill grows fast in 3D (the operator couples second
@@ -172,6 +179,65 @@ impl PressureSolver {
             PressureSolver::Cholesky => false,
             PressureSolver::Cg => true,
         }
+    }
+}
+
+/// The fractional step's splitting passes per step (see [`FluidConfig::passes`]): a number,
+/// `"auto"` or `"iterate"`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, JsonSchema)]
+#[serde(untagged)]
+pub enum Passes {
+    /// Exactly this many passes.
+    Fixed(usize),
+    /// One of the words.
+    Word(PassesWord),
+}
+
+/// The words `passes` takes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, JsonSchema)]
+#[serde(rename_all = "kebab-case")]
+pub enum PassesWord {
+    /// One pass while viscosity does not dominate the step, else iterate.
+    Auto,
+    /// Iterate to the tolerance.
+    Iterate,
+}
+
+/// Largest element viscous number nu dt / h^2 of a step that `passes = "auto"` takes in one
+/// splitting pass. Measured on a water column collapsing (h = 0.01 m, dt = 1e-3 and 2.5e-3 s,
+/// viscosity swept; `the_fractional_step_iterates_where_viscosity_dominates`): one pass ends
+/// within 0.02 h of the iterated run's particles up to 0.3, and from 0.75 on it inverts
+/// elements or runs away (|v| 6 m/s where the iterated step gives 7e-3).
+pub const ONE_PASS_VISCOUS_NUMBER: f64 = 0.3;
+
+/// By hand instead of `untagged`, whose error names no accepted value.
+impl<'de> Deserialize<'de> for Passes {
+    fn deserialize<De: serde::Deserializer<'de>>(d: De) -> Result<Self, De::Error> {
+        struct Visitor;
+        impl serde::de::Visitor<'_> for Visitor {
+            type Value = Passes;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a number of passes (1, 2, ...), \"auto\" or \"iterate\"")
+            }
+            fn visit_i64<E: serde::de::Error>(self, v: i64) -> Result<Passes, E> {
+                usize::try_from(v)
+                    .map(Passes::Fixed)
+                    .map_err(|_| E::invalid_value(serde::de::Unexpected::Signed(v), &self))
+            }
+            fn visit_u64<E: serde::de::Error>(self, v: u64) -> Result<Passes, E> {
+                usize::try_from(v)
+                    .map(Passes::Fixed)
+                    .map_err(|_| E::invalid_value(serde::de::Unexpected::Unsigned(v), &self))
+            }
+            fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<Passes, E> {
+                match v {
+                    "auto" => Ok(Passes::Word(PassesWord::Auto)),
+                    "iterate" => Ok(Passes::Word(PassesWord::Iterate)),
+                    _ => Err(E::invalid_value(serde::de::Unexpected::Str(v), &self)),
+                }
+            }
+        }
+        d.deserialize_any(Visitor)
     }
 }
 
@@ -355,6 +421,19 @@ fn positive(v: f64) -> bool {
 }
 
 impl FluidConfig {
+    /// How the fractional step's passes end (`None` for the other schemes).
+    pub fn passes(&self) -> Option<Passes> {
+        (self.scheme == Scheme::FractionalStep).then(|| self.passes.unwrap_or(Passes::Word(PassesWord::Auto)))
+    }
+
+    /// The fixed number of splitting passes per step, if `passes` is a number.
+    pub fn fixed_passes(&self) -> Option<usize> {
+        match self.passes() {
+            Some(Passes::Fixed(k)) => Some(k),
+            _ => None,
+        }
+    }
+
     /// Checks values against each other and against the scene.
     pub fn check(&self, ctx: &BuildCtx) -> Result<(), ConfigError> {
         if !positive(self.tolerance) || self.tolerance >= 1.0 {
@@ -363,13 +442,10 @@ impl FluidConfig {
         if self.max_iterations == 0 {
             return Err(ConfigError::new("max_iterations", "at least one iteration"));
         }
-        if let Some(k) = self.passes {
-            if self.scheme != Scheme::FractionalStep {
-                return Err(ConfigError::new(
-                    "passes",
-                    "fixed splitting passes belong to scheme = \"fractional-step\"",
-                ));
-            }
+        if self.passes.is_some() && self.scheme != Scheme::FractionalStep {
+            return Err(ConfigError::new("passes", "splitting passes belong to scheme = \"fractional-step\""));
+        }
+        if let Some(k) = self.fixed_passes() {
             if k == 0 || k > self.max_iterations {
                 return Err(ConfigError::new(
                     "passes",

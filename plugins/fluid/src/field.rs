@@ -2,7 +2,9 @@
 //! of isolated particles, and the volume bookkeeping.
 
 use crate::config::FluidConfig;
-use crate::config::{Nonlinear, PressureSolver, RheologyModel, Scheme, TimeIntegration};
+use crate::config::{
+    Nonlinear, ONE_PASS_VISCOUS_NUMBER, Passes, PassesWord, PressureSolver, RheologyModel, Scheme, TimeIntegration,
+};
 use crate::element::{self, ElementInput};
 use crate::fractional::Fractional;
 use crate::monolithic::{Dofs, FIXED, Iterate, Local, NONE, System};
@@ -14,6 +16,7 @@ use pfem_core::node_graph::{Graph, OrderMemory};
 use pfem_core::particles::{Attr, Flags};
 use pfem_core::world::World;
 use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
 
 /// Attribute: velocity in m/s.
@@ -156,6 +159,13 @@ pub struct Fluid<D: Dim> {
     contacts: u64,
     /// Steps whose Newton iterations fell back to Picard.
     newton_fallbacks: u64,
+    /// The fractional step iterates the splitting this step: its fixed passes failed.
+    iterating: bool,
+    /// Steps whose fixed passes failed and were retried iterated.
+    iterated_retries: u64,
+    /// The last attempt iterated the splitting (retried so, or `passes = "auto"` on a viscous
+    /// step): a failure is not that of too few passes.
+    attempt_iterated: bool,
     /// LU factorisations of the monolithic scheme (the other iterations reuse one).
     factorisations: u64,
     /// Wall particles of free-slip walls in the last step.
@@ -203,6 +213,9 @@ impl<D: Dim> Fluid<D> {
             assemble_seconds: 0.0,
             contacts: 0,
             newton_fallbacks: 0,
+            iterating: false,
+            iterated_retries: 0,
+            attempt_iterated: false,
             factorisations: 0,
             free_slip_particles: 0,
             steps: 0,
@@ -384,6 +397,10 @@ impl<D: Dim> Fluid<D> {
         let (body, stab) = (self.body, self.c.stabilisation);
         let tau_time = self.c.tau_time.unwrap_or(dt);
         let (laws, inv_bulk, nodal) = (&self.laws, &self.inv_bulk, self.nodal_body.as_deref());
+        // The largest element viscous number nu dt / h^2 of the last assembly (the bits of a
+        // non-negative f64 order as its values), for `passes = "auto"`.
+        let viscous = AtomicU64::new(0);
+        let viscous_scale = dt / (world.h * world.h);
         let props = |e: usize, g: &element::Geometry, vk: &[[f64; 3]], pm: f64| -> ElementInput {
             let ids = elements[e].as_ref();
             let mut v_hist = [[0.0; 3]; 4];
@@ -408,6 +425,7 @@ impl<D: Dim> Fluid<D> {
                 }
             }
             let (rho, mu, inv_bulk) = element_material::<D>(laws, inv_bulk, ids, flags, mats, visc.view(), g, vk, pm);
+            viscous.fetch_max((mu / rho * viscous_scale).to_bits(), Ordering::Relaxed);
             let body = element_body(body, nodal, ids, flags);
             let flat = flat[e];
             ElementInput {
@@ -438,6 +456,7 @@ impl<D: Dim> Fluid<D> {
         // The first iteration factorises; later ones reuse that factorisation (chord
         // iterations) while they contract the change at least fourfold, else factorise again.
         let mut refactor = true;
+        self.attempt_iterated = self.iterating || self.c.passes() == Some(Passes::Word(PassesWord::Iterate));
         for it in 1..=self.c.max_iterations {
             let ta = Instant::now();
             let iterate = Iterate { x0: &s0.x, x: &s.x, v: &s.v, p: &s.p, flat };
@@ -511,7 +530,19 @@ impl<D: Dim> Fluid<D> {
                 self.newton_fallbacks += 1;
                 continue;
             }
-            if last <= self.c.tolerance || self.c.passes == Some(it) {
+            // Fixed passes, or one pass where viscosity does not dominate (`passes`), end the
+            // step unless it is being retried iterated.
+            let passes_done = !self.iterating
+                && match self.c.passes() {
+                    Some(Passes::Fixed(k)) => it == k,
+                    Some(Passes::Word(PassesWord::Auto)) if it == 1 => {
+                        let one = f64::from_bits(viscous.load(Ordering::Relaxed)) <= ONE_PASS_VISCOUS_NUMBER;
+                        self.attempt_iterated = !one;
+                        one
+                    }
+                    _ => false,
+                };
+            if last <= self.c.tolerance || passes_done {
                 // The geometry the converged velocity gives must be valid too.
                 if let Some(e) = element::first_inverted::<D, _>(elements, flat, &s.x) {
                     return Err(Failure::Inverted(e));
@@ -724,6 +755,16 @@ impl<D: Dim> Fluid<D> {
                 // Halving cannot help a step refused for its sub-step count (the halves need as
                 // many sub-steps together): stop at once with the diagnostic.
                 Err(e @ Failure::Unstable(_)) => Err(e),
+                // Fixed passes fail where the splitting error is large (a viscous number well
+                // above 1, a step from a pressure far off: the momentum is solved with the last
+                // pressure); iterated, the step is the monolithic one. Retried so before halving.
+                Err(_) if self.c.passes().is_some() && !self.attempt_iterated => {
+                    self.iterating = true;
+                    self.iterated_retries += 1;
+                    let r = self.advance_from(world, elements, flat, s0, dt, cuts_left);
+                    self.iterating = false;
+                    r
+                }
                 Err(e) if cuts_left == 0 => Err(e),
                 Err(_) => {
                     self.cuts += 1;
@@ -1226,6 +1267,9 @@ impl<D: Dim> Field<D> for Fluid<D> {
             let per = |x: u64| x as f64 / self.iterations.max(1) as f64;
             m.insert("cg_iterations_per_iteration".into(), per(self.cg_iterations));
             m.insert("pressure_iterations_per_iteration".into(), per(self.pressure_iterations));
+            if self.c.passes() != Some(Passes::Word(PassesWord::Iterate)) {
+                m.insert("iterated_retries".into(), self.iterated_retries as f64);
+            }
             if self.pressure_cg_iterations > 0 || self.c.pressure_solver == PressureSolver::Cg {
                 let per_solve = self.pressure_cg_iterations as f64 / self.pressure_iterations.max(1) as f64;
                 m.insert("pressure_cg_iterations_per_solve".into(), per_solve);
