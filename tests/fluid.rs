@@ -1252,34 +1252,56 @@ fn a_drop_leaving_the_domain_leaves_the_remeshing_volume_known_and_meshed_outflo
     assert!(b.sim.open.left_domain > 0 && b.sim.world.unmeasured_remeshes > 0);
 }
 
-#[test]
-fn a_resumed_run_with_an_inlet_and_an_outflow_ends_where_an_uninterrupted_one_does() {
-    // The inlets' rows and the domain's count are part of the checkpoint.
+/// Runs scene `text` whole and, in another directory under `name`, stopped after `stop` steps
+/// and resumed from its checkpoint: whether the two final states agree bit for bit (wall-clock
+/// figures and output bookkeeping aside: the stopped run wrote one more probe row, at its stop).
+fn resumes_bit_for_bit(text: &str, name: &str, stop: u64) -> bool {
+    use pfem::core::output::checkpoint::{Checkpoint, scene_hash};
     use pfem::core::run::{RunOptions, Status, run_scene};
-    let text = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/free_jet.toml"))
-        .unwrap()
-        .replace("end = 0.5", "end = 0.4");
-    let s = parse(&text).unwrap();
-    let dir = common::tmp("inlet-restart");
+    let s = parse(text).unwrap();
+    let dir = common::tmp(name);
     let (full, part) = (dir.join("full"), dir.join("part"));
     run_scene(&s, RunOptions::new(&full)).unwrap();
     let mut o = RunOptions::new(&part);
-    o.max_steps = Some(150);
+    o.max_steps = Some(stop);
     assert_eq!(run_scene(&s, o).unwrap().status, Status::StepLimit);
     let mut o = RunOptions::new(&part);
     o.resume = Some(part.join("checkpoint.bin"));
     assert_eq!(run_scene(&s, o).unwrap().status, Status::Completed);
-    // The final states agree bit for bit (wall-clock figures and output bookkeeping aside: the
-    // stopped run wrote one more probe row, at its stop).
-    use pfem::core::output::checkpoint::{Checkpoint, scene_hash};
     let state = |d: &Path| {
         let mut ck =
-            Checkpoint::<D2>::decode(&std::fs::read(d.join("checkpoint.bin")).unwrap(), scene_hash(&text)).unwrap();
+            Checkpoint::<D2>::decode(&std::fs::read(d.join("checkpoint.bin")).unwrap(), scene_hash(text)).unwrap();
         ck.times = Default::default();
         ck.output = Default::default();
         ck.encode(0).unwrap()
     };
-    assert!(state(&full) == state(&part), "the resumed run's state differs from the uninterrupted one");
+    state(&full) == state(&part)
+}
+
+#[test]
+fn a_resumed_dam_break_ends_where_an_uninterrupted_one_does() {
+    // The fluid's own state goes into the checkpoint: the volume correction's debt and its last
+    // potential (the next solve starts from it), and the fractional step's pressure ordering
+    // (the factorisation's rounding follows it).
+    let scene =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/dam_break.toml")).unwrap();
+    for scheme in ["monolithic", "fractional-step"] {
+        let text = scene
+            .replace("end = 0.6 ", "end = 0.1 ")
+            .replace("[[fields]]\ntype = \"fluid\"", &format!("[[fields]]\ntype = \"fluid\"\nscheme = \"{scheme}\""));
+        assert!(text.contains(scheme) && text.contains("end = 0.1"), "the scene changed: {text}");
+        let name = format!("dam-break-restart-{scheme}");
+        assert!(resumes_bit_for_bit(&text, &name, 40), "{scheme}: the resumed run's state differs");
+    }
+}
+
+#[test]
+fn a_resumed_run_with_an_inlet_and_an_outflow_ends_where_an_uninterrupted_one_does() {
+    // The inlets' rows and the domain's count are part of the checkpoint.
+    let text = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/free_jet.toml"))
+        .unwrap()
+        .replace("end = 0.5", "end = 0.4");
+    assert!(resumes_bit_for_bit(&text, "inlet-restart", 150), "the resumed run's state differs");
 }
 
 #[test]

@@ -179,6 +179,24 @@ impl OrderMemory {
         Some(rank)
     }
 
+    /// Appends the memory to a field's checkpoint state (ids are exact as f64 below 2^53): a
+    /// resumed run factorises in the order an uninterrupted one does, so rounds alike.
+    pub fn save(&self, out: &mut Vec<f64>) {
+        out.push(self.ids.len() as f64);
+        out.extend(self.ids.iter().map(|&i| i as f64));
+        out.extend([self.fill, self.amd_fill]);
+    }
+
+    /// A memory from the front of `state` as [`Self::save`] wrote it, and the rest of `state`;
+    /// `None` if it is too short.
+    pub fn load(state: &[f64]) -> Option<(Self, &[f64])> {
+        let (&n, rest) = state.split_first()?;
+        let n = n as usize;
+        let (ids, rest) = rest.split_at_checked(n)?;
+        let (&[fill, amd_fill], rest) = rest.split_first_chunk::<2>()?;
+        Some((Self { ids: ids.iter().map(|&i| i as ParticleId).collect(), fill, amd_fill }, rest))
+    }
+
     /// Remembers the order a factorisation used: the particles of its unknowns in elimination
     /// order and its factor entries per unknown; `reused`: the order came from [`Self::rank`]
     /// (otherwise it was AMD's, the new reference fill).

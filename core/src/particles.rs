@@ -264,6 +264,23 @@ enum ColumnState<D: Dim> {
     Index(Vec<u32>),
 }
 
+/// Where the particles of one id list (`old`, ascending, as particle ids always are) sit in
+/// another (`new`, ascending): per old index, the new one, or `u32::MAX` for a particle no
+/// longer there. One merge of the two lists.
+pub fn carry_over(old: &[ParticleId], new: &[ParticleId]) -> Vec<u32> {
+    let mut now = vec![u32::MAX; old.len()];
+    let mut j = 0;
+    for (i, id) in old.iter().enumerate() {
+        while j < new.len() && new[j] < *id {
+            j += 1;
+        }
+        if j < new.len() && new[j] == *id {
+            now[i] = j as u32;
+        }
+    }
+    now
+}
+
 /// How indices changed when particles were removed: `new_index[old]` or `u32::MAX` if removed.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct Renumbering {

@@ -463,18 +463,9 @@ impl<D: Dim> Remesher<D> {
     /// Last step's simplices whose particles all remain, in today's numbering (`ids`, sorted as
     /// particle ids always are), flat with `D + 1` nodes each.
     fn previous_nodes(&self, ids: &[u64]) -> Vec<u32> {
-        // Last step's index -> today's (`GONE`: removed), merging the two sorted id lists.
+        // Last step's index -> today's (`GONE`: removed).
         const GONE: u32 = u32::MAX;
-        let mut now = vec![GONE; self.ids.len()];
-        let mut j = 0;
-        for (i, id) in self.ids.iter().enumerate() {
-            while j < ids.len() && ids[j] < *id {
-                j += 1;
-            }
-            if j < ids.len() && ids[j] == *id {
-                now[i] = j as u32;
-            }
-        }
+        let now = crate::particles::carry_over(&self.ids, ids);
         let mut nodes = Vec::with_capacity(self.previous.len() * D::V);
         for s in &self.previous {
             let mut m = [GONE; 4];
