@@ -65,6 +65,30 @@ pub struct LastMesh<'a> {
     pub nodes: &'a [u32],
 }
 
+/// The kept cells ordered by their lowest node (counting sort, cell order within a node: the
+/// same for any thread count). Cell slots are reused as the tessellation changes, so their
+/// order drifts from the particles'; in node order, the element loops of the solvers (gathering
+/// nodal values, scattering element matrices) touch memory that neighbouring elements share:
+/// on the dam break's fractional step (`passes = 1`), 0.7-1.0 % less per step, measured with
+/// the two builds running at once on the two cores (this machine's noise hides it otherwise).
+fn by_lowest_node<D: Dim>(tess: &Delaunay<D>, keep: &[bool], nodes: usize) -> Vec<u32> {
+    let lowest = |c: usize| tess.cell(c as u32).as_ref().iter().copied().min().unwrap_or(0) as usize;
+    let mut start = vec![0u32; nodes + 1];
+    for c in (0..keep.len()).filter(|&c| keep[c]) {
+        start[lowest(c) + 1] += 1;
+    }
+    for i in 0..nodes {
+        start[i + 1] += start[i];
+    }
+    let mut order = vec![0u32; start[nodes] as usize];
+    for c in (0..keep.len()).filter(|&c| keep[c]) {
+        let l = lowest(c);
+        order[start[l] as usize] = c as u32;
+        start[l] += 1;
+    }
+    order
+}
+
 /// Whether every node of `ids` is a wall particle.
 fn all_wall(ids: &[u32], flags: &[Flags]) -> bool {
     ids.iter().all(|&v| flags[v as usize].contains(Flags::WALL))
@@ -109,19 +133,17 @@ pub fn alpha_shape<D: Dim>(tess: &Delaunay<D>, pts: &[D::Point], flags: &[Flags]
         };
         drop_lone_wall_cells(tess, flags, keep)
     };
+    let order = by_lowest_node(tess, &keep, pts.len());
     let mut element_of = vec![NO_ELEMENT; n_cells];
     let mut mesh = Mesh::<D>::default();
-    for c in 0..n_cells {
-        if keep[c] {
-            element_of[c] = mesh.elements.len() as u32;
-            mesh.elements.push(tess.cell(c as u32));
-        }
+    mesh.elements.reserve(order.len());
+    for &c in &order {
+        element_of[c as usize] = mesh.elements.len() as u32;
+        mesh.elements.push(tess.cell(c));
     }
     mesh.neighbors = Vec::with_capacity(mesh.elements.len());
-    for c in 0..n_cells {
-        if !keep[c] {
-            continue;
-        }
+    for &c in &order {
+        let c = c as usize;
         let e = element_of[c];
         let mut nb = D::Simplex::default();
         for i in 0..D::V {
@@ -534,6 +556,19 @@ mod tests {
         }
         assert!(count.values().all(|&c| c == 2));
         assert_eq!(count.len(), m.boundary.len());
+        // The elements come in the order of their lowest node, and the neighbour lists and
+        // boundary facets follow that numbering.
+        let lowest = |e: &[u32; 3]| *e.iter().min().unwrap();
+        assert!(m.elements.windows(2).all(|w| lowest(&w[0]) <= lowest(&w[1])));
+        for (e, nb) in m.neighbors.iter().enumerate() {
+            for (i, &o) in nb.iter().enumerate().filter(|&(_, &o)| o != NO_ELEMENT) {
+                let facet = facet_of::<D2>(&m.elements[e], i);
+                assert!(facet.iter().all(|v| m.elements[o as usize].contains(v)), "element {e} facet {i}");
+            }
+        }
+        assert!(
+            m.boundary.iter().all(|b| facet_of::<D2>(&m.elements[b.element as usize], b.local as usize) == b.nodes)
+        );
         // The far corner (2, 0) is a boundary node, the cut corner (1, 1) is not.
         let at =
             |x: f64, y: f64| pts.iter().position(|p| (p.x - x).abs() < 1e-9 && (p.y - y).abs() < 1e-9).unwrap() as u32;
