@@ -86,8 +86,10 @@ scheme = "{scheme}"
 /// Runs the benchmark in `dim` dimensions.
 pub fn bench(json: Option<&Path>, dim: u32, schemes: &[String], ns: &[u32], steps: u64) -> Result<(), String> {
     pfem::link_plugins();
+    // The scheme column as wide as the longest name asked (`fractional-step/passes=iterate`).
+    let w = schemes.iter().map(String::len).max().unwrap_or(0).max(6);
     println!(
-        "{:<28} {:>6} {:>10} {:>10} {:>10} {:>10} {:>10}",
+        "{:<w$} {:>6} {:>10} {:>10} {:>10} {:>10} {:>10}",
         "scheme", "L/n", "particles", "ms/step", "remesh", "assemble", "solve"
     );
     let mut rows = Vec::new();
@@ -99,7 +101,7 @@ pub fn bench(json: Option<&Path>, dim: u32, schemes: &[String], ns: &[u32], step
                 measure::<D2>(&dam_break_scene(n, scheme, 10.0, 0.5), 2, scheme, n, steps)?
             };
             println!(
-                "{:<28} {:>6} {:>10} {:>10.2} {:>10.2} {:>10.2} {:>10.2}",
+                "{:<w$} {:>6} {:>10} {:>10.2} {:>10.2} {:>10.2} {:>10.2}",
                 row.scheme, row.n, row.particles, row.ms_per_step, row.remesh_ms, row.assemble_ms, row.solve_ms
             );
             rows.push(row);
