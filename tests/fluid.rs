@@ -1280,9 +1280,9 @@ fn resumes_bit_for_bit(text: &str, name: &str, stop: u64) -> bool {
 
 #[test]
 fn a_resumed_dam_break_ends_where_an_uninterrupted_one_does() {
-    // The fluid's own state goes into the checkpoint: the volume correction's debt and its last
-    // potential (the next solve starts from it), and the fractional step's pressure ordering
-    // (the factorisation's rounding follows it).
+    // The fluid's own state goes into the checkpoint: the volume correction's debt, and the
+    // fractional step's pressure ordering (the factorisation's rounding follows it; without it
+    // the fractional step's resumed run differed).
     let scene =
         std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/dam_break.toml")).unwrap();
     for scheme in ["monolithic", "fractional-step"] {

@@ -13,7 +13,7 @@ use crate::volume;
 use pfem_core::field::{Access, Field, FieldError, StepCtx, StepInfo, position};
 use pfem_core::math::{Dim, Vector};
 use pfem_core::node_graph::{Graph, OrderMemory};
-use pfem_core::particles::{self, Attr, Flags, ParticleId};
+use pfem_core::particles::{Attr, Flags};
 use pfem_core::world::World;
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -144,9 +144,6 @@ pub struct Fluid<D: Dim> {
     /// The node graph the volume correction built this step, with its elements and node
     /// count: the solver takes it instead of building it again when its mesh is the same.
     volume_graph: Option<(Vec<D::Simplex>, Graph)>,
-    /// The volume correction's last potential of a unit dilatation, with the particle ids it
-    /// belongs to: the next correction starts its solve from it.
-    unit_potential: (Vec<ParticleId>, Vec<f64>),
     elements: Vec<D::Simplex>,
     patterns: u64,
     /// The fractional step's pressure ordering, and, until the current mesh's is recorded
@@ -206,7 +203,6 @@ impl<D: Dim> Fluid<D> {
             system: None,
             spare: None,
             volume_graph: None,
-            unit_potential: (Vec::new(), Vec::new()),
             elements: Vec::new(),
             patterns: 0,
             pressure_order: OrderMemory::default(),
@@ -582,18 +578,8 @@ impl<D: Dim> Fluid<D> {
         let active = active_elements::<D>(&world.mesh.elements, &flags);
         let free = |i: usize| !flags[i].intersects(PRESCRIBED);
         let mut graph = None;
-        // The last correction's unit potential, carried over to today's particles by id.
-        let ids = world.particles.ids().to_vec();
-        let (last_ids, last) = std::mem::take(&mut self.unit_potential);
-        let mut unit = vec![0.0; ids.len()];
-        for (&now, u) in particles::carry_over(&last_ids, &ids).iter().zip(last) {
-            if now != u32::MAX {
-                unit[now as usize] = u;
-            }
-        }
-        let pos = world.particles.positions_mut();
-        let made = volume::give_back::<D>(&active, pos, &flags, free, -debt, world.h, &mut graph, &mut unit);
-        self.unit_potential = (ids, unit);
+        let made =
+            volume::give_back::<D>(&active, world.particles.positions_mut(), &flags, free, -debt, world.h, &mut graph);
         self.volume_graph = graph.map(|g| (active, g));
         self.corrected_volume -= made;
         self.correction_seconds += t0.elapsed().as_secs_f64();
@@ -1304,7 +1290,6 @@ impl<D: Dim> Field<D> for Fluid<D> {
     }
 
     fn save_state(&self) -> Vec<f64> {
-        let (ids, unit) = &self.unit_potential;
         let mut s = vec![
             self.steps as f64,
             self.iterations as f64,
@@ -1313,12 +1298,8 @@ impl<D: Dim> Field<D> for Fluid<D> {
             self.dt_prev,
             self.corrected_volume,
         ];
-        // What later steps start from, so that a resumed run rounds as an uninterrupted one
-        // does: the volume correction's last potential (ids are exact as f64 below 2^53) and
-        // the pressure's elimination order.
-        s.push(ids.len() as f64);
-        s.extend(ids.iter().map(|&i| i as f64));
-        s.extend(unit);
+        // The pressure's elimination order, which later factorisations start from: a resumed
+        // run rounds as an uninterrupted one does.
         self.pressure_order.save(&mut s);
         s
     }
@@ -1335,11 +1316,6 @@ impl<D: Dim> Field<D> for Fluid<D> {
         self.solver_volume_change = *solver;
         self.dt_prev = *dt_prev;
         self.corrected_volume = *corrected;
-        let (&n, rest) = rest.split_first().ok_or_else(bad)?;
-        let n = n as usize;
-        let (ids, rest) = rest.split_at_checked(n).ok_or_else(bad)?;
-        let (unit, rest) = rest.split_at_checked(n).ok_or_else(bad)?;
-        self.unit_potential = (ids.iter().map(|&i| i as ParticleId).collect(), unit.to_vec());
         let (order, _) = OrderMemory::load(rest).ok_or_else(bad)?;
         self.pressure_order = order;
         Ok(())

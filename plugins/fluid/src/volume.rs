@@ -35,10 +35,7 @@ const MAX_SHIFT: f64 = 0.1;
 /// (at most [`MAX_SHIFT`] spacings per particle; nothing below [`TOLERANCE`] of the measure);
 /// returns the change made. The node graph of `elements` it builds (when it solves over them
 /// all: in 2D, or in 3D with no flat element) is left in `graph`, for the solver of the same
-/// mesh. `unit` holds per particle a guess of the potential of a unit dilatation (the last
-/// correction's, carried over: the mesh changes little between two; empty for none) and
-/// receives this correction's.
-#[allow(clippy::too_many_arguments)]
+/// mesh.
 pub fn give_back<D: Dim>(
     elements: &[D::Simplex],
     pos: &mut [D::Point],
@@ -47,7 +44,6 @@ pub fn give_back<D: Dim>(
     change: f64,
     h: f64,
     graph: &mut Option<Graph>,
-    unit: &mut Vec<f64>,
 ) -> f64 {
     let x: Vec<[f64; 3]> = pos.iter().map(to_array::<D>).collect();
     // Flat tetrahedra hold no volume, and their gradients are unbounded (in 2D none is flat).
@@ -68,7 +64,7 @@ pub fn give_back<D: Dim>(
     let geo: Vec<Geometry> =
         elements.iter().map(|e| element::geometry::<D>(&element::gather::<D>(e.as_ref(), &x)[..D::V])).collect();
     let graph = graph.get_or_insert_with(|| Graph::new::<D>(elements, x.len()));
-    let phi = potential::<D>(elements, &geo, graph, flags, change / before, unit);
+    let phi = potential::<D>(elements, &geo, graph, flags, x.len(), change / before);
     let d = nodal_gradient::<D>(elements, &geo, &phi, &free);
     let largest = d.iter().map(|v| v.iter().map(|c| c * c).sum::<f64>().sqrt()).fold(0.0, f64::max);
     if largest == 0.0 {
@@ -104,18 +100,16 @@ pub fn give_back<D: Dim>(
     0.0
 }
 
-/// `phi` (over the graph's particles) with `lap phi = s` on the bodies that have a free surface
-/// (`phi = 0` there and on the others), by Jacobi-preconditioned conjugate gradients from
-/// `s unit` (zero where `unit` is empty), leaving `phi / s` in `unit`.
+/// `phi` (over `n` particles) with `lap phi = s` on the bodies that have a free surface
+/// (`phi = 0` there and on the others), by Jacobi-preconditioned conjugate gradients.
 fn potential<D: Dim>(
     elements: &[D::Simplex],
     geo: &[Geometry],
     graph: &Graph,
     flags: &[Flags],
+    n: usize,
     s: f64,
-    unit: &mut Vec<f64>,
 ) -> Vec<f64> {
-    let n = graph.ptr.len() - 1;
     let held = held_nodes::<D>(elements, flags, n);
     let (v, vv) = (D::V, D::V * D::V);
     let mut val = vec![0.0; graph.nbr.len()];
@@ -148,18 +142,13 @@ fn potential<D: Dim>(
             diag[i] = val[at];
         }
     }
-    let mut phi: Vec<f64> = match unit.len() == n {
-        true => unit.iter().zip(&held).map(|(u, &h)| if h { 0.0 } else { s * u }).collect(),
-        false => vec![0.0; n],
-    };
+    let mut phi = vec![0.0; n];
     // A loose solve is enough: the scale of the displacement is fitted to the measure after.
     // The matrix has the graph's layout, which it reads in place.
     let op = |x: &[f64], y: &mut [f64]| mul_rows(&graph.ptr, &graph.nbr, &val, x, y);
     if pcg_with(op, &diag, &rhs, &mut phi, 1e-2, 10 * n.max(10)).is_none() {
         phi.iter_mut().for_each(|p| *p = 0.0);
     }
-    unit.clear();
-    unit.extend(phi.iter().map(|p| p / s));
     phi
 }
 
@@ -261,7 +250,7 @@ mod tests {
         let (el, mut pos, flags) = square(10);
         let elements = el;
         let v0 = total_measure::<D2>(&pos, &elements);
-        let made = give_back::<D2>(&elements, &mut pos, &flags, |_| true, -0.01, 0.1, &mut None, &mut Vec::new());
+        let made = give_back::<D2>(&elements, &mut pos, &flags, |_| true, -0.01, 0.1, &mut None);
         let v1 = total_measure::<D2>(&pos, &elements);
         assert!((made - (v1 - v0)).abs() < 1e-15, "reported {made}, made {}", v1 - v0);
         assert!((made + 0.01).abs() < 1e-4, "asked -0.01, made {made}");
@@ -276,7 +265,7 @@ mod tests {
         let elements = el;
         let start = pos.clone();
         // Only particle 0 may move.
-        give_back::<D2>(&elements, &mut pos, &flags, |i| i == 0, -0.01, 1.0 / 6.0, &mut None, &mut Vec::new());
+        give_back::<D2>(&elements, &mut pos, &flags, |i| i == 0, -0.01, 1.0 / 6.0, &mut None);
         assert!(pos.iter().zip(&start).skip(1).all(|(a, b)| a == b));
         assert!(pos[0] != start[0]);
         // No free surface: nothing to give back.
@@ -284,10 +273,7 @@ mod tests {
             f.remove(Flags::FREE_SURFACE);
         }
         let mut closed = start.clone();
-        assert_eq!(
-            give_back::<D2>(&elements, &mut closed, &flags, |_| true, -0.01, 1.0 / 6.0, &mut None, &mut Vec::new()),
-            0.0
-        );
+        assert_eq!(give_back::<D2>(&elements, &mut closed, &flags, |_| true, -0.01, 1.0 / 6.0, &mut None), 0.0);
         assert_eq!(closed, start);
     }
 
@@ -296,7 +282,7 @@ mod tests {
         let (el, mut pos, flags) = square(10);
         let elements = el;
         let start = pos.clone();
-        let made = give_back::<D2>(&elements, &mut pos, &flags, |_| true, -0.3, 0.1, &mut None, &mut Vec::new());
+        let made = give_back::<D2>(&elements, &mut pos, &flags, |_| true, -0.3, 0.1, &mut None);
         let shift = pos.iter().zip(&start).map(|(a, b)| (*a - *b).length()).fold(0.0, f64::max);
         assert!((shift - 0.01).abs() < 1e-12, "largest shift {shift}");
         assert!(made < 0.0 && made > -0.3, "made {made}");
