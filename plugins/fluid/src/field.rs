@@ -398,7 +398,9 @@ impl<D: Dim> Fluid<D> {
         let tau_time = self.c.tau_time.unwrap_or(dt);
         let (laws, inv_bulk, nodal) = (&self.laws, &self.inv_bulk, self.nodal_body.as_deref());
         // The largest element viscous number nu dt / h^2 of the last assembly (the bits of a
-        // non-negative f64 order as its values), for `passes = "auto"`.
+        // non-negative f64 order as its values), tracked only for `passes = "auto"`, which reads
+        // it; a plain load first spares the shared line an atomic write per element.
+        let auto = self.c.passes() == Some(Passes::Word(PassesWord::Auto));
         let viscous = AtomicU64::new(0);
         let viscous_scale = dt / (world.h * world.h);
         let props = |e: usize, g: &element::Geometry, vk: &[[f64; 3]], pm: f64| -> ElementInput {
@@ -425,7 +427,12 @@ impl<D: Dim> Fluid<D> {
                 }
             }
             let (rho, mu, inv_bulk) = element_material::<D>(laws, inv_bulk, ids, flags, mats, visc.view(), g, vk, pm);
-            viscous.fetch_max((mu / rho * viscous_scale).to_bits(), Ordering::Relaxed);
+            if auto {
+                let number = (mu / rho * viscous_scale).to_bits();
+                if number > viscous.load(Ordering::Relaxed) {
+                    viscous.fetch_max(number, Ordering::Relaxed);
+                }
+            }
             let body = element_body(body, nodal, ids, flags);
             let flat = flat[e];
             ElementInput {
