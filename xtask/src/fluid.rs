@@ -80,15 +80,19 @@ pub fn scheme_keys(spec: &str) -> (String, String) {
     let mut keys = String::new();
     for p in parts.filter(|p| !p.is_empty()) {
         match p.split_once('=') {
-            // Numbers and booleans as they are, anything else as a string.
-            Some((k, v)) if v.parse::<f64>().is_ok() || v == "true" || v == "false" => keys += &format!("{k} = {v}\n"),
-            Some((k, v)) => keys += &format!("{k} = \"{v}\"\n"),
+            Some((k, v)) => keys += &format!("{k} = {}\n", toml_value(v)),
             None if p == "cg" || p == "cholesky" => keys += &format!("pressure_solver = \"{p}\"\n"),
             // A flag; left to the scene's check, which names an unknown key.
             None => keys += &format!("{p} = true\n"),
         }
     }
     (scheme, keys)
+}
+
+/// A command-line value as a TOML value: numbers and booleans as they are, anything else as a
+/// string.
+pub fn toml_value(v: &str) -> String {
+    if v.parse::<f64>().is_ok() || v == "true" || v == "false" { v.to_string() } else { format!("\"{v}\"") }
 }
 
 /// One run: the front and volume after every step, and its cost.

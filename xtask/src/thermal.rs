@@ -92,8 +92,7 @@ pub fn validate(out: &Path, ra: &[f64], n: &[usize], o: &Options) -> Result<(), 
             case.end = o.end.unwrap_or(case.end);
             case.scheme = o.scheme.clone();
             if let Some(p) = &o.passes {
-                let quoted = if p.parse::<usize>().is_ok() { p.clone() } else { format!("\"{p}\"") };
-                case.fluid_extra = format!("passes = {quoted}");
+                case.fluid_extra = format!("passes = {}", crate::fluid::toml_value(p));
             }
             let png = (i + 1 == n.len()).then(|| out.join(format!("cavity-ra{r:.0e}.png")));
             let c = case.run(png.as_deref())?;
