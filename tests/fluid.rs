@@ -394,6 +394,35 @@ fn the_fractional_step_iterates_where_viscosity_dominates() {
 }
 
 #[test]
+fn a_refined_zone_makes_the_fractional_step_iterate_where_its_small_elements_are_viscous() {
+    // The viscous number that chooses one pass or iterating is each element's, with its own
+    // size: the column above at viscous number 0.1 (one pass everywhere), its lower half
+    // refined to h / 2 (0.4 there, above ONE_PASS_VISCOUS_NUMBER = 0.3). Fails with the
+    // scene's h in the number (checked): the zoned run then takes one pass per step too.
+    let run = |passes: &str, zone: bool| {
+        let fluid = format!("scheme = \"fractional-step\"\npasses = {passes}");
+        let mut text = column(&fluid, "density = 998.2\nviscosity = 10.0", 1e-3, 0.05);
+        if zone {
+            let zones =
+                "[[remesh.zones]]\nh = 0.005\nregion = { shape = \"box\", min = [0.0, 0.0], max = [0.05, 0.05] }\n";
+            text = text.replace("[materials.m]", &format!("{zones}[materials.m]"));
+        }
+        let mut b = parse(&text).unwrap().build::<D2>(None).unwrap();
+        while !b.sim.finished() {
+            b.sim.step().unwrap();
+        }
+        let f = b.sim.fields[0].figures();
+        (b.sim.world.particles.len(), f["nonlinear_iterations_per_step"])
+    };
+    let (n_plain, plain) = run("\"auto\"", false);
+    let (n_zone, zoned) = run("\"auto\"", true);
+    println!("auto: {plain} iterations per step ({n_plain} particles); refined zone: {zoned} ({n_zone} particles)");
+    assert!(n_zone > n_plain + 20, "the zone inserted {} particles", n_zone - n_plain);
+    assert_eq!(plain, 1.0, "viscous number 0.1 takes one pass");
+    assert!(zoned > 1.5, "the refined zone should make the steps iterate: {zoned} iterations per step");
+}
+
+#[test]
 fn one_fractional_step_pass_per_step_follows_the_iterated_splitting() {
     // `passes = 1`: one momentum solve, one pressure solve and the correction per step (the
     // classic incremental projection) instead of iterating the splitting to the monolithic

@@ -47,7 +47,8 @@ pub struct FluidConfig {
     /// until `tolerance`, up to `max_iterations`: the step then converges to the monolithic
     /// one, at 2.5 times the cost on the dam break and up to 12 times at viscous number 0.3.
     /// `"auto"` (the default) takes one pass while the step's largest element viscous number
-    /// (with the apparent viscosity) stays at most 0.3, and iterates above. A step whose fixed
+    /// (with the apparent viscosity, and h the element's own size) stays at most 0.3, and
+    /// iterates above. A step whose fixed
     /// passes fail (an element inverts, a solver breaks down) is retried iterated before it is
     /// halved.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -203,8 +204,9 @@ pub enum PassesWord {
     Iterate,
 }
 
-/// Largest element viscous number nu dt / h^2 of a step that `passes = "auto"` takes in one
-/// splitting pass. Measured on a water column collapsing (h = 0.01 m, dt = 1e-3 and 2.5e-3 s,
+/// Largest element viscous number nu dt / h^2 (h the element's own size, from its measure: a
+/// refinement zone's small elements count as the viscous ones they are) of a step that
+/// `passes = "auto"` takes in one splitting pass. Measured on a water column collapsing (h = 0.01 m, dt = 1e-3 and 2.5e-3 s,
 /// viscosity swept; `the_fractional_step_iterates_where_viscosity_dominates`): one pass ends
 /// within 0.02 h of the iterated run's particles up to 0.3, and from 0.75 on it inverts
 /// elements or runs away (|v| 6 m/s where the iterated step gives 7e-3).

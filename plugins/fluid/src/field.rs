@@ -397,12 +397,20 @@ impl<D: Dim> Fluid<D> {
         let (body, stab) = (self.body, self.c.stabilisation);
         let tau_time = self.c.tau_time.unwrap_or(dt);
         let (laws, inv_bulk, nodal) = (&self.laws, &self.inv_bulk, self.nodal_body.as_deref());
-        // The largest element viscous number nu dt / h^2 of the last assembly (the bits of a
-        // non-negative f64 order as its values), tracked only for `passes = "auto"`, which reads
-        // it; a plain load first spares the shared line an atomic write per element.
+        // The largest element viscous number nu dt / h^2 of the last assembly, h the element's
+        // own size: the side of the square (cube) its measure splits into lattice cells (2 h^2
+        // per triangle, 6 h^3 per tetrahedron), so a refinement zone's small elements count as
+        // the viscous ones they are, and on a lattice fill h is the spacing that calibrated
+        // ONE_PASS_VISCOUS_NUMBER (flat elements, which have no viscous term, are left out).
+        // The bits of a non-negative f64 order as its values; tracked only for
+        // `passes = "auto"`, which reads it, and a plain load first spares the shared line an
+        // atomic write per element.
         let auto = self.c.passes() == Some(Passes::Word(PassesWord::Auto));
         let viscous = AtomicU64::new(0);
-        let viscous_scale = dt / (world.h * world.h);
+        let size_sq = |measure: f64| match D::N {
+            2 => 2.0 * measure.abs(),
+            _ => (6.0 * measure.abs()).powf(2.0 / 3.0),
+        };
         let props = |e: usize, g: &element::Geometry, vk: &[[f64; 3]], pm: f64| -> ElementInput {
             let ids = elements[e].as_ref();
             let mut v_hist = [[0.0; 3]; 4];
@@ -427,8 +435,8 @@ impl<D: Dim> Fluid<D> {
                 }
             }
             let (rho, mu, inv_bulk) = element_material::<D>(laws, inv_bulk, ids, flags, mats, visc.view(), g, vk, pm);
-            if auto {
-                let number = (mu / rho * viscous_scale).to_bits();
+            if auto && !flat[e] {
+                let number = (mu / rho * dt / size_sq(g.measure)).to_bits();
                 if number > viscous.load(Ordering::Relaxed) {
                     viscous.fetch_max(number, Ordering::Relaxed);
                 }
