@@ -170,13 +170,7 @@ fn render_defs(out: &mut String, defs: &Map<String, Value>, level: &str) {
                                     .and_then(Value::as_str)
                                     .map(String::from)
                             })
-                            .or_else(|| {
-                                v.get("properties")
-                                    .and_then(|p| p.get("kind"))
-                                    .and_then(|k| k.get("const"))
-                                    .and_then(Value::as_str)
-                                    .map(|s| format!("kind = \"{s}\""))
-                            })
+                            .or_else(|| v.as_object().and_then(tag_of).map(|(k, s)| format!("{k} = \"{s}\"")))
                             .unwrap_or_else(|| type_of(v).0);
                         (name, v.get("description").and_then(Value::as_str).unwrap_or("").replace('\n', " "))
                     })
@@ -202,14 +196,9 @@ fn render_defs(out: &mut String, defs: &Map<String, Value>, level: &str) {
                     if obj.contains_key("properties")
                         && obj.get("properties").and_then(Value::as_object).is_some_and(|p| p.len() > 1)
                     {
-                        let tag = obj["properties"]
-                            .as_object()
-                            .and_then(|p| p.get("kind"))
-                            .and_then(|k| k.get("const"))
-                            .and_then(Value::as_str)
-                            .unwrap_or("?");
-                        out.push_str(&format!("Keys with `kind = \"{tag}\"`:\n\n"));
-                        let ps: Vec<ParamDoc> = params(obj).into_iter().filter(|p| p.key != "kind").collect();
+                        let (key, tag) = tag_of(obj).unwrap_or_else(|| ("kind".into(), "?".into()));
+                        out.push_str(&format!("Keys with `{key} = \"{tag}\"`:\n\n"));
+                        let ps: Vec<ParamDoc> = params(obj).into_iter().filter(|p| p.key != key).collect();
                         table(out, &ps);
                         out.push('\n');
                     }
@@ -217,6 +206,18 @@ fn render_defs(out: &mut String, defs: &Map<String, Value>, level: &str) {
             }
         }
     }
+}
+
+/// The tag of an internally tagged enum's variant: the key whose value is a constant string
+/// (`kind`, `shape`, ...) and that string.
+fn tag_of(variant: &Map<String, Value>) -> Option<(String, String)> {
+    variant.get("properties")?.as_object()?.iter().find_map(|(k, p)| {
+        let s = p
+            .get("const")
+            .and_then(Value::as_str)
+            .or_else(|| p.get("enum").and_then(Value::as_array).filter(|e| e.len() == 1).and_then(|e| e[0].as_str()))?;
+        Some((k.clone(), s.to_string()))
+    })
 }
 
 /// The list `pfem fields` prints.
