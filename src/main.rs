@@ -2,7 +2,7 @@
 
 use clap::{Parser, Subcommand};
 use pfem::core::coupling::graph::Schedule;
-use pfem::core::run::{RunOptions, Status, run_scene};
+use pfem::core::run::{RunError, RunOptions, Status, run_scene};
 use pfem::core::scene::{Scene, registry};
 use pfem::core::stream::FrameSink;
 use pfem::core::stream::mcap::Recorder;
@@ -249,20 +249,27 @@ fn run(
         Some(id) if !id.is_empty() => id.to_string(),
         _ => pfem::core::stream::run_id(&stem),
     };
-    let mut sinks: Vec<Box<dyn FrameSink>> = Vec::new();
-    if stream.is_some() {
-        // Streaming is best effort: without shared memory the run goes on.
-        match Publisher::new(&run_id) {
-            Ok(p) => {
-                println!("run id      {run_id} (watch with `pfem monitor {run_id}`)");
-                sinks.push(Box::new(p));
+    // Opened once the scene has built.
+    let stream_id = run_id.clone();
+    let open_sinks = move || -> Result<Vec<Box<dyn FrameSink>>, RunError> {
+        let mut sinks: Vec<Box<dyn FrameSink>> = Vec::new();
+        if stream.is_some() {
+            // Streaming is best effort: without shared memory the run goes on.
+            match Publisher::new(&stream_id) {
+                Ok(p) => {
+                    println!("run id      {stream_id} (watch with `pfem monitor {stream_id}`)");
+                    sinks.push(Box::new(p));
+                }
+                Err(e) => eprintln!("warning: no live stream: {e}"),
             }
-            Err(e) => eprintln!("warning: no live stream: {e}"),
         }
-    }
-    if let Some(path) = &record {
-        sinks.push(Box::new(Recorder::create(path).map_err(|e| miette::miette!("{e}"))?));
-    }
+        if let Some(path) = &record {
+            let r = Recorder::create(path)
+                .map_err(|e| RunError::Io { path: path.display().to_string(), reason: e.to_string() })?;
+            sinks.push(Box::new(r));
+        }
+        Ok(sinks)
+    };
     let mut last_step = 0u64;
     let mut last_wall = 0.0f64;
     let mut rate = 0.0f64;
@@ -285,7 +292,7 @@ fn run(
     opts.shuffle = shuffle;
     opts.progress = Some(&mut progress);
     opts.run_id = run_id;
-    opts.sinks = sinks;
+    opts.open_sinks = Some(Box::new(open_sinks));
     let result = run_scene(&s, opts).map_err(miette::Report::new)?;
     bar.finish_and_clear();
     let sm = &result.summary;

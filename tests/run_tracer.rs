@@ -222,4 +222,16 @@ fn the_command_line_checks_runs_and_reports_errors() {
     assert_eq!(o.status.code(), Some(2));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("scene.toml:") && err.contains("decay_rate"), "{err}");
+    // A scene that loads but does not build (its body's mesh file is missing): no live stream
+    // is announced and no recording is left behind.
+    let text =
+        scene("", DECAY).replace("box = { min = [0.0, 0.0], max = [1.0, 1.0] }", "mesh = { file = \"missing.msh\" }");
+    std::fs::write(&path, text).unwrap();
+    let rec = dir.join("rec.mcap");
+    let o = run(&["run", path.to_str().unwrap(), "-o", out.to_str().unwrap(), "-q", "--record", rec.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    let (stdout, err) = (String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    assert!(err.contains("missing.msh"), "{err}");
+    assert!(!stdout.contains("run id"), "a stream announced for a scene that did not build:\n{stdout}");
+    assert!(!rec.exists(), "a recording left behind");
 }

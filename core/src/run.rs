@@ -76,7 +76,13 @@ pub struct RunOptions<'a> {
     /// Where frames go: diagnostics every step, particles at output times (shared memory,
     /// recordings). Empty: nothing is built.
     pub sinks: Vec<Box<dyn FrameSink + 'a>>,
+    /// Opens more sinks once the scene has built, so that a scene that does not build
+    /// announces no live stream and leaves no recording behind.
+    pub open_sinks: Option<OpenSinks<'a>>,
 }
+
+/// See [`RunOptions::open_sinks`].
+pub type OpenSinks<'a> = Box<dyn FnOnce() -> Result<Vec<Box<dyn FrameSink + 'a>>, RunError> + 'a>;
 
 impl<'a> RunOptions<'a> {
     /// Defaults writing into `out`.
@@ -90,6 +96,7 @@ impl<'a> RunOptions<'a> {
             progress: None,
             run_id: String::new(),
             sinks: Vec::new(),
+            open_sinks: None,
         }
     }
 }
@@ -143,8 +150,11 @@ struct Runner<'s, 'a, D: Dim> {
 }
 
 impl<'s, 'a, D: Dim + FromAny<D>> Runner<'s, 'a, D> {
-    fn new(scene: &'s Scene, opts: RunOptions<'a>) -> Result<Self, RunError> {
+    fn new(scene: &'s Scene, mut opts: RunOptions<'a>) -> Result<Self, RunError> {
         let built = scene.build::<D>(opts.shuffle).map_err(Box::new)?;
+        if let Some(open) = opts.open_sinks.take() {
+            opts.sinks.extend(open()?);
+        }
         let name = scene
             .spec
             .output
