@@ -1012,29 +1012,39 @@ type = "fluid"
 #[test]
 fn a_symmetry_plane_gives_the_half_of_a_symmetric_collapse() {
     // A column 2 L wide collapsing both ways (h = L/10), and its right half against a symmetry
-    // plane (both implicit schemes): the fronts at 0.15 s agree, and nothing crosses the plane.
-    // At this resolution one run's front moves by +-1.2 % with the step sequence (the
-    // lattice's Delaunay ties are broken differently; measured half - full, one pair per step
-    // safety 0.44 ... 0.52: -1.23 to +1.20 %, and the full run's two sides differ by up to
-    // 0.6 %), so the fronts are compared as means over five safeties: measured +0.36 %.
-    // (The explicit scheme's half run came out 2.3 % short with the constraint applied after
-    // each sub-step, and still 1.9 % short with it inside the sub-step before the continuity:
-    // symmetry planes are refused for it until the cause is found.)
+    // plane: the fronts at 0.15 s agree, and nothing crosses the plane. The mesh boundary on the
+    // plane is a mirror, not a free surface: until the alpha shape knew it, the cell between
+    // the plane's lowest fluid particle and the floor looked like a wall tip (two wall
+    // particles and a free facet through the third) and went, so that particle fell: 64 times
+    // the full run's speed after one step, the front 11 % behind, and at 0.15 s the half runs
+    // were -1.23 to +1.20 % off the full ones (one pair per step safety 0.44 ... 0.52; the
+    // explicit scheme's +0.06 to +2.23 %). Measured now: -0.56 to +0.23 % (monolithic), -0.17
+    // to +0.23 % (explicit); bound 0.75 % per pair. (The runs still differ a little: the
+    // lattice's Delaunay ties are broken by insertion order, which the domain sets.)
     let safeties = [0.44, 0.46, 0.48, 0.5, 0.52];
-    let (mut half, mut full, mut half_mono) = (0.0, 0.0, 0.0);
+    let mut half_mono = 0.0;
+    let pair = |scheme: &str, sf: f64| {
+        let (h, h_left) = symmetric_collapse(true, 0.15, scheme, sf);
+        let (f, f_left) = symmetric_collapse(false, 0.15, scheme, sf);
+        let gap = h / (0.5 * (f - f_left)) - 1.0;
+        eprintln!(
+            "{scheme:?} safety {sf}: front at 0.15 s: full {f:.5} m (left {f_left:.5}), half {h:.5} m (left {h_left:.5}), {:+.2} %",
+            100.0 * gap
+        );
+        assert!(h_left >= 0.0, "crossed the plane: {h_left}");
+        assert!(gap.abs() < 0.0075, "half {h} against full {f} (left {f_left})");
+        h
+    };
     for &sf in &safeties {
-        let (h, h_left) = symmetric_collapse(true, 0.15, "", sf);
+        let h = pair("", sf);
         if sf == 0.5 {
             half_mono = h;
         }
-        let (f, f_left) = symmetric_collapse(false, 0.15, "", sf);
-        eprintln!("safety {sf}: front at 0.15 s: full {f:.5} m (left {f_left:.5}), half {h:.5} m (left {h_left:.5})");
-        assert!(h_left >= 0.0, "crossed the plane: {h_left}");
-        half += h / safeties.len() as f64;
-        full += 0.5 * (f - f_left) / safeties.len() as f64;
     }
-    eprintln!("means: half {half:.5} m, full {full:.5} m ({:+.2} %)", 100.0 * (half / full - 1.0));
-    assert!((half / full - 1.0).abs() < 0.01, "half {half} against full {full}");
+    // The explicit scheme holds the plane's component inside each sub-step.
+    for &sf in &safeties {
+        pair("scheme = \"explicit\"\nbulk_modulus = 3.4e5", sf);
+    }
     // The fractional step's half run (its velocity blocks hold the plane's component as an
     // identity row) ends where the monolithic half run does, to its inner tolerances.
     let (half_fs, half_fs_left) =

@@ -12,7 +12,7 @@
 
 use crate::delaunay::Delaunay;
 use crate::math::{Dim, FLAT_QUALITY, Vector, barycentric, centroid, circumradius, gather, quality_with_radius};
-use crate::mesh::{BoundaryFacet, FacetKind, Mesh, NO_ELEMENT, facet_of};
+use crate::mesh::{BoundaryFacet, FacetKind, Mesh, MirrorPlane, NO_ELEMENT, facet_of, on_mirror};
 use crate::particles::Flags;
 use rayon::prelude::*;
 
@@ -23,6 +23,16 @@ pub enum Spacing<'a> {
     Global(f64),
     /// `h` per particle; an element uses the mean over its nodes.
     PerNode(&'a [f64]),
+}
+
+impl Spacing<'_> {
+    /// The spacing at particle `v`.
+    pub fn at(&self, v: usize) -> f64 {
+        match *self {
+            Spacing::Global(h) => h,
+            Spacing::PerNode(h) => h[v],
+        }
+    }
 }
 
 /// Parameters of the alpha shape.
@@ -48,6 +58,8 @@ pub struct AlphaParams<'a> {
     /// particle well above every fluid particle that wall particle touches is fluid climbing a
     /// wall above its surface, and is dropped (with `trim_wall_tips`).
     pub up: Option<[f64; 3]>,
+    /// Mirror (symmetry) planes: a boundary facet on one is neither free nor wall.
+    pub mirrors: &'a [MirrorPlane],
 }
 
 /// Last step's mesh as the bridging and wall-corner rules need it: the bridging threshold, the
@@ -116,7 +128,7 @@ pub fn alpha_shape<D: Dim>(tess: &Delaunay<D>, pts: &[D::Point], flags: &[Flags]
         .map(|c| tess.is_finite_cell(c) && keeps::<D>(&tess.cell(c), pts, flags, p))
         .collect();
     let keep = if D::N == 2 {
-        let keep = if p.trim_wall_tips { trim_wall_tips(tess, flags, keep) } else { keep };
+        let keep = if p.trim_wall_tips { trim_wall_tips(tess, pts, flags, p, keep) } else { keep };
         fill_wall_corners::<D>(tess, pts, flags, p.last_mesh.as_ref(), keep)
     } else {
         // In 3D the wall corners are filled first: a concave edge's cells hold one fluid particle
@@ -126,7 +138,7 @@ pub fn alpha_shape<D: Dim>(tess: &Delaunay<D>, pts: &[D::Point], flags: &[Flags]
         // fluid cell (across facets, through other kept wall-only cells) once the tips and
         // climbers are gone go as well.
         let keep = fill_wall_corners::<D>(tess, pts, flags, p.last_mesh.as_ref(), keep);
-        let keep = if p.trim_wall_tips { trim_wall_tips(tess, flags, keep) } else { keep };
+        let keep = if p.trim_wall_tips { trim_wall_tips(tess, pts, flags, p, keep) } else { keep };
         let keep = match p.up {
             Some(up) if p.trim_wall_tips => trim_climbing::<D>(tess, pts, flags, keep, up, p),
             _ => keep,
@@ -151,8 +163,13 @@ pub fn alpha_shape<D: Dim>(tess: &Delaunay<D>, pts: &[D::Point], flags: &[Flags]
             nb[i] = element_of[n];
             if nb[i] == NO_ELEMENT {
                 let nodes = facet_of::<D>(&mesh.elements[e as usize], i);
-                let wall = all_wall(nodes.as_ref(), flags);
-                let kind = if wall { FacetKind::Wall } else { FacetKind::Free };
+                let kind = if all_wall(nodes.as_ref(), flags) {
+                    FacetKind::Wall
+                } else if on_mirror::<D>(nodes.as_ref(), pts, p.mirrors, |v| p.spacing.at(v)) {
+                    FacetKind::Mirror
+                } else {
+                    FacetKind::Free
+                };
                 mesh.boundary.push(BoundaryFacet { nodes, element: e, local: i as u8, kind });
             }
         }
@@ -166,7 +183,13 @@ pub fn alpha_shape<D: Dim>(tess: &Delaunay<D>, pts: &[D::Point], flags: &[Flags]
 /// them stay). Such a tip is fluid "climbing" a wall above its free surface, or reaching
 /// ahead of a front over dry wall: its sloped free facet cannot be in equilibrium (a tank at
 /// rest drains down its walls) and it adds volume that no particle carries.
-fn trim_wall_tips<D: Dim>(tess: &Delaunay<D>, flags: &[Flags], keep: Vec<bool>) -> Vec<bool> {
+fn trim_wall_tips<D: Dim>(
+    tess: &Delaunay<D>,
+    pts: &[D::Point],
+    flags: &[Flags],
+    p: &AlphaParams,
+    keep: Vec<bool>,
+) -> Vec<bool> {
     let wall = |v: u32| flags[v as usize].contains(Flags::WALL);
     let mut out = keep.clone();
     for (c, &k) in keep.iter().enumerate() {
@@ -177,8 +200,13 @@ fn trim_wall_tips<D: Dim>(tess: &Delaunay<D>, flags: &[Flags], keep: Vec<bool>) 
         let ids = s.as_ref();
         let mut free = ids.iter().enumerate().filter(|(_, v)| !wall(**v));
         let (Some((lone, _)), None) = (free.next(), free.next()) else { continue };
-        // The facets through the lone particle are those opposite the wall vertices.
-        let tip = (0..D::V).filter(|&i| i != lone).any(|i| !keep[tess.neighbor(c as u32, i) as usize]);
+        // The facets through the lone particle are those opposite the wall vertices; one on a
+        // mirror plane is not free (the mirror image continues the domain there).
+        let free_facet = |i: usize| {
+            !keep[tess.neighbor(c as u32, i) as usize]
+                && !on_mirror::<D>(facet_of::<D>(&s, i).as_ref(), pts, p.mirrors, |v| p.spacing.at(v))
+        };
+        let tip = (0..D::V).filter(|&i| i != lone).any(free_facet);
         if tip {
             out[c] = false;
         }
@@ -394,10 +422,7 @@ fn trim_climbing<D: Dim>(
         }
     }
     let wet = wet_beside;
-    let spacing = |v: u32| match p.spacing {
-        Spacing::Global(h) => h,
-        Spacing::PerNode(h) => h[v as usize],
-    };
+    let spacing = |v: u32| p.spacing.at(v as usize);
     let dry =
         |v: u32| wall(v) && wet[v as usize] > f64::NEG_INFINITY && height(v) > wet[v as usize] + 0.75 * spacing(v);
     keep.iter().enumerate().map(|(c, &k)| k && !tess.cell(c as u32).as_ref().iter().any(|&v| dry(v))).collect()
@@ -511,6 +536,7 @@ mod tests {
                 trim_wall_tips: false,
                 up: None,
                 last_mesh: None,
+                mirrors: &[],
             },
         )
     }
@@ -621,6 +647,55 @@ mod tests {
     }
 
     #[test]
+    fn a_wall_tip_on_a_mirror_plane_is_kept_and_its_facet_there_is_no_free_surface() {
+        // Wall particles on a floor, two rows of fluid above; the cell of the floor's first two
+        // particles and the fluid particle above the first has a boundary facet on x = 0
+        // through that fluid particle. A free facet: a wall tip, dropped. On a mirror plane: kept, its facet
+        // a mirror, the particle not free surface.
+        let h = 1.0;
+        let xy = [
+            [0.0, 0.0],
+            [1.0, 0.0],
+            [2.0, 0.0],
+            [0.0, 1.0],
+            [1.1, 1.05],
+            [2.0, 1.0],
+            [0.0, 2.0],
+            [1.05, 2.02],
+            [2.0, 2.0],
+        ];
+        let pts: Vec<_> = xy.iter().map(|c| D2::point(c)).collect();
+        let flags: Vec<Flags> = (0..9).map(|i| if i < 3 { Flags::WALL } else { Flags::FLUID }).collect();
+        let t = Delaunay::<D2>::new(&pts).unwrap();
+        let mirror = [MirrorPlane { axis: 0, offset: 0.0, within: None }];
+        let shape_with = |mirrors: &[MirrorPlane]| {
+            let params = AlphaParams {
+                alpha: 1.3,
+                alpha_boundary: None,
+                alpha_per_node: None,
+                spacing: Spacing::Global(h),
+                trim_wall_tips: true,
+                up: None,
+                last_mesh: None,
+                mirrors,
+            };
+            alpha_shape::<D2>(&t, &pts, &flags, &params)
+        };
+        let tip = |m: &Mesh<D2>| m.elements.iter().any(|s| s.contains(&0) && s.contains(&1) && s.contains(&3));
+        let free = shape_with(&[]);
+        assert!(!tip(&free), "without the mirror the cell is a wall tip");
+        let mirrored = shape_with(&mirror);
+        assert!(tip(&mirrored), "on the mirror plane it stays");
+        let on_plane = mirrored.boundary.iter().find(|b| b.nodes.contains(&0) && b.nodes.contains(&3)).unwrap();
+        assert_eq!(on_plane.kind, FacetKind::Mirror);
+        let mut f = flags.clone();
+        mirrored.update_flags(&mut f, &[0; 9]);
+        assert!(f[3].contains(Flags::BOUNDARY) && !f[3].contains(Flags::FREE_SURFACE), "{:?}", f[3]);
+        // The top corner on the plane is on the free surface too.
+        assert!(f[6].contains(Flags::FREE_SURFACE) && f[7].contains(Flags::FREE_SURFACE));
+    }
+
+    #[test]
     fn a_particle_separates_and_is_reconnected_when_it_returns() {
         let h = 0.1;
         let mut pts = grid2(|x, y| x >= 0.0 && y >= 0.0 && x <= 1.0 + 1e-9 && y <= 1.0 + 1e-9, h, 10);
@@ -634,6 +709,7 @@ mod tests {
             trim_wall_tips: false,
             up: None,
             last_mesh: None,
+            mirrors: &[],
         };
         pts.push(D2::point(&[0.5, 1.5]));
         let t = Delaunay::<D2>::new(&pts).unwrap();
@@ -668,6 +744,7 @@ mod tests {
                 trim_wall_tips: false,
                 up: None,
                 last_mesh: None,
+                mirrors: &[],
             },
         );
         assert!(m.elements.iter().all(|s| s.iter().any(|&v| !flags[v as usize].contains(Flags::WALL))));

@@ -14,6 +14,48 @@ pub enum FacetKind {
     Wall,
     /// Free surface (or an interface to an unmeshed region).
     Free,
+    /// On a mirror plane (a symmetry plane): the domain continues as its mirror image there,
+    /// so the facet is neither wall nor free surface.
+    Mirror,
+}
+
+/// A plane normal to an axis across which the domain continues as its mirror image (a symmetry
+/// plane, which a field declares): the mesh's boundary facets on it are not free surface, so
+/// the rules for free surfaces (wall tips, free-surface flags) leave them alone.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct MirrorPlane {
+    /// The axis of its normal.
+    pub axis: usize,
+    /// Where it crosses that axis, in m.
+    pub offset: f64,
+    /// Only points inside this box (corners, one value per axis) lie on it: everywhere without
+    /// one.
+    pub within: Option<(Vec<f64>, Vec<f64>)>,
+}
+
+impl MirrorPlane {
+    /// Whether `x` lies on the plane within `tol` (and inside its box).
+    pub fn holds(&self, x: &[f64], tol: f64) -> bool {
+        (x[self.axis] - self.offset).abs() <= tol
+            && self.within.as_ref().is_none_or(|(lo, hi)| (0..lo.len()).all(|k| x[k] >= lo[k] && x[k] <= hi[k]))
+    }
+}
+
+/// Whether the facet nodes `nodes` all lie on one of the mirror planes, within a quarter of
+/// the spacing `h_at` gives at each node.
+pub fn on_mirror<D: Dim>(
+    nodes: &[u32],
+    pts: &[D::Point],
+    mirrors: &[MirrorPlane],
+    h_at: impl Fn(usize) -> f64,
+) -> bool {
+    mirrors.iter().any(|m| {
+        nodes.iter().all(|&v| {
+            let x = &pts[v as usize];
+            let c: Vec<f64> = (0..D::N).map(|k| x[k]).collect();
+            m.holds(&c, 0.25 * h_at(v as usize))
+        })
+    })
 }
 
 /// A facet on the boundary of the meshed domain.
@@ -27,7 +69,7 @@ pub struct BoundaryFacet<D: Dim> {
     pub element: u32,
     /// The local index (vertex of `element` opposite the facet).
     pub local: u8,
-    /// Wall or free.
+    /// Wall, free or mirror.
     pub kind: FacetKind,
 }
 

@@ -259,6 +259,8 @@ pub struct Remesher<D: Dim> {
     /// Against gravity (unit), for the 3D climbing-tetrahedron rule of the alpha shape.
     #[serde(default)]
     up: Option<[f64; 3]>,
+    /// Mirror planes (see [`Remesher::set_mirrors`]).
+    mirrors: Vec<crate::mesh::MirrorPlane>,
 }
 
 impl<D: Dim> Remesher<D> {
@@ -315,7 +317,7 @@ impl<D: Dim> Remesher<D> {
                 }
             }
         }
-        Ok(Self { config, h, tess: None, ids: Vec::new(), previous: Vec::new(), up: None })
+        Ok(Self { config, h, tess: None, ids: Vec::new(), previous: Vec::new(), up: None, mirrors: Vec::new() })
     }
 
     /// Sets gravity, whose opposite direction tells the alpha shape which wall particles stand
@@ -329,6 +331,13 @@ impl<D: Dim> Remesher<D> {
             }
             u
         });
+    }
+
+    /// Sets the mirror (symmetry) planes: boundary facets on them are neither free surface
+    /// nor wall, so the alpha shape does not drop the wall tips they seem to make, and their
+    /// particles are not flagged free surface.
+    pub fn set_mirrors(&mut self, mirrors: Vec<crate::mesh::MirrorPlane>) {
+        self.mirrors = mirrors;
     }
 
     /// The configuration.
@@ -505,6 +514,7 @@ impl<D: Dim> Remesher<D> {
                 nodes,
             }),
             up: self.up,
+            mirrors: &self.mirrors,
         };
         alpha_shape::<D>(tess, particles.positions(), particles.flags(), &params)
     }

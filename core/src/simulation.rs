@@ -220,7 +220,7 @@ impl<D: Dim> Simulation<D> {
         mut world: World<D>,
         mut fields: Vec<Box<dyn Field<D>>>,
         mut couplers: Vec<Box<dyn Coupler<D>>>,
-        remesher: Remesher<D>,
+        mut remesher: Remesher<D>,
         remesh_policy: RemeshPolicy,
         time: TimeControl,
         shuffle: Option<u64>,
@@ -231,6 +231,7 @@ impl<D: Dim> Simulation<D> {
         for c in couplers.iter_mut() {
             c.setup(&mut world)?;
         }
+        remesher.set_mirrors(world.mirror_planes.clone());
         let mut nodes = Vec::new();
         let mut node_ref = Vec::new();
         for (i, f) in fields.iter().enumerate() {

@@ -72,6 +72,9 @@ pub struct World<D: Dim> {
     /// Remeshes after the first whose share of the volume change is not known (particles
     /// entered, or particles of the mesh left, in the same step).
     pub unmeasured_remeshes: u64,
+    /// Mirror (symmetry) planes the fields declared in their setup: the remesher treats the
+    /// mesh boundary on them as neither free surface nor wall.
+    pub mirror_planes: Vec<crate::mesh::MirrorPlane>,
 }
 
 impl<D: Dim> World<D> {
@@ -89,6 +92,7 @@ impl<D: Dim> World<D> {
             mesh_version: 0,
             remeshed_volume: 0.0,
             unmeasured_remeshes: 0,
+            mirror_planes: Vec::new(),
         }
     }
 

@@ -129,6 +129,7 @@ fn alpha_case(n: usize, repeat: usize) -> Case {
         trim_wall_tips: false,
         last_mesh: None,
         up: None,
+        mirrors: &[],
     };
     let (secs, m) = best(repeat, || alpha_shape::<D2>(&t, &pts, &flags, &params));
     let mut seconds = BTreeMap::new();

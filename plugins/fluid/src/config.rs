@@ -109,9 +109,11 @@ pub struct FluidConfig {
     /// Body force per unit mass in m/s^2 added to gravity, one value per axis.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub body_force: Option<Vec<f64>>,
-    /// Symmetry planes (implicit schemes; planes normal to an axis, the normal pointing into
-    /// the fluid): fluid particles on a plane (within h/4) keep a zero normal velocity and slide
+    /// Symmetry planes (every scheme; planes normal to an axis, the normal pointing into the
+    /// fluid): fluid particles on a plane (within h/4) keep a zero normal velocity and slide
     /// freely along it (zero tangential traction); particles that would cross it stop on it.
+    /// The mesh boundary on a plane is a mirror, not a free surface (the remesher's rules for
+    /// free surfaces leave it alone; the volume correction moves its particles along it).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub symmetry: Vec<PlaneSpec>,
     /// Free-slip walls (implicit schemes; planes normal to an axis, the normal pointing into
@@ -508,7 +510,8 @@ impl FluidConfig {
         self.check_materials(ctx)
     }
 
-    /// Symmetry planes and free-slip walls: axis normals, monolithic scheme.
+    /// Symmetry planes and free-slip walls: axis normals; free-slip walls with the implicit
+    /// schemes.
     fn check_planes(&self, key: &str, planes: &[PlaneSpec], ctx: &BuildCtx) -> Result<(), ConfigError> {
         for (k, p) in planes.iter().enumerate() {
             if p.point.len() != ctx.dim || p.normal.len() != ctx.dim {
@@ -536,10 +539,10 @@ impl FluidConfig {
                     ));
                 }
             }
-            if self.scheme == Scheme::Explicit {
+            if self.scheme == Scheme::Explicit && key == "free_slip" {
                 return Err(ConfigError::new(
                     format!("{key}[{k}]"),
-                    "symmetry planes and free-slip walls are available with the implicit schemes only so far (the explicit scheme's half of a symmetric collapse comes out 2 % short, cause not found yet)",
+                    "free-slip walls are available with the implicit schemes only so far (the explicit scheme moves wall particles at their prescribed velocity and has no slip velocity for the fluid passing them)",
                 ));
             }
             if p.axis().is_none() {

@@ -31,6 +31,8 @@ pub struct Explicit<'a, D: Dim> {
     pub fixed: &'a [bool],
     /// Whether each particle belongs to the mesh.
     pub meshed: &'a [bool],
+    /// Per flowing particle on a symmetry plane, the plane's normal axis: no velocity along it.
+    pub plane: &'a [Option<usize>],
     /// Linear artificial bulk viscosity coefficient `c_L` (`zeta = c_L rho c h`).
     pub bulk_viscosity: f64,
 }
@@ -140,7 +142,7 @@ impl<D: Dim> Explicit<'_, D> {
         let (mut x1, mut v1) = (x.to_vec(), v.to_vec());
         for u in (0..np).filter(|&u| self.meshed[u]) {
             for i in 0..n {
-                if !self.fixed[u] {
+                if !self.fixed[u] && self.plane[u] != Some(i) {
                     v1[u][i] = v[u][i] + dt * force[u][i] / mass[u];
                 }
                 // Walls move with their prescribed velocity.

@@ -12,6 +12,7 @@ use crate::rheology::Law;
 use crate::volume;
 use pfem_core::field::{Access, Field, FieldError, StepCtx, StepInfo, position};
 use pfem_core::math::{Dim, Vector};
+use pfem_core::mesh::MirrorPlane;
 use pfem_core::node_graph::{Graph, OrderMemory};
 use pfem_core::particles::{Attr, Flags};
 use pfem_core::world::World;
@@ -591,7 +592,10 @@ impl<D: Dim> Fluid<D> {
         let t0 = Instant::now();
         let flags = world.particles.flags().to_vec();
         let active = active_elements::<D>(&world.mesh.elements, &flags);
-        let free = |i: usize| !flags[i].intersects(PRESCRIBED);
+        // Particles on a symmetry plane stay on it.
+        let x: Vec<[f64; 3]> = world.particles.positions().iter().map(to_array::<D>).collect();
+        let plane = self.on_planes(&x, &flags, world.h);
+        let free = |i: usize, c: usize| !flags[i].intersects(PRESCRIBED) && plane[i] != Some(c);
         let mut graph = None;
         let made =
             volume::give_back::<D>(&active, world.particles.positions_mut(), &flags, free, -debt, world.h, &mut graph);
@@ -705,7 +709,9 @@ impl<D: Dim> Fluid<D> {
         let fixed: Vec<bool> = pt.flags().iter().map(|f| f.intersects(PRESCRIBED)).collect();
         let meshed = meshed_nodes::<D>(elements, pt.len());
         let bulk_viscosity = self.c.bulk_viscosity;
-        let stepper = crate::explicit::Explicit::<D> { elements, flat, fixed: &fixed, meshed: &meshed, bulk_viscosity };
+        let plane = &self.on_plane;
+        let stepper =
+            crate::explicit::Explicit::<D> { elements, flat, fixed: &fixed, meshed: &meshed, plane, bulk_viscosity };
         let mut s = s0.clone();
         let visc = self.viscosity(world);
         let visc = visc.view();
@@ -1064,6 +1070,14 @@ impl<D: Dim> Field<D> for Fluid<D> {
         }
         let g = (0..D::N).map(|k| self.body[k] * self.body[k]).sum::<f64>().sqrt();
         self.velocity_scale = self.c.velocity_scale.unwrap_or(if g > 0.0 { (g * world.h).sqrt() } else { 1e-3 });
+        // The mesh boundary on a symmetry plane is not a free surface (the remesher's rules for
+        // free surfaces, such as dropping wall tips, would take the fluid's support there).
+        for s in &self.c.symmetry {
+            if let Some((axis, offset, _)) = s.axis() {
+                let within = s.within.as_ref().map(|b| (b.min.clone(), b.max.clone()));
+                world.mirror_planes.push(MirrorPlane { axis, offset, within });
+            }
+        }
         Ok(())
     }
 

@@ -31,7 +31,8 @@ const TOLERANCE: f64 = 5e-4;
 /// given back over several steps.
 const MAX_SHIFT: f64 = 0.1;
 
-/// Moves the particles `free` selects so that the measure of `elements` changes by `change`
+/// Moves the particles `free` selects (by particle and component: a particle on a symmetry
+/// plane keeps its normal coordinate) so that the measure of `elements` changes by `change`
 /// (at most [`MAX_SHIFT`] spacings per particle; nothing below [`TOLERANCE`] of the measure);
 /// returns the change made. The node graph of `elements` it builds (when it solves over them
 /// all: in 2D, or in 3D with no flat element) is left in `graph`, for the solver of the same
@@ -40,7 +41,7 @@ pub fn give_back<D: Dim>(
     elements: &[D::Simplex],
     pos: &mut [D::Point],
     flags: &[Flags],
-    free: impl Fn(usize) -> bool,
+    free: impl Fn(usize, usize) -> bool,
     change: f64,
     h: f64,
     graph: &mut Option<Graph>,
@@ -187,12 +188,13 @@ fn held_nodes<D: Dim>(elements: &[D::Simplex], flags: &[Flags], n: usize) -> Vec
         .collect()
 }
 
-/// The element gradients of `phi` averaged at the nodes `free` selects, weighted by measure.
+/// The element gradients of `phi` averaged at the nodes, weighted by measure, in the components
+/// `free` selects (0 elsewhere).
 fn nodal_gradient<D: Dim>(
     elements: &[D::Simplex],
     geo: &[Geometry],
     phi: &[f64],
-    free: &impl Fn(usize) -> bool,
+    free: &impl Fn(usize, usize) -> bool,
 ) -> Vec<[f64; 3]> {
     let n = phi.len();
     let mut sum = vec![[0.0; 3]; n];
@@ -213,7 +215,17 @@ fn nodal_gradient<D: Dim>(
             weight[i as usize] += vol;
         }
     }
-    (0..n).map(|i| if free(i) && weight[i] > 0.0 { sum[i].map(|c| c / weight[i]) } else { [0.0; 3] }).collect()
+    (0..n)
+        .map(|i| {
+            let mut d = [0.0; 3];
+            for (c, dc) in d.iter_mut().enumerate().take(D::N) {
+                if weight[i] > 0.0 && free(i, c) {
+                    *dc = sum[i][c] / weight[i];
+                }
+            }
+            d
+        })
+        .collect()
 }
 
 #[cfg(test)]
@@ -250,7 +262,7 @@ mod tests {
         let (el, mut pos, flags) = square(10);
         let elements = el;
         let v0 = total_measure::<D2>(&pos, &elements);
-        let made = give_back::<D2>(&elements, &mut pos, &flags, |_| true, -0.01, 0.1, &mut None);
+        let made = give_back::<D2>(&elements, &mut pos, &flags, |_, _| true, -0.01, 0.1, &mut None);
         let v1 = total_measure::<D2>(&pos, &elements);
         assert!((made - (v1 - v0)).abs() < 1e-15, "reported {made}, made {}", v1 - v0);
         assert!((made + 0.01).abs() < 1e-4, "asked -0.01, made {made}");
@@ -265,7 +277,7 @@ mod tests {
         let elements = el;
         let start = pos.clone();
         // Only particle 0 may move.
-        give_back::<D2>(&elements, &mut pos, &flags, |i| i == 0, -0.01, 1.0 / 6.0, &mut None);
+        give_back::<D2>(&elements, &mut pos, &flags, |i, _| i == 0, -0.01, 1.0 / 6.0, &mut None);
         assert!(pos.iter().zip(&start).skip(1).all(|(a, b)| a == b));
         assert!(pos[0] != start[0]);
         // No free surface: nothing to give back.
@@ -273,7 +285,7 @@ mod tests {
             f.remove(Flags::FREE_SURFACE);
         }
         let mut closed = start.clone();
-        assert_eq!(give_back::<D2>(&elements, &mut closed, &flags, |_| true, -0.01, 1.0 / 6.0, &mut None), 0.0);
+        assert_eq!(give_back::<D2>(&elements, &mut closed, &flags, |_, _| true, -0.01, 1.0 / 6.0, &mut None), 0.0);
         assert_eq!(closed, start);
     }
 
@@ -282,7 +294,7 @@ mod tests {
         let (el, mut pos, flags) = square(10);
         let elements = el;
         let start = pos.clone();
-        let made = give_back::<D2>(&elements, &mut pos, &flags, |_| true, -0.3, 0.1, &mut None);
+        let made = give_back::<D2>(&elements, &mut pos, &flags, |_, _| true, -0.3, 0.1, &mut None);
         let shift = pos.iter().zip(&start).map(|(a, b)| (*a - *b).length()).fold(0.0, f64::max);
         assert!((shift - 0.01).abs() < 1e-12, "largest shift {shift}");
         assert!(made < 0.0 && made > -0.3, "made {made}");
