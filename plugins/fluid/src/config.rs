@@ -542,7 +542,7 @@ impl FluidConfig {
             if self.scheme == Scheme::Explicit && key == "free_slip" {
                 return Err(ConfigError::new(
                     format!("{key}[{k}]"),
-                    "free-slip walls are available with the implicit schemes only so far (the explicit scheme moves wall particles at their prescribed velocity and has no slip velocity for the fluid passing them)",
+                    "free-slip walls are available with the implicit schemes only so far (the explicit scheme moves wall particles at their prescribed velocity; given the fluid's slip velocity there, a tank at rest with a free-slip floor rang at 0.2-0.5 m/s and leaked fluid through a corner, cause not found yet)",
                 ));
             }
             if p.axis().is_none() {
