@@ -542,7 +542,7 @@ impl FluidConfig {
             if self.scheme == Scheme::Explicit && key == "free_slip" {
                 return Err(ConfigError::new(
                     format!("{key}[{k}]"),
-                    "free-slip walls are available with the implicit schemes only so far (the explicit scheme moves wall particles at their prescribed velocity; given the fluid's slip velocity there, a tank at rest with a free-slip floor rang at 0.2-0.5 m/s and leaked fluid through a corner, cause not found yet)",
+                    "free-slip walls are available with the implicit schemes only so far (tried with the explicit scheme: a tank at rest settles with free-slip walls on all sides, or with `within` boxes that keep each plane to its own wall, but a free-slip floor whose plane also takes the side walls' lowest particles rang at 0.15 m/s where the implicit schemes hold it at rest; docs/validation.md)",
                 ));
             }
             if p.axis().is_none() {
