@@ -144,6 +144,14 @@ fn unavailable_options_are_refused_with_the_key() {
     for word in ["auto", "iterate"] {
         assert!(parse(&tank(0.2, 0.1, 0.01, &format!("scheme = \"fractional-step\"\npasses = \"{word}\""))).is_ok());
     }
+    // Free-slip walls stay implicit-only; symmetry planes take every scheme.
+    let plane = "[{ point = [0.0, 0.0], normal = [0.0, 1.0] }]";
+    let e = parse(&tank(0.2, 0.1, 0.01, &format!("scheme = \"explicit\"\nbulk_modulus = 1e5\nfree_slip = {plane}")))
+        .unwrap_err();
+    assert!(e.contains("free_slip[0]") && e.contains("implicit"), "{e}");
+    assert!(
+        parse(&tank(0.2, 0.1, 0.01, &format!("scheme = \"explicit\"\nbulk_modulus = 1e5\nsymmetry = {plane}"))).is_ok()
+    );
     let e = parse(&tank(0.2, 0.1, 0.01, "pressure_solver = \"cg\"")).unwrap_err();
     assert!(e.contains("pressure_solver") && e.contains("fractional-step"), "{e}");
     // `auto` (the default) and `cholesky` mean Cholesky outside the fractional step: accepted.

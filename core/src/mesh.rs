@@ -52,8 +52,11 @@ pub fn on_mirror<D: Dim>(
     mirrors.iter().any(|m| {
         nodes.iter().all(|&v| {
             let x = &pts[v as usize];
-            let c: Vec<f64> = (0..D::N).map(|k| x[k]).collect();
-            m.holds(&c, 0.25 * h_at(v as usize))
+            let mut c = [0.0; 3];
+            for (k, ck) in c.iter_mut().enumerate().take(D::N) {
+                *ck = x[k];
+            }
+            m.holds(&c[..D::N], 0.25 * h_at(v as usize))
         })
     })
 }

@@ -16,8 +16,9 @@ use serde::{Deserialize, Serialize};
 
 /// 02: the saved 3D tessellation breaks in-sphere ties by the symbolic perturbation, which the
 /// repair relies on (it does not retest facets whose points did not move); a 01 tessellation
-/// may break them otherwise.
-const MAGIC: &[u8; 8] = b"PFEMCK02";
+/// may break them otherwise. 03: the remesher carries its mirror planes, the fluid's state its
+/// pressure order (a 02 checkpoint cannot be decoded).
+const MAGIC: &[u8; 8] = b"PFEMCK03";
 
 /// Output bookkeeping carried across a restart.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]

@@ -142,7 +142,8 @@ pub struct FluidConfig {
     /// volume remeshing has created (and not yet given back) exceeds 5e-4 of the fluid's, the
     /// fluid particles are moved by the smooth potential displacement that changes the volume
     /// of each body with a free surface uniformly back by that amount, at most 0.1 h per step;
-    /// velocities and pressures are untouched. The remeshing's own share stays reported
+    /// particles on a symmetry plane move along it only; velocities and pressures are
+    /// untouched. The remeshing's own share stays reported
     /// (`remesh_rel_change` in the summary), the volume given back is the figure
     /// `volume_given_back`. It stops once particles enter through an inlet or meshed fluid
     /// leaves the outflow domain: at those steps the remeshing's share is not known (isolated

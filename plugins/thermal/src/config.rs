@@ -81,7 +81,8 @@ pub enum Surface {
     Walls,
     /// The free surface: its particles or facets.
     FreeSurface,
-    /// Any particle (temperature) or any boundary facet.
+    /// Any particle (temperature) or any boundary facet but those on a symmetry plane (a
+    /// mirror: nothing crosses it).
     #[default]
     All,
 }

@@ -330,7 +330,8 @@ impl<D: Dim> Thermal<D> {
             let kind = match on {
                 Surface::Walls => f.kind == FacetKind::Wall,
                 Surface::FreeSurface => f.kind == FacetKind::Free,
-                Surface::All => true,
+                // A symmetry plane's facets are a mirror: nothing crosses them.
+                Surface::All => f.kind != FacetKind::Mirror,
             };
             kind && f.nodes.as_ref().iter().all(|&i| Self::inside(reg, &pts[i as usize]))
         })
