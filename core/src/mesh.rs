@@ -49,16 +49,7 @@ pub fn on_mirror<D: Dim>(
     mirrors: &[MirrorPlane],
     h_at: impl Fn(usize) -> f64,
 ) -> bool {
-    mirrors.iter().any(|m| {
-        nodes.iter().all(|&v| {
-            let x = &pts[v as usize];
-            let mut c = [0.0; 3];
-            for (k, ck) in c.iter_mut().enumerate().take(D::N) {
-                *ck = x[k];
-            }
-            m.holds(&c[..D::N], 0.25 * h_at(v as usize))
-        })
-    })
+    mirrors.iter().any(|m| nodes.iter().all(|&v| m.holds(pts[v as usize].coords(), 0.25 * h_at(v as usize))))
 }
 
 /// A facet on the boundary of the meshed domain.

@@ -145,6 +145,8 @@ pub struct Fluid<D: Dim> {
     /// The node graph the volume correction built this step, with its elements and node
     /// count: the solver takes it instead of building it again when its mesh is the same.
     volume_graph: Option<(Vec<D::Simplex>, Graph)>,
+    /// The symmetry planes, as the remesher also has them (set up from `c.symmetry`).
+    mirrors: Vec<MirrorPlane>,
     elements: Vec<D::Simplex>,
     patterns: u64,
     /// The fractional step's pressure ordering, and, until the current mesh's is recorded
@@ -204,6 +206,7 @@ impl<D: Dim> Fluid<D> {
             system: None,
             spare: None,
             volume_graph: None,
+            mirrors: Vec::new(),
             elements: Vec::new(),
             patterns: 0,
             pressure_order: OrderMemory::default(),
@@ -275,9 +278,7 @@ impl<D: Dim> Fluid<D> {
         (0..x.len())
             .map(|i| {
                 if !flags[i].intersects(PRESCRIBED) {
-                    return Self::planes_at(&self.c.symmetry, &x[i])
-                        .find(|(k, o, _)| (x[i][*k] - o).abs() <= 0.25 * h)
-                        .map(|p| p.0);
+                    return self.mirrors.iter().find(|m| m.holds(&x[i][..D::N], 0.25 * h)).map(|m| m.axis);
                 }
                 if !flags[i].contains(Flags::WALL) {
                     return None;
@@ -592,10 +593,13 @@ impl<D: Dim> Fluid<D> {
         let t0 = Instant::now();
         let flags = world.particles.flags().to_vec();
         let active = active_elements::<D>(&world.mesh.elements, &flags);
-        // Particles on a symmetry plane stay on it.
-        let x: Vec<[f64; 3]> = world.particles.positions().iter().map(to_array::<D>).collect();
-        let plane = self.on_planes(&x, &flags, world.h);
-        let free = |i: usize, c: usize| !flags[i].intersects(PRESCRIBED) && plane[i] != Some(c);
+        // Particles on a symmetry plane stay on it (found only when there are planes).
+        let plane = (!self.mirrors.is_empty()).then(|| {
+            let x: Vec<[f64; 3]> = world.particles.positions().iter().map(to_array::<D>).collect();
+            self.on_planes(&x, &flags, world.h)
+        });
+        let free =
+            |i: usize, c: usize| !flags[i].intersects(PRESCRIBED) && plane.as_ref().is_none_or(|p| p[i] != Some(c));
         let mut graph = None;
         let made =
             volume::give_back::<D>(&active, world.particles.positions_mut(), &flags, free, -debt, world.h, &mut graph);
@@ -1072,12 +1076,16 @@ impl<D: Dim> Field<D> for Fluid<D> {
         self.velocity_scale = self.c.velocity_scale.unwrap_or(if g > 0.0 { (g * world.h).sqrt() } else { 1e-3 });
         // The mesh boundary on a symmetry plane is not a free surface (the remesher's rules for
         // free surfaces, such as dropping wall tips, would take the fluid's support there).
-        for s in &self.c.symmetry {
-            if let Some((axis, offset, _)) = s.axis() {
-                let within = s.within.as_ref().map(|b| (b.min.clone(), b.max.clone()));
-                world.mirror_planes.push(MirrorPlane { axis, offset, within });
-            }
-        }
+        self.mirrors = self
+            .c
+            .symmetry
+            .iter()
+            .filter_map(|s| {
+                let (axis, offset, _) = s.axis()?;
+                Some(MirrorPlane { axis, offset, within: s.within.as_ref().map(|b| (b.min.clone(), b.max.clone())) })
+            })
+            .collect();
+        world.mirror_planes.extend(self.mirrors.iter().cloned());
         Ok(())
     }
 
