@@ -294,6 +294,7 @@ impl Fractional {
         let (n, v) = (D::N, D::V);
         let s = (n + 1) * v;
         let Self { a, g, dt, c, graph, nodes, free, voff, vel_of, p_of, .. } = self;
+        let full = (1u8 << n) - 1;
         for m in [&mut *a, &mut *g, &mut *dt, &mut *c] {
             m.val.iter_mut().for_each(|x| *x = 0.0);
         }
@@ -310,6 +311,20 @@ impl Fractional {
                     let sl = slots[ia * v + ib] as usize;
                     // Entry (ci, cj) of the node pair.
                     let kab = |ci: usize, cj: usize| ke[(ia * (n + 1) + ci) * s + ib * (n + 1) + cj];
+                    if fa == full && fb == full {
+                        // Both nodes' velocities free (most pairs): no test per component.
+                        let rel_b = slots[ib * v + ia] as usize - graph.ptr[ub] as usize;
+                        for ci in 0..n {
+                            let j = va as usize + ci;
+                            let row = &ke[(ia * (n + 1) + ci) * s + ib * (n + 1)..][..n + 1];
+                            let at = a.row_ptr[j] as usize + voff[sl] as usize;
+                            a.val[at..at + n].iter_mut().zip(row).for_each(|(x, k)| *x += k);
+                            g.val[g.row_ptr[j] as usize + sl - lo_a] += row[n];
+                            dt.val[g.row_ptr[vb as usize + ci] as usize + rel_b] += kab(n, ci);
+                        }
+                        c.val[c_row + sl - lo_a] += kab(n, n);
+                        continue;
+                    }
                     if va != u32::MAX {
                         for ci in (0..n).filter(|&ci| fa & 1 << ci != 0) {
                             let j = va as usize + ci;
