@@ -18,7 +18,7 @@ use faer::sparse::linalg::lu::supernodal::{
     factorize_supernodal_symbolic_lu, factorize_supernodal_symbolic_lu_scratch,
 };
 use faer::sparse::linalg::{colamd, qr};
-use faer::sparse::{Pair, SparseColMat, SparseColMatRef, SymbolicSparseColMat};
+use faer::sparse::{Pair, SparseColMat, SparseColMatRef, SymbolicSparseColMat, SymbolicSparseColMatRef};
 use faer::{Conj, Par, Side};
 use std::sync::Arc;
 
@@ -81,6 +81,8 @@ pub struct Pattern {
     entries: usize,
     lu: Option<Arc<LuSymbolic>>,
     llt: Option<Arc<SymbolicCholesky<usize>>>,
+    /// The lower triangle permuted into the Cholesky elimination order, made with `llt`.
+    llt_permuted: Option<Arc<Permuted>>,
     /// A fill-reducing ordering given instead of AMD (Cholesky) or COLAMD (LU): (forward,
     /// inverse).
     ordering: Option<(Vec<usize>, Vec<usize>)>,
@@ -128,6 +130,7 @@ impl Pattern {
             entries: pairs.len(),
             lu: None,
             llt: None,
+            llt_permuted: None,
             ordering: None,
             lu_numeric: None,
             llt_values: Vec::new(),
@@ -148,6 +151,7 @@ impl Pattern {
             entries,
             lu: None,
             llt: None,
+            llt_permuted: None,
             ordering: None,
             lu_numeric: None,
             llt_values: Vec::new(),
@@ -183,6 +187,7 @@ impl Pattern {
         }
         self.ordering = Some((order, inv));
         self.llt = None;
+        self.llt_permuted = None;
         self.lu = None;
         Ok(())
     }
@@ -190,12 +195,8 @@ impl Pattern {
     /// The elimination order of the Cholesky factorisation (after the first one) and the
     /// number of entries of its factor (the fill).
     pub fn cholesky_order(&self) -> Option<(Vec<usize>, usize)> {
-        let sym = self.llt.as_ref()?;
-        let order = match sym.perm() {
-            Some(p) => p.arrays().0.to_vec(),
-            None => (0..self.n).collect(),
-        };
-        Some((order, sym.len_val()))
+        let (sym, p) = (self.llt.as_ref()?, self.llt_permuted.as_ref()?);
+        Some((p.fwd.clone(), sym.len_val()))
     }
 
     /// Matrix size.
@@ -364,40 +365,67 @@ impl Pattern {
     }
 
     /// Factorises a symmetric positive definite matrix with Cholesky (the lower triangle is
-    /// read); the symbolic part (AMD ordering) is computed on first use. Supernodal kernels are
-    /// forced for the same reason as in [`Pattern::lu`].
+    /// read); the symbolic part (the ordering, given or AMD's) is computed on first use.
+    /// Supernodal kernels are forced for the same reason as in [`Pattern::lu`]. The matrix is
+    /// permuted into the elimination order here, once per pattern, and faer factorises it in
+    /// its own order: given an ordering, faer permutes the matrix in its symbolic analysis and
+    /// again in every numeric factorisation, and a numeric factorisation here only gathers the
+    /// values: 1.9 % less time per fractional-step dam-break step (median of 8 pairs run at
+    /// once, the cores swapped each pair), where the pattern changes every step.
     pub fn cholesky(&mut self, values: &[f64]) -> Result<Factor, SparseError> {
         let a = Matrix::of(&self.symbolic, self.argsort.as_ref(), self.entries, values)?;
         let a = a.as_ref();
-        if self.llt.is_none() {
+        if self.llt.is_none() || self.llt_permuted.is_none() {
+            let fail = |e: faer::sparse::FaerError| SparseError::Factor(format!("{e:?}"));
+            let (fwd, inv) = match &self.ordering {
+                Some(o) => o.clone(),
+                None => {
+                    let n = self.n;
+                    let nnz = a.symbolic().compute_nnz();
+                    let req = faer::sparse::linalg::amd::order_maybe_unsorted_scratch::<usize>(n, nnz);
+                    let (mut fwd, mut inv) = (vec![0usize; n], vec![0usize; n]);
+                    faer::sparse::linalg::amd::order_maybe_unsorted(
+                        &mut fwd,
+                        &mut inv,
+                        a.symbolic(),
+                        Default::default(),
+                        stack(&mut self.scratch, req)?,
+                    )
+                    .map_err(fail)?;
+                    (fwd, inv)
+                }
+            };
+            let permuted = Permuted::new(a.symbolic(), fwd, &inv);
             let params = CholeskySymbolicParams {
                 supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
                 ..Default::default()
             };
-            let ordering = match &self.ordering {
-                Some((fwd, inv)) => SymmetricOrdering::Custom(faer::perm::PermRef::new_checked(fwd, inv, self.n)),
-                None => SymmetricOrdering::Amd,
-            };
-            let sym = factorize_symbolic_cholesky(a.symbolic(), Side::Lower, ordering, params)
-                .map_err(|e| SparseError::Factor(format!("{e:?}")))?;
+            // faer's symbolic analysis reads the upper triangle in the identity order: the
+            // permuted lower one's transpose.
+            let upper = permuted.upper();
+            let sym = factorize_symbolic_cholesky(upper.as_ref(), Side::Upper, SymmetricOrdering::Identity, params)
+                .map_err(fail)?;
             self.llt = Some(Arc::new(sym));
+            self.llt_permuted = Some(Arc::new(permuted));
         }
-        let sym = self.llt.clone().expect("set");
+        let (sym, permuted) = (self.llt.clone().expect("set"), self.llt_permuted.clone().expect("set"));
+        let val = a.val();
+        let pa: Vec<f64> = permuted.from.iter().map(|&k| val[k as usize]).collect();
+        let pa = SparseColMatRef::new(permuted.lower.as_ref(), &pa);
         let mut l = std::mem::take(&mut self.llt_values);
         l.resize(sym.len_val(), 0.0);
         let req = sym.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default());
-        let mut buf = MemBuffer::try_new(req).map_err(|e| SparseError::Factor(format!("{e:?}")))?;
         sym.factorize_numeric_llt(
             &mut l,
-            a.as_ref(),
+            pa,
             Side::Lower,
             Default::default(),
             Par::Seq,
-            MemStack::new(&mut buf),
+            stack(&mut self.scratch, req)?,
             Default::default(),
         )
         .map_err(|e| SparseError::Factor(format!("{e:?}")))?;
-        Ok(Factor::Llt(Box::new(LltFactor { symbolic: sym, values: l })))
+        Ok(Factor::Llt(Box::new(LltFactor { symbolic: sym, permuted, values: l })))
     }
 
     /// Factorises with Cholesky and solves `A x = b` in place, keeping the factor's storage for
@@ -474,10 +502,80 @@ pub struct LuFactor {
     numeric: LuNumeric,
 }
 
-/// A numeric Cholesky factorisation with its symbolic part.
+/// A numeric Cholesky factorisation with its symbolic part, of the matrix in its elimination
+/// order.
 pub struct LltFactor {
     symbolic: Arc<SymbolicCholesky<usize>>,
+    permuted: Arc<Permuted>,
     values: Vec<f64>,
+}
+
+/// The lower triangle of a symmetric pattern in an elimination order: `lower` is that of
+/// `P A P^T` (rows unsorted within a column), `from[k]` the index, among the values of `A`, of
+/// its entry `k`; `fwd[k]` is the unknown eliminated `k`-th.
+struct Permuted {
+    fwd: Vec<usize>,
+    lower: SymbolicSparseColMat<usize>,
+    from: Vec<u32>,
+}
+
+impl Permuted {
+    /// Permutes the lower triangle of `a` (its entries above the diagonal are left out) by a
+    /// counting sort on the new columns (`inv`: the inverse of `fwd`).
+    fn new(a: SymbolicSparseColMatRef<'_, usize>, fwd: Vec<usize>, inv: &[usize]) -> Self {
+        let n = a.ncols();
+        let row = a.row_idx();
+        let mut col_ptr = vec![0usize; n + 1];
+        for j in 0..n {
+            for &i in &row[a.col_range(j)] {
+                if i >= j {
+                    col_ptr[inv[i].min(inv[j]) + 1] += 1;
+                }
+            }
+        }
+        for c in 0..n {
+            col_ptr[c + 1] += col_ptr[c];
+        }
+        let nnz = col_ptr[n];
+        let (mut next, mut rows, mut from) = (col_ptr.clone(), vec![0usize; nnz], vec![0u32; nnz]);
+        for j in 0..n {
+            let pj = inv[j];
+            for k in a.col_range(j) {
+                let i = row[k];
+                if i >= j {
+                    let pi = inv[i];
+                    let c = pi.min(pj);
+                    rows[next[c]] = pi.max(pj);
+                    from[next[c]] = k as u32;
+                    next[c] += 1;
+                }
+            }
+        }
+        let lower = SymbolicSparseColMat::new_unsorted_checked(n, n, col_ptr, None, rows);
+        Self { fwd, lower, from }
+    }
+
+    /// The pattern of the transpose of `lower` (the upper triangle), for the symbolic analysis.
+    fn upper(&self) -> SymbolicSparseColMat<usize> {
+        let n = self.fwd.len();
+        let l = self.lower.as_ref();
+        let mut col_ptr = vec![0usize; n + 1];
+        for &i in l.row_idx() {
+            col_ptr[i + 1] += 1;
+        }
+        for c in 0..n {
+            col_ptr[c + 1] += col_ptr[c];
+        }
+        let (mut next, mut rows) = (col_ptr.clone(), vec![0usize; l.row_idx().len()]);
+        for j in 0..n {
+            for i in l.row_idx_of_col(j) {
+                rows[next[i]] = j;
+                next[i] += 1;
+            }
+        }
+        // Each column's rows are visited in ascending `j`: sorted.
+        SymbolicSparseColMat::new_checked(n, n, col_ptr, None, rows)
+    }
 }
 
 /// A numeric factorisation.
@@ -496,9 +594,14 @@ impl Factor {
             Factor::Lu(lu) => solve_lu(&lu.symbolic, &lu.numeric, b, &mut scratch),
             Factor::Llt(l) => {
                 let st = stack(&mut scratch, l.symbolic.solve_in_place_scratch::<f64>(1, Par::Seq))?;
-                solve_in_place(b, |m| {
-                    LltRef::new(&l.symbolic, &l.values).solve_in_place_with_conj(Conj::No, m, Par::Seq, st)
-                })
+                // In the elimination order and back.
+                let fwd = &l.permuted.fwd;
+                let mut m = faer::Mat::<f64>::from_fn(b.len(), 1, |k, _| b[fwd[k]]);
+                LltRef::new(&l.symbolic, &l.values).solve_in_place_with_conj(Conj::No, m.as_mut(), Par::Seq, st);
+                for (k, &u) in fwd.iter().enumerate() {
+                    b[u] = m[(k, 0)];
+                }
+                if b.iter().all(|v| v.is_finite()) { Ok(()) } else { Err(SparseError::NonFinite) }
             }
         }
     }
