@@ -234,4 +234,23 @@ fn the_command_line_checks_runs_and_reports_errors() {
     assert!(err.contains("missing.msh"), "{err}");
     assert!(!stdout.contains("run id"), "a stream announced for a scene that did not build:\n{stdout}");
     assert!(!rec.exists(), "a recording left behind");
+    // Nor does a run whose checkpoint to resume from cannot be read.
+    std::fs::write(&path, scene("", DECAY)).unwrap();
+    let missing = dir.join("missing.bin");
+    let o = run(&[
+        "run",
+        path.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+        "-q",
+        "--resume",
+        missing.to_str().unwrap(),
+        "--record",
+        rec.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    let (stdout, err) = (String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    assert!(err.contains("missing.bin"), "{err}");
+    assert!(!stdout.contains("run id"), "a stream announced for a run that did not start:\n{stdout}");
+    assert!(!rec.exists(), "a recording left behind by a run that did not start");
 }

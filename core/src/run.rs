@@ -76,8 +76,9 @@ pub struct RunOptions<'a> {
     /// Where frames go: diagnostics every step, particles at output times (shared memory,
     /// recordings). Empty: nothing is built.
     pub sinks: Vec<Box<dyn FrameSink + 'a>>,
-    /// Opens more sinks once the scene has built, so that a scene that does not build
-    /// announces no live stream and leaves no recording behind.
+    /// Opens more sinks once the scene has built and the checkpoint to resume from (if any)
+    /// has been read, so that a run that cannot start announces no live stream and leaves no
+    /// recording behind.
     pub open_sinks: Option<OpenSinks<'a>>,
 }
 
@@ -150,11 +151,8 @@ struct Runner<'s, 'a, D: Dim> {
 }
 
 impl<'s, 'a, D: Dim + FromAny<D>> Runner<'s, 'a, D> {
-    fn new(scene: &'s Scene, mut opts: RunOptions<'a>) -> Result<Self, RunError> {
+    fn new(scene: &'s Scene, opts: RunOptions<'a>) -> Result<Self, RunError> {
         let built = scene.build::<D>(opts.shuffle).map_err(Box::new)?;
-        if let Some(open) = opts.open_sinks.take() {
-            opts.sinks.extend(open()?);
-        }
         let name = scene
             .spec
             .output
@@ -178,9 +176,11 @@ impl<'s, 'a, D: Dim + FromAny<D>> Runner<'s, 'a, D> {
         std::fs::create_dir_all(&self.opts.out).map_err(|e| io(&self.opts.out, e))?;
         if let Some(ck) = self.opts.resume.clone() {
             self.restore(&ck)?;
+            self.open_sinks()?;
             // The output times past the checkpoint's (the steps are sized to land on them).
             self.schedule_next();
         } else {
+            self.open_sinks()?;
             self.record_probes();
             self.write_frame()?;
             self.stream(true, Instant::now());
@@ -367,6 +367,17 @@ impl<'s, 'a, D: Dim + FromAny<D>> Runner<'s, 'a, D> {
         let bytes = self.checkpoint(t0.elapsed().as_secs_f64()).encode(self.hash).map_err(|e| io(&path, e))?;
         write_atomic(&path, &bytes).map_err(|e| io(&path, e))?;
         self.sim.times.output += t.elapsed().as_secs_f64();
+        Ok(())
+    }
+
+    /// Opens the sinks [`RunOptions::open_sinks`] gives, once the run has what it starts from
+    /// (the scene built, a checkpoint read): a run that cannot start announces no stream and
+    /// leaves no recording.
+    fn open_sinks(&mut self) -> Result<(), RunError> {
+        if let Some(open) = self.opts.open_sinks.take() {
+            let more = open()?;
+            self.opts.sinks.extend(more);
+        }
         Ok(())
     }
 
