@@ -128,6 +128,11 @@ fn load(path: Option<&Path>) -> miette::Result<Scene> {
 
 fn main() -> ExitCode {
     pfem::link_plugins();
+    // The main thread is one of rayon's workers (the first; the pool's size still follows
+    // RAYON_NUM_THREADS or the CPU count): a parallel loop called from it then runs its share
+    // in place, instead of being handed to a pool thread while the main thread sleeps, a wake-up
+    // and a sleep per parallel call.
+    let _ = rayon::ThreadPoolBuilder::new().use_current_thread().build_global();
     let cli = Cli::parse();
     match dispatch(cli.command) {
         Ok(code) => code,
