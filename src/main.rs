@@ -128,11 +128,7 @@ fn load(path: Option<&Path>) -> miette::Result<Scene> {
 
 fn main() -> ExitCode {
     pfem::link_plugins();
-    // The main thread is one of rayon's workers (the first; the pool's size still follows
-    // RAYON_NUM_THREADS or the CPU count): a parallel loop called from it then runs its share
-    // in place, instead of being handed to a pool thread while the main thread sleeps, a wake-up
-    // and a sleep per parallel call.
-    let _ = rayon::ThreadPoolBuilder::new().use_current_thread().build_global();
+    pfem::init_threads();
     let cli = Cli::parse();
     match dispatch(cli.command) {
         Ok(code) => code,
@@ -254,7 +250,7 @@ fn run(
         Some(id) if !id.is_empty() => id.to_string(),
         _ => pfem::core::stream::run_id(&stem),
     };
-    // Opened once the scene has built.
+    // Opened once the scene has built and the checkpoint to resume from (if any) is read.
     let stream_id = run_id.clone();
     let open_sinks = move || -> Result<Vec<Box<dyn FrameSink>>, RunError> {
         let mut sinks: Vec<Box<dyn FrameSink>> = Vec::new();

@@ -367,10 +367,11 @@ impl Pattern {
     /// Factorises a symmetric positive definite matrix with Cholesky (the lower triangle is
     /// read); the symbolic part (the ordering, given or AMD's) is computed on first use.
     /// Supernodal kernels are forced for the same reason as in [`Pattern::lu`]. The matrix is
-    /// permuted into the elimination order here, once per pattern, and faer factorises it in
-    /// its own order: given an ordering, faer permutes the matrix in its symbolic analysis and
-    /// again in every numeric factorisation, and a numeric factorisation here only gathers the
-    /// values: 1.9 % less time per fractional-step dam-break step (median of 8 pairs run at
+    /// permuted into the elimination order here, once per pattern (two counting sorts: the
+    /// permuted lower triangle, and its transpose for the symbolic analysis), and faer is given
+    /// the identity order: given an ordering, faer permutes the matrix in its symbolic
+    /// analysis and again in every numeric factorisation, where here a numeric factorisation
+    /// only gathers the values: 1.9 % less time per fractional-step dam-break step (median of 8 pairs run at
     /// once, the cores swapped each pair), where the pattern changes every step.
     pub fn cholesky(&mut self, values: &[f64]) -> Result<Factor, SparseError> {
         let a = Matrix::of(&self.symbolic, self.argsort.as_ref(), self.entries, values)?;
@@ -537,6 +538,7 @@ impl Permuted {
             col_ptr[c + 1] += col_ptr[c];
         }
         let nnz = col_ptr[n];
+        assert!(a.row_idx().len() <= u32::MAX as usize, "value indices are u32");
         let (mut next, mut rows, mut from) = (col_ptr.clone(), vec![0usize; nnz], vec![0u32; nnz]);
         for j in 0..n {
             let pj = inv[j];
@@ -596,6 +598,13 @@ impl Factor {
                 let st = stack(&mut scratch, l.symbolic.solve_in_place_scratch::<f64>(1, Par::Seq))?;
                 // In the elimination order and back.
                 let fwd = &l.permuted.fwd;
+                if b.len() != fwd.len() {
+                    return Err(SparseError::Pattern(format!(
+                        "a right-hand side of {} for a matrix of {}",
+                        b.len(),
+                        fwd.len()
+                    )));
+                }
                 let mut m = faer::Mat::<f64>::from_fn(b.len(), 1, |k, _| b[fwd[k]]);
                 LltRef::new(&l.symbolic, &l.values).solve_in_place_with_conj(Conj::No, m.as_mut(), Par::Seq, st);
                 for (k, &u) in fwd.iter().enumerate() {

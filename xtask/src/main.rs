@@ -170,6 +170,8 @@ enum Bench {
 }
 
 fn main() {
+    // As `pfem` does, so that in-process runs (bench fluid, validate, study) time the same code.
+    pfem::init_threads();
     let cli = Cli::parse();
     let result = match cli.task {
         Task::Bench { what: Bench::Remesh { json, quick, repeat } } => {

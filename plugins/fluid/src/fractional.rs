@@ -313,6 +313,7 @@ impl Fractional {
                     let kab = |ci: usize, cj: usize| ke[(ia * (n + 1) + ci) * s + ib * (n + 1) + cj];
                     if fa == full && fb == full {
                         // Both nodes' velocities free (most pairs): no test per component.
+                        debug_assert!(va != u32::MAX && vb != u32::MAX, "free components have a block");
                         let rel_b = slots[ib * v + ia] as usize - graph.ptr[ub] as usize;
                         for ci in 0..n {
                             let j = va as usize + ci;
