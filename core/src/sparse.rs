@@ -80,9 +80,7 @@ pub struct Pattern {
     argsort: Option<faer::sparse::Argsort<usize>>,
     entries: usize,
     lu: Option<Arc<LuSymbolic>>,
-    llt: Option<Arc<SymbolicCholesky<usize>>>,
-    /// The lower triangle permuted into the Cholesky elimination order, made with `llt`.
-    llt_permuted: Option<Arc<Permuted>>,
+    llt: Option<Arc<LltSymbolic>>,
     /// A fill-reducing ordering given instead of AMD (Cholesky) or COLAMD (LU): (forward,
     /// inverse).
     ordering: Option<(Vec<usize>, Vec<usize>)>,
@@ -130,7 +128,6 @@ impl Pattern {
             entries: pairs.len(),
             lu: None,
             llt: None,
-            llt_permuted: None,
             ordering: None,
             lu_numeric: None,
             llt_values: Vec::new(),
@@ -151,7 +148,6 @@ impl Pattern {
             entries,
             lu: None,
             llt: None,
-            llt_permuted: None,
             ordering: None,
             lu_numeric: None,
             llt_values: Vec::new(),
@@ -187,7 +183,6 @@ impl Pattern {
         }
         self.ordering = Some((order, inv));
         self.llt = None;
-        self.llt_permuted = None;
         self.lu = None;
         Ok(())
     }
@@ -195,8 +190,8 @@ impl Pattern {
     /// The elimination order of the Cholesky factorisation (after the first one) and the
     /// number of entries of its factor (the fill).
     pub fn cholesky_order(&self) -> Option<(Vec<usize>, usize)> {
-        let (sym, p) = (self.llt.as_ref()?, self.llt_permuted.as_ref()?);
-        Some((p.fwd.clone(), sym.len_val()))
+        let sym = self.llt.as_ref()?;
+        Some((sym.permuted.fwd.clone(), sym.symbolic.len_val()))
     }
 
     /// Matrix size.
@@ -371,12 +366,12 @@ impl Pattern {
     /// permuted lower triangle, and its transpose for the symbolic analysis), and faer is given
     /// the identity order: given an ordering, faer permutes the matrix in its symbolic
     /// analysis and again in every numeric factorisation, where here a numeric factorisation
-    /// only gathers the values: 1.9 % less time per fractional-step dam-break step (median of 8 pairs run at
-    /// once, the cores swapped each pair), where the pattern changes every step.
+    /// only gathers the values: 1.9 % less time per fractional-step dam-break step (median of
+    /// 8 pairs run at once, the cores swapped each pair), where the pattern changes every step.
     pub fn cholesky(&mut self, values: &[f64]) -> Result<Factor, SparseError> {
         let a = Matrix::of(&self.symbolic, self.argsort.as_ref(), self.entries, values)?;
         let a = a.as_ref();
-        if self.llt.is_none() || self.llt_permuted.is_none() {
+        if self.llt.is_none() {
             let fail = |e: faer::sparse::FaerError| SparseError::Factor(format!("{e:?}"));
             let (fwd, inv) = match &self.ordering {
                 Some(o) => o.clone(),
@@ -406,27 +401,27 @@ impl Pattern {
             let upper = permuted.upper();
             let sym = factorize_symbolic_cholesky(upper.as_ref(), Side::Upper, SymmetricOrdering::Identity, params)
                 .map_err(fail)?;
-            self.llt = Some(Arc::new(sym));
-            self.llt_permuted = Some(Arc::new(permuted));
+            self.llt = Some(Arc::new(LltSymbolic { symbolic: sym, permuted }));
         }
-        let (sym, permuted) = (self.llt.clone().expect("set"), self.llt_permuted.clone().expect("set"));
+        let sym = self.llt.clone().expect("set");
         let val = a.val();
-        let pa: Vec<f64> = permuted.from.iter().map(|&k| val[k as usize]).collect();
-        let pa = SparseColMatRef::new(permuted.lower.as_ref(), &pa);
+        let pa: Vec<f64> = sym.permuted.from.iter().map(|&k| val[k as usize]).collect();
+        let pa = SparseColMatRef::new(sym.permuted.lower.as_ref(), &pa);
         let mut l = std::mem::take(&mut self.llt_values);
-        l.resize(sym.len_val(), 0.0);
-        let req = sym.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default());
-        sym.factorize_numeric_llt(
-            &mut l,
-            pa,
-            Side::Lower,
-            Default::default(),
-            Par::Seq,
-            stack(&mut self.scratch, req)?,
-            Default::default(),
-        )
-        .map_err(|e| SparseError::Factor(format!("{e:?}")))?;
-        Ok(Factor::Llt(Box::new(LltFactor { symbolic: sym, permuted, values: l })))
+        l.resize(sym.symbolic.len_val(), 0.0);
+        let req = sym.symbolic.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default());
+        sym.symbolic
+            .factorize_numeric_llt(
+                &mut l,
+                pa,
+                Side::Lower,
+                Default::default(),
+                Par::Seq,
+                stack(&mut self.scratch, req)?,
+                Default::default(),
+            )
+            .map_err(|e| SparseError::Factor(format!("{e:?}")))?;
+        Ok(Factor::Llt(Box::new(LltFactor { symbolic: sym, values: l })))
     }
 
     /// Factorises with Cholesky and solves `A x = b` in place, keeping the factor's storage for
@@ -503,11 +498,16 @@ pub struct LuFactor {
     numeric: LuNumeric,
 }
 
-/// A numeric Cholesky factorisation with its symbolic part, of the matrix in its elimination
-/// order.
+/// A symbolic Cholesky: faer's analysis of the matrix permuted into its elimination order,
+/// and that permutation.
+struct LltSymbolic {
+    symbolic: SymbolicCholesky<usize>,
+    permuted: Permuted,
+}
+
+/// A numeric Cholesky factorisation with its symbolic part.
 pub struct LltFactor {
-    symbolic: Arc<SymbolicCholesky<usize>>,
-    permuted: Arc<Permuted>,
+    symbolic: Arc<LltSymbolic>,
     values: Vec<f64>,
 }
 
@@ -595,9 +595,10 @@ impl Factor {
         match self {
             Factor::Lu(lu) => solve_lu(&lu.symbolic, &lu.numeric, b, &mut scratch),
             Factor::Llt(l) => {
-                let st = stack(&mut scratch, l.symbolic.solve_in_place_scratch::<f64>(1, Par::Seq))?;
+                let sym = &l.symbolic.symbolic;
+                let st = stack(&mut scratch, sym.solve_in_place_scratch::<f64>(1, Par::Seq))?;
                 // In the elimination order and back.
-                let fwd = &l.permuted.fwd;
+                let fwd = &l.symbolic.permuted.fwd;
                 if b.len() != fwd.len() {
                     return Err(SparseError::Pattern(format!(
                         "a right-hand side of {} for a matrix of {}",
@@ -605,12 +606,14 @@ impl Factor {
                         fwd.len()
                     )));
                 }
-                let mut m = faer::Mat::<f64>::from_fn(b.len(), 1, |k, _| b[fwd[k]]);
-                LltRef::new(&l.symbolic, &l.values).solve_in_place_with_conj(Conj::No, m.as_mut(), Par::Seq, st);
-                for (k, &u) in fwd.iter().enumerate() {
-                    b[u] = m[(k, 0)];
+                let mut y: Vec<f64> = fwd.iter().map(|&u| b[u]).collect();
+                let solved = solve_in_place(&mut y, |m| {
+                    LltRef::new(sym, &l.values).solve_in_place_with_conj(Conj::No, m, Par::Seq, st)
+                });
+                for (&u, &v) in fwd.iter().zip(&y) {
+                    b[u] = v;
                 }
-                if b.iter().all(|v| v.is_finite()) { Ok(()) } else { Err(SparseError::NonFinite) }
+                solved
             }
         }
     }
