@@ -1063,6 +1063,61 @@ fn a_symmetry_plane_gives_the_half_of_a_symmetric_collapse() {
     assert!((half_fs - half_mono).abs() < 1e-4 * half_mono, "fractional step half {half_fs} vs monolithic {half_mono}");
 }
 
+/// Position and velocity of the particle that starts at the origin, on the edge of two symmetry
+/// planes (x = 0 and y = 0), after 0.05 s of a free block pulled away from both by a body force,
+/// with `scheme` in the fluid table.
+fn corner_of_two_symmetry_planes(scheme: &str) -> ([f64; 2], [f64; 2]) {
+    let h = 0.01;
+    let text = format!(
+        r#"dim = 2
+h = {h}
+gravity = [2.0, 3.0]
+[time]
+end = 0.05
+dt = 0.005
+[remesh]
+every = 1
+[materials.oil]
+density = 900.0
+viscosity = 0.1
+[[bodies]]
+kind = "fluid"
+material = "oil"
+box = {{ min = [{lo}, {lo}], max = [0.055, 0.055] }}
+[[fields]]
+type = "fluid"
+{scheme}
+symmetry = [{{ point = [0.0, 0.0], normal = [1.0, 0.0] }}, {{ point = [0.0, 0.0], normal = [0.0, 1.0] }}]
+"#,
+        lo = -0.5 * h,
+    );
+    let mut b = parse(&text).unwrap().build::<D2>(None).unwrap();
+    let p = &b.sim.world.particles;
+    let corner = (0..p.len()).find(|&i| p.positions()[i].length() < 1e-12).expect("a particle at the origin");
+    let id = p.ids()[corner];
+    while !b.sim.finished() {
+        b.sim.step().unwrap();
+    }
+    let p = &b.sim.world.particles;
+    let i = p.ids().iter().position(|&k| k == id).expect("the corner particle is kept");
+    let v = p.get(&Attr::<<D2 as Dim>::Point>::new("velocity")).unwrap()[i];
+    let x = p.positions()[i];
+    ([x[0], x[1]], [v[0], v[1]])
+}
+
+#[test]
+fn a_particle_on_the_edge_of_two_symmetry_planes_keeps_to_both() {
+    // Pulled away from both planes, the block stretches; the particle where they meet can move
+    // along neither normal, so it stays at the corner. (Holding only the first plane's normal
+    // let it slide up x = 0: measured y = 1.4e-2 m and 0.41 m/s after 0.05 s, monolithic.)
+    for scheme in ["", "scheme = \"fractional-step\"", "scheme = \"explicit\"\nbulk_modulus = 1e5"] {
+        let (x, v) = corner_of_two_symmetry_planes(scheme);
+        eprintln!("{scheme:?}: corner particle at {x:?}, velocity {v:?}");
+        assert!(x[0].abs() < 1e-12 && x[1].abs() < 1e-12, "{scheme:?}: left the corner: {x:?}");
+        assert!(v[0].abs() < 1e-12 && v[1].abs() < 1e-12, "{scheme:?}: velocity {v:?}");
+    }
+}
+
 /// Fluid velocities after 0.1 s of a block (0.1 x 0.05 m, h = 0.01) of a viscous fluid pushed
 /// along a floor by a horizontal body force of 2 m/s^2 (no gravity), with `extra` in the fluid
 /// table.

@@ -31,8 +31,9 @@ pub struct Explicit<'a, D: Dim> {
     pub fixed: &'a [bool],
     /// Whether each particle belongs to the mesh.
     pub meshed: &'a [bool],
-    /// Per flowing particle on a symmetry plane, the plane's normal axis: no velocity along it.
-    pub plane: &'a [Option<usize>],
+    /// Per flowing particle on symmetry planes, bit `k` set for each plane's normal axis `k`:
+    /// no velocity along it.
+    pub plane: &'a [u8],
     /// Linear artificial bulk viscosity coefficient `c_L` (`zeta = c_L rho c h`).
     pub bulk_viscosity: f64,
 }
@@ -142,7 +143,7 @@ impl<D: Dim> Explicit<'_, D> {
         let (mut x1, mut v1) = (x.to_vec(), v.to_vec());
         for u in (0..np).filter(|&u| self.meshed[u]) {
             for i in 0..n {
-                if !self.fixed[u] && self.plane[u] != Some(i) {
+                if !self.fixed[u] && self.plane[u] & 1 << i == 0 {
                     v1[u][i] = v[u][i] + dt * force[u][i] / mass[u];
                 }
                 // Walls move with their prescribed velocity.

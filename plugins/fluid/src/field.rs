@@ -134,10 +134,10 @@ pub struct Fluid<D: Dim> {
     body: [f64; 3],
     /// The nodal body force of `body_force_attribute` this step (added to `body`).
     nodal_body: Option<Vec<[f64; 3]>>,
-    /// Per particle this step: the one axis along which its velocity alone is prescribed (a
-    /// fluid particle on a symmetry plane: zero; a wall particle of a free-slip wall: the
-    /// wall's).
-    on_plane: Vec<Option<usize>>,
+    /// Per particle this step: bit `k` set when its velocity component `k` alone is
+    /// prescribed (a fluid particle on symmetry planes: zero along each plane's normal, two at
+    /// the edge where two meet; a wall particle of a free-slip wall: along the wall's).
+    on_plane: Vec<u8>,
     velocity_scale: f64,
     system: Option<Cache>,
     /// A void cache whose buffers the next one reuses.
@@ -271,23 +271,29 @@ impl<D: Dim> Fluid<D> {
         specs.iter().filter(|p| p.covers(x)).filter_map(|p| p.axis())
     }
 
-    /// Per particle, the axis along which alone its velocity is prescribed: flowing particles
-    /// on a symmetry plane (within h / 4) and wall particles of one free-slip wall (on or
-    /// behind its plane); a wall particle behind two walls of different axes stays no-slip.
-    fn on_planes(&self, x: &[[f64; 3]], flags: &[Flags], h: f64) -> Vec<Option<usize>> {
+    /// Per particle, the axes along which alone its velocity is prescribed (bit `k` for axis
+    /// `k`): flowing particles on symmetry planes (within h / 4; every plane that holds them, so
+    /// a particle on the edge of two keeps to both), and wall particles of one free-slip wall
+    /// (on or behind its plane); a wall particle behind two walls of different axes stays
+    /// no-slip (0: its whole velocity is prescribed).
+    fn on_planes(&self, x: &[[f64; 3]], flags: &[Flags], h: f64) -> Vec<u8> {
         (0..x.len())
             .map(|i| {
                 if !flags[i].intersects(PRESCRIBED) {
-                    return self.mirrors.iter().find(|m| m.holds(&x[i][..D::N], 0.25 * h)).map(|m| m.axis);
+                    return self
+                        .mirrors
+                        .iter()
+                        .filter(|m| m.holds(&x[i][..D::N], 0.25 * h))
+                        .fold(0, |mask, m| mask | 1 << m.axis);
                 }
                 if !flags[i].contains(Flags::WALL) {
-                    return None;
+                    return 0;
                 }
                 let mut axes = Self::planes_at(&self.c.free_slip, &x[i])
                     .filter(|(k, o, sign)| sign * (x[i][*k] - o) <= 0.25 * h)
                     .map(|p| p.0);
-                let first = axes.next()?;
-                axes.all(|k| k == first).then_some(first)
+                let Some(first) = axes.next() else { return 0 };
+                if axes.all(|k| k == first) { 1 << first } else { 0 }
             })
             .collect()
     }
@@ -302,8 +308,7 @@ impl<D: Dim> Fluid<D> {
         let mut count = vec![0u32; v.len()];
         for el in &world.mesh.elements {
             let ids = el.as_ref();
-            for &w in
-                ids.iter().filter(|&&w| self.on_plane[w as usize].is_some() && flags[w as usize].contains(Flags::WALL))
+            for &w in ids.iter().filter(|&&w| self.on_plane[w as usize] != 0 && flags[w as usize].contains(Flags::WALL))
             {
                 for &f in ids.iter().filter(|&&f| !flags[f as usize].intersects(RIGID)) {
                     for k in 0..3 {
@@ -339,7 +344,7 @@ impl<D: Dim> Fluid<D> {
         // Rigid particles do not move with the flow; their velocity is prescribed whole, or only
         // along the normal of a free-slip wall.
         let rigid: Vec<bool> = flags.iter().map(|f| f.intersects(PRESCRIBED)).collect();
-        let fixed: Vec<bool> = rigid.iter().zip(&self.on_plane).map(|(&r, k)| r && k.is_none()).collect();
+        let fixed: Vec<bool> = rigid.iter().zip(&self.on_plane).map(|(&r, &k)| r && k == 0).collect();
         let stale = self.elements.len() != elements.len();
         if stale || self.system.as_ref().is_none_or(|c| c.mesh_version != world.mesh_version) {
             // A remesh that changed nothing (the usual case between flips) keeps the pattern
@@ -599,7 +604,7 @@ impl<D: Dim> Fluid<D> {
             self.on_planes(&x, &flags, world.h)
         });
         let free =
-            |i: usize, c: usize| !flags[i].intersects(PRESCRIBED) && plane.as_ref().is_none_or(|p| p[i] != Some(c));
+            |i: usize, c: usize| !flags[i].intersects(PRESCRIBED) && plane.as_ref().is_none_or(|p| p[i] & 1 << c == 0);
         let mut graph = None;
         let made =
             volume::give_back::<D>(&active, world.particles.positions_mut(), &flags, free, -debt, world.h, &mut graph);
@@ -1162,9 +1167,12 @@ impl<D: Dim> Field<D> for Fluid<D> {
         // Particles on a symmetry plane: no velocity across it.
         self.on_plane = self.on_planes(&s0.x, p.flags(), world.h);
         self.free_slip_particles =
-            self.on_plane.iter().zip(p.flags()).filter(|(k, f)| k.is_some() && f.contains(Flags::WALL)).count();
-        for (i, k) in self.on_plane.iter().enumerate() {
-            if let Some(k) = k.filter(|_| !p.flags()[i].intersects(PRESCRIBED)) {
+            self.on_plane.iter().zip(p.flags()).filter(|(k, f)| **k != 0 && f.contains(Flags::WALL)).count();
+        for (i, &mask) in self.on_plane.iter().enumerate() {
+            if p.flags()[i].intersects(PRESCRIBED) {
+                continue;
+            }
+            for k in (0..D::N).filter(|&k| mask & 1 << k != 0) {
                 s0.v[i][k] = 0.0;
                 if let Some(h) = s0.history.as_mut() {
                     h.d[i][k] = 0.0;

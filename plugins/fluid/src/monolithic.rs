@@ -46,8 +46,8 @@ pub const NONE: u32 = u32::MAX;
 
 impl Dofs {
     /// Numbers the unknowns node by node: meshed nodes get a pressure, and a velocity unless
-    /// `fixed[i]`; `normal[i] = Some(k)` prescribes component `k` alone (a symmetry plane).
-    pub fn new<D: Dim>(elements: &[D::Simplex], fixed: &[bool], normal: &[Option<usize>]) -> Self {
+    /// `fixed[i]`; bit `k` of `normal[i]` prescribes component `k` alone (a symmetry plane).
+    pub fn new<D: Dim>(elements: &[D::Simplex], fixed: &[bool], normal: &[u8]) -> Self {
         let n = fixed.len();
         let mut meshed = vec![false; n];
         for s in elements {
@@ -63,7 +63,7 @@ impl Dofs {
                 continue;
             }
             for c in 0..D::N {
-                if fixed[i] || normal.get(i).copied().flatten() == Some(c) {
+                if fixed[i] || normal.get(i).is_some_and(|&m| m & 1 << c != 0) {
                     index[i][c] = FIXED;
                 } else {
                     index[i][c] = count;
