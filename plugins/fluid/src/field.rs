@@ -171,6 +171,8 @@ pub struct Fluid<D: Dim> {
     attempt_iterated: bool,
     /// LU factorisations of the monolithic scheme (the other iterations reuse one).
     factorisations: u64,
+    /// Monolithic patterns whose LU without pivoting met a vanishing pivot (then pivoted).
+    pivoting_patterns: u64,
     /// Wall particles of free-slip walls in the last step.
     free_slip_particles: usize,
     /// Counters.
@@ -221,6 +223,7 @@ impl<D: Dim> Fluid<D> {
             iterated_retries: 0,
             attempt_iterated: false,
             factorisations: 0,
+            pivoting_patterns: 0,
             free_slip_particles: 0,
             steps: 0,
             iterations: 0,
@@ -493,6 +496,7 @@ impl<D: Dim> Fluid<D> {
             match &mut cache.linear {
                 Linear::Monolithic(sys) => sys.solve(local, &mut x, refactor, newton).map(|f| {
                     self.factorisations += u64::from(f);
+                    self.pivoting_patterns += u64::from(sys.take_fallback());
                 }),
                 Linear::Fractional(fs) => {
                     let before = (fs.cg_iterations, fs.pressure_iterations, fs.pressure_cg_iterations);
@@ -1323,6 +1327,7 @@ impl<D: Dim> Field<D> for Fluid<D> {
         m.insert("sparse_patterns".into(), self.patterns as f64);
         if self.c.scheme == Scheme::Monolithic {
             m.insert("lu_factorisations_per_step".into(), self.factorisations as f64 / self.steps.max(1) as f64);
+            m.insert("lu_pivoting_patterns".into(), self.pivoting_patterns as f64);
         }
         m.insert("wall_contacts".into(), self.contacts as f64);
         m.insert("collapsed_elements".into(), self.collapsed as f64);

@@ -302,12 +302,16 @@ pub struct System {
     dof: Vec<u32>,
     /// Sparse values.
     pub values: Vec<f64>,
+    /// The LU without pivoting met a vanishing pivot on this pattern: faer's pivoting LU (in
+    /// COLAMD's column order) from then on.
+    pivoting: bool,
+    /// The fallback happened and was not yet reported ([`Self::take_fallback`]).
+    fell_back: bool,
 }
 
-/// The LU's column order: AMD on the square of the node graph, each node's unknowns together.
-/// The square is the pattern of `A^T A` node by node, which COLAMD orders the columns for;
-/// AMD on it has a ninth of COLAMD's entries in 2D (a sixteenth in 3D) and measured the same
-/// fill. (COLAMD on the monolithic matrix was 16 % of a dam-break step.)
+/// The elimination order of the LU without pivoting: AMD on the node graph, each node's
+/// unknowns together, its velocity before its pressure (the pressure's pivot then has the
+/// velocity's part; see `pfem_core::sparse::Pattern::unpivoted_solve`).
 fn lu_order<D: Dim>(graph: &Graph, dofs: &Dofs) -> Result<Vec<usize>, SparseError> {
     let nodes = dofs.index.len();
     let meshed: Vec<u32> = (0..nodes as u32).filter(|&u| dofs.index[u as usize][D::N] < FIXED).collect();
@@ -316,8 +320,12 @@ fn lu_order<D: Dim>(graph: &Graph, dofs: &Dofs) -> Result<Vec<usize>, SparseErro
         local[u as usize] = i as u32;
     }
     // The graph's nodes are the meshed ones (both come from the same elements).
-    let (ptr, rows) = graph.square(&meshed, &local, |_| true);
-    let rows: Vec<usize> = rows.iter().map(|&r| r as usize).collect();
+    let mut ptr = vec![0usize];
+    let mut rows = Vec::new();
+    for &u in &meshed {
+        rows.extend(graph.neighbours(u as usize).iter().map(|&b| local[b as usize] as usize));
+        ptr.push(rows.len());
+    }
     let order = pfem_core::sparse::amd_order(meshed.len(), &ptr, &rows)?;
     Ok(order
         .iter()
@@ -387,7 +395,7 @@ impl System {
         pattern.set_ordering(lu_order::<D>(graph, dofs)?)?;
         values.clear();
         values.resize(entries, 0.0);
-        Ok(Self { pattern, at, col_ptr: col_start, v: D::V, dof, values })
+        Ok(Self { pattern, at, col_ptr: col_start, v: D::V, dof, values, pivoting: false, fell_back: false })
     }
 
     /// Solves the linearised system of the element matrices in `local`: `x` receives the new
@@ -401,7 +409,12 @@ impl System {
             if !newton {
                 self.subtract_product(local, x, &mut r);
             }
-            if self.pattern.lu_resolve(&mut r)? {
+            let resolved = if self.pivoting {
+                self.pattern.lu_resolve(&mut r)?
+            } else {
+                self.pattern.unpivoted_resolve(&mut r)?
+            };
+            if resolved {
                 if newton {
                     x.copy_from_slice(&r);
                 } else {
@@ -412,8 +425,24 @@ impl System {
         }
         self.scatter(local);
         x.copy_from_slice(&local.rhs);
+        if !self.pivoting {
+            match self.pattern.unpivoted_solve(&self.values, x) {
+                Err(SparseError::ZeroPivot(_) | SparseError::NonFinite) => {
+                    self.pivoting = true;
+                    self.fell_back = true;
+                    self.pattern.clear_ordering();
+                    x.copy_from_slice(&local.rhs);
+                }
+                done => return done.map(|_| true),
+            }
+        }
         self.pattern.lu_solve(&self.values, x)?;
         Ok(true)
+    }
+
+    /// Whether this pattern fell back to the pivoting LU since last asked.
+    pub fn take_fallback(&mut self) -> bool {
+        std::mem::take(&mut self.fell_back)
     }
 
     /// Adds the element matrices into the sparse values: entry (a, ci; b, cj) of an element

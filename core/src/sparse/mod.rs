@@ -22,6 +22,8 @@ use faer::sparse::{Pair, SparseColMat, SparseColMatRef, SymbolicSparseColMat, Sy
 use faer::{Conj, Par, Side};
 use std::sync::Arc;
 
+mod unpivoted;
+
 /// Why a sparse solve failed.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum SparseError {
@@ -34,6 +36,9 @@ pub enum SparseError {
     /// The solution is not finite.
     #[error("the solution is not finite (singular system?)")]
     NonFinite,
+    /// The LU without pivoting met a vanishing pivot (pivoting is needed).
+    #[error("the LU without pivoting met a vanishing pivot at unknown {0}")]
+    ZeroPivot(usize),
 }
 
 /// The matrix of a pattern and its values: the values in place when they are given one per
@@ -81,6 +86,8 @@ pub struct Pattern {
     entries: usize,
     lu: Option<Arc<LuSymbolic>>,
     llt: Option<Arc<LltSymbolic>>,
+    unpivoted: Option<Arc<UnpivotedSymbolic>>,
+    unpivoted_numeric: Option<unpivoted::Numeric>,
     /// A fill-reducing ordering given instead of AMD (Cholesky) or COLAMD (LU): (forward,
     /// inverse).
     ordering: Option<(Vec<usize>, Vec<usize>)>,
@@ -121,18 +128,7 @@ impl Pattern {
         let idx: Vec<Pair<usize, usize>> = pairs.iter().map(|&(row, col)| Pair { row, col }).collect();
         let (symbolic, argsort) = SymbolicSparseColMat::try_new_from_indices(n, n, &idx)
             .map_err(|e| SparseError::Pattern(format!("{e:?}")))?;
-        Ok(Self {
-            n,
-            symbolic,
-            argsort: Some(argsort),
-            entries: pairs.len(),
-            lu: None,
-            llt: None,
-            ordering: None,
-            lu_numeric: None,
-            llt_values: Vec::new(),
-            scratch: Vec::new(),
-        })
+        Ok(Self::of_symbolic(symbolic, Some(argsort), pairs.len()))
     }
 
     /// A pattern from compressed columns (`col_ptr` of length `n + 1`, the rows of each column
@@ -141,24 +137,36 @@ impl Pattern {
     pub fn from_columns(n: usize, col_ptr: Vec<usize>, rows: Vec<usize>) -> Result<Self, SparseError> {
         let entries = rows.len();
         let symbolic = SymbolicSparseColMat::new_checked(n, n, col_ptr, None, rows);
-        Ok(Self {
-            n,
+        Ok(Self::of_symbolic(symbolic, None, entries))
+    }
+
+    /// A pattern with no factorisation yet.
+    fn of_symbolic(
+        symbolic: SymbolicSparseColMat<usize>,
+        argsort: Option<faer::sparse::Argsort<usize>>,
+        entries: usize,
+    ) -> Self {
+        Self {
+            n: symbolic.ncols(),
             symbolic,
-            argsort: None,
+            argsort,
             entries,
             lu: None,
             llt: None,
+            unpivoted: None,
+            unpivoted_numeric: None,
             ordering: None,
             lu_numeric: None,
             llt_values: Vec::new(),
             scratch: Vec::new(),
-        })
+        }
     }
 
     /// Takes over the numeric storage of another pattern's factorisations (a mesh's successor
     /// reuses its predecessor's buffers instead of allocating them anew every step).
     pub fn reuse_storage(&mut self, old: Pattern) {
         self.lu_numeric = old.lu_numeric;
+        self.unpivoted_numeric = old.unpivoted_numeric;
         let mut v = old.llt_values;
         v.clear();
         self.llt_values = v;
@@ -184,7 +192,17 @@ impl Pattern {
         self.ordering = Some((order, inv));
         self.llt = None;
         self.lu = None;
+        self.unpivoted = None;
         Ok(())
+    }
+
+    /// Drops a given ordering: AMD (Cholesky, LU without pivoting) or COLAMD (LU) from the next
+    /// symbolic analyses on.
+    pub fn clear_ordering(&mut self) {
+        self.ordering = None;
+        self.llt = None;
+        self.lu = None;
+        self.unpivoted = None;
     }
 
     /// The elimination order of the Cholesky factorisation (after the first one) and the
@@ -435,6 +453,60 @@ impl Pattern {
         r
     }
 
+    /// Factorises with LU without pivoting (see [`unpivoted`]) and solves `A x = b` in place,
+    /// keeping the factors for [`Self::unpivoted_resolve`]. The pattern must be symmetric; the
+    /// order is the one given, else AMD's. [`SparseError::ZeroPivot`] when a pivot vanishes
+    /// (the matrix then needs the pivoting [`Self::lu_solve`]); no factor is kept then.
+    pub fn unpivoted_solve(&mut self, values: &[f64], b: &mut [f64]) -> Result<(), SparseError> {
+        if b.len() != self.n {
+            return Err(SparseError::Pattern(format!("a right-hand side of {} for a matrix of {}", b.len(), self.n)));
+        }
+        let a = Matrix::of(&self.symbolic, self.argsort.as_ref(), self.entries, values)?;
+        let a = a.as_ref();
+        if self.unpivoted.is_none() {
+            let (fwd, inv) = match &self.ordering {
+                Some(o) => o.clone(),
+                None => {
+                    let fwd = amd_order(self.n, a.symbolic().col_ptr(), a.symbolic().row_idx())?;
+                    let mut inv = vec![0; self.n];
+                    fwd.iter().enumerate().for_each(|(k, &u)| inv[u] = k);
+                    (fwd, inv)
+                }
+            };
+            self.unpivoted = Some(Arc::new(UnpivotedSymbolic::new(a.symbolic(), fwd, &inv)?));
+        }
+        let sym = self.unpivoted.clone().expect("set");
+        let val = a.val();
+        let lower: Vec<f64> = sym.lower_from.iter().map(|&k| val[k as usize]).collect();
+        let upper: Vec<f64> = sym.upper_from.iter().map(|&k| val[k as usize]).collect();
+        let mut num = self.unpivoted_numeric.take().unwrap_or_default();
+        unpivoted::factorize(&sym.structure, &lower, &upper, &mut num)
+            .map_err(|k| SparseError::ZeroPivot(sym.permuted.fwd[k]))?;
+        self.unpivoted_numeric = Some(num);
+        self.unpivoted_resolve(b).map(|_| ())
+    }
+
+    /// Solves `A x = b` in place with the last [`Self::unpivoted_solve`] factors of this
+    /// pattern; `Ok(false)` when there are none.
+    pub fn unpivoted_resolve(&mut self, b: &mut [f64]) -> Result<bool, SparseError> {
+        let (Some(sym), Some(num)) = (self.unpivoted.as_ref(), self.unpivoted_numeric.as_ref()) else {
+            return Ok(false);
+        };
+        if b.len() != self.n {
+            return Err(SparseError::Pattern(format!("a right-hand side of {} for a matrix of {}", b.len(), self.n)));
+        }
+        let fwd = &sym.permuted.fwd;
+        let mut x: Vec<f64> = fwd.iter().map(|&u| b[u]).collect();
+        unpivoted::solve(&sym.structure, num, &mut x);
+        if !x.iter().all(|v| v.is_finite()) {
+            return Err(SparseError::NonFinite);
+        }
+        for (k, &u) in fwd.iter().enumerate() {
+            b[u] = x[k];
+        }
+        Ok(true)
+    }
+
     /// `y = A x` for assembled values (for residuals).
     pub fn mul(&self, values: &[f64], x: &[f64], y: &mut [f64]) -> Result<(), SparseError> {
         let a = self.matrix(values)?;
@@ -459,6 +531,62 @@ pub fn amd_order(n: usize, col_ptr: &[usize], rows: &[usize]) -> Result<Vec<usiz
     faer::sparse::linalg::amd::order(&mut fwd, &mut inv, a, Default::default(), MemStack::new(&mut buf))
         .map_err(|e| SparseError::Factor(format!("{e:?}")))?;
     Ok(fwd)
+}
+
+/// The symbolic part of the LU without pivoting: the permuted lower triangle, the index among
+/// the matrix's values of each of its entries and of their transposes, and the factors'
+/// structure.
+struct UnpivotedSymbolic {
+    permuted: Permuted,
+    lower_from: Vec<u32>,
+    upper_from: Vec<u32>,
+    structure: unpivoted::Structure,
+}
+
+impl UnpivotedSymbolic {
+    fn new(a: SymbolicSparseColMatRef<'_, usize>, fwd: Vec<usize>, inv: &[usize]) -> Result<Self, SparseError> {
+        let n = a.ncols();
+        // The entry (j, i) of each (i, j): column i meets the rows j in ascending order.
+        let (col_ptr, row) = (a.col_ptr(), a.row_idx());
+        let mut next: Vec<usize> = col_ptr[..n].to_vec();
+        let mut transpose = vec![0u32; row.len()];
+        for j in 0..n {
+            for k in a.col_range(j) {
+                let i = row[k];
+                let t = next[i];
+                if t >= col_ptr[i + 1] || row[t] != j {
+                    return Err(SparseError::Pattern(format!("the pattern is not symmetric at ({i}, {j})")));
+                }
+                transpose[k] = t as u32;
+                next[i] += 1;
+            }
+        }
+        let permuted = Permuted::new(a, fwd, inv);
+        let upper = permuted.upper();
+        let params = CholeskySymbolicParams {
+            supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
+            ..Default::default()
+        };
+        let cholesky = factorize_symbolic_cholesky(upper.as_ref(), Side::Upper, SymmetricOrdering::Identity, params)
+            .map_err(|e| SparseError::Factor(format!("{e:?}")))?;
+        let l = permuted.lower.as_ref();
+        let structure = unpivoted::Structure::new(cholesky, l.col_ptr(), l.row_idx()).map_err(SparseError::Factor)?;
+        // `Permuted` keeps the lower triangle of `A`; where the order swaps an entry across the
+        // diagonal, the permuted lower entry is the transposed one.
+        let lr = permuted.lower.as_ref();
+        let (mut lower_from, mut upper_from) = (permuted.from.clone(), permuted.from.clone());
+        for c in 0..n {
+            for k in lr.col_range(c) {
+                let orig = permuted.from[k] as usize;
+                if inv[row[orig]] != lr.row_idx()[k] {
+                    lower_from[k] = transpose[orig];
+                } else {
+                    upper_from[k] = transpose[orig];
+                }
+            }
+        }
+        Ok(Self { permuted, lower_from, upper_from, structure })
+    }
 }
 
 /// A symbolic LU: the column order and faer's supernodal structure for it.
@@ -674,6 +802,103 @@ mod tests {
         let mut u = b.clone();
         q.lu(&cols).unwrap().solve(&mut u).unwrap();
         assert!(u.iter().zip(&x).all(|(a, b)| (a - b).abs() < 1e-12), "{u:?}");
+    }
+
+    /// A nonsymmetric matrix with the symmetric pattern of a 9-point `m x m` grid, by columns:
+    /// `blocks` unknowns per grid node (a velocity-pressure-like block of a positive definite
+    /// "velocity" part, a skew coupling and a small positive "pressure" diagonal), from `seed`.
+    fn nonsymmetric_grid(m: usize, blocks: usize, seed: u64) -> (usize, Vec<usize>, Vec<usize>, Vec<f64>) {
+        let nodes = m * m;
+        let n = nodes * blocks;
+        let mut rng = seed;
+        let mut next = || {
+            rng ^= rng << 13;
+            rng ^= rng >> 7;
+            rng ^= rng << 17;
+            (rng >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        let (mut col_ptr, mut rows, mut vals) = (vec![0], Vec::new(), Vec::new());
+        for u in 0..n {
+            let (node, cu) = (u / blocks, u % blocks);
+            let (x, y) = (node % m, node / m);
+            for dy in -1i64..=1 {
+                for dx in -1i64..=1 {
+                    let (xx, yy) = (x as i64 + dx, y as i64 + dy);
+                    if xx < 0 || yy < 0 || xx >= m as i64 || yy >= m as i64 {
+                        continue;
+                    }
+                    let other = yy as usize * m + xx as usize;
+                    for cr in 0..blocks {
+                        let r = other * blocks + cr;
+                        let pressure = |c: usize| c + 1 == blocks && blocks > 1;
+                        let v = if r == u {
+                            if pressure(cu) { 0.05 } else { 10.0 }
+                        } else if pressure(cr) != pressure(cu) {
+                            // A gradient and a divergence of opposite signs, plus noise.
+                            let sign = if pressure(cr) { -1.0 } else { 1.0 };
+                            sign * (0.5 + 0.1 * next()) + 0.2 * next()
+                        } else {
+                            0.3 * next()
+                        };
+                        rows.push(r);
+                        vals.push(v);
+                    }
+                }
+            }
+            col_ptr.push(rows.len());
+        }
+        (n, col_ptr, rows, vals)
+    }
+
+    #[test]
+    fn the_lu_without_pivoting_solves_nonsymmetric_block_systems_as_the_pivoting_lu() {
+        for (m, blocks, seed) in [(3, 1, 1), (9, 3, 2), (20, 3, 3), (12, 4, 4)] {
+            let (n, col_ptr, rows, vals) = nonsymmetric_grid(m, blocks, seed);
+            let x: Vec<f64> = (0..n).map(|i| (0.7 * i as f64).sin()).collect();
+            let mut p = Pattern::from_columns(n, col_ptr.clone(), rows.clone()).unwrap();
+            let mut b = vec![0.0; n];
+            p.mul(&vals, &x, &mut b).unwrap();
+            let mut y = b.clone();
+            p.unpivoted_solve(&vals, &mut y).unwrap();
+            let err = y.iter().zip(&x).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+            assert!(err < 1e-10, "{m} x {m} grid, {blocks} per node: error {err:e}");
+            // Node by node in AMD's order of the nodes (as the fluid orders them), again and
+            // with other values on the same structure.
+            let mut q = Pattern::from_columns(n, col_ptr.clone(), rows.clone()).unwrap();
+            let order: Vec<usize> = (0..m * m).rev().flat_map(|u| (0..blocks).map(move |c| u * blocks + c)).collect();
+            q.set_ordering(order).unwrap();
+            let scaled: Vec<f64> = vals.iter().enumerate().map(|(k, v)| v * (1.0 + 0.01 * (k % 7) as f64)).collect();
+            for v in [&vals, &scaled] {
+                let mut b = vec![0.0; n];
+                q.mul(v, &x, &mut b).unwrap();
+                let mut lu = b.clone();
+                q.lu(v).unwrap().solve(&mut lu).unwrap();
+                q.unpivoted_solve(v, &mut b).unwrap();
+                let gap = b.iter().zip(&lu).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+                assert!(gap < 1e-10, "{m} x {m}, {blocks} per node: {gap:e} from the pivoting LU");
+                // The factors are kept for a second right-hand side.
+                let mut again = vec![0.0; n];
+                q.mul(v, &lu, &mut again).unwrap();
+                assert!(q.unpivoted_resolve(&mut again).unwrap());
+                let gap = again.iter().zip(&lu).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+                assert!(gap < 1e-10, "resolve: {gap:e}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_lu_without_pivoting_reports_a_vanishing_pivot_and_an_unsymmetric_pattern() {
+        // [[0, 1], [1, 0]]: nonsingular, but its first pivot is 0.
+        let mut p = Pattern::from_columns(2, vec![0, 2, 4], vec![0, 1, 0, 1]).unwrap();
+        p.set_ordering(vec![0, 1]).unwrap();
+        let mut b = vec![1.0, 2.0];
+        assert_eq!(p.unpivoted_solve(&[0.0, 1.0, 1.0, 0.0], &mut b), Err(SparseError::ZeroPivot(0)));
+        assert!(!p.unpivoted_resolve(&mut b).unwrap(), "no factor kept");
+        // The pivoting LU solves it.
+        p.lu(&[0.0, 1.0, 1.0, 0.0]).unwrap().solve(&mut b).unwrap();
+        assert_eq!(b, vec![2.0, 1.0]);
+        let mut q = Pattern::from_columns(2, vec![0, 2, 3], vec![0, 1, 1]).unwrap();
+        assert!(matches!(q.unpivoted_solve(&[1.0, 1.0, 1.0], &mut b), Err(SparseError::Pattern(_))));
     }
 
     /// The 5-point Laplacian of an `m x m` grid plus the identity, lower triangle by columns.
