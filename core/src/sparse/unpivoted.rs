@@ -13,9 +13,7 @@
 //! vanishes or is not finite is reported, and the caller falls back to the pivoting LU.
 
 use faer::linalg::matmul::matmul;
-use faer::linalg::triangular_solve::{
-    solve_lower_triangular_in_place, solve_unit_lower_triangular_in_place, solve_upper_triangular_in_place,
-};
+use faer::linalg::triangular_solve::{solve_lower_triangular_in_place, solve_unit_lower_triangular_in_place};
 use faer::reborrow::{Reborrow, ReborrowMut};
 use faer::sparse::linalg::cholesky::supernodal::SymbolicSupernodalCholesky;
 use faer::sparse::linalg::cholesky::{SymbolicCholesky, SymbolicCholeskyRaw};
@@ -285,46 +283,50 @@ fn lu_in_place(mut a: MatMut<'_, f64>, scale: &[f64]) -> Result<(), usize> {
     lu_in_place(a22, &scale[h..]).map_err(|k| k + h)
 }
 
-/// Solves `L U x = b` in place (`b` in the factor's order).
+/// Solves `L U x = b` in place (`b` in the factor's order). Column by column over each
+/// panel's slices: a supernode is a few columns wide, where a dense triangular solve's call
+/// costs more than its work (measured: the solves took as long as the factorisation).
 pub(super) fn solve(st: &Structure, num: &Numeric, x: &mut [f64]) {
     let sn = st.sn();
-    let ns = sn.n_supernodes();
-    for s in 0..ns {
-        let (s0, s1) = (sn.supernode_begin()[s], sn.supernode_end()[s]);
-        let w = s1 - s0;
+    let (begin, end, val_at) = (sn.supernode_begin(), sn.supernode_end(), sn.col_ptr_for_val());
+    for s in 0..sn.n_supernodes() {
+        let (s0, w) = (begin[s], end[s] - begin[s]);
         let pattern = sn.supernode(s).pattern();
         let rows = w + pattern.len();
-        let at = sn.col_ptr_for_val()[s];
-        let panel = MatRef::from_column_major_slice(&num.l[at..at + rows * w], rows, w);
-        let (top, bot) = panel.split_at_row(w);
-        let xs = MatMut::from_column_major_slice_mut(&mut x[s0..s1], w, 1);
-        solve_unit_lower_triangular_in_place(top, xs, Par::Seq);
+        let panel = &num.l[val_at[s]..val_at[s] + rows * w];
         for j in 0..w {
+            let col = &panel[j * rows..(j + 1) * rows];
             let xj = x[s0 + j];
-            if xj != 0.0 {
-                for (i, &r) in pattern.iter().enumerate() {
-                    x[r] -= bot[(i, j)] * xj;
-                }
+            if xj == 0.0 {
+                continue;
+            }
+            // Unit lower diagonal block, then the rows below.
+            for (i, l) in col[j + 1..w].iter().enumerate() {
+                x[s0 + j + 1 + i] -= l * xj;
+            }
+            for (&r, l) in pattern.iter().zip(&col[w..]) {
+                x[r] -= l * xj;
             }
         }
     }
-    for s in (0..ns).rev() {
-        let (s0, s1) = (sn.supernode_begin()[s], sn.supernode_end()[s]);
-        let w = s1 - s0;
+    for s in (0..sn.n_supernodes()).rev() {
+        let (s0, w) = (begin[s], end[s] - begin[s]);
         let pattern = sn.supernode(s).pattern();
         let rows = w + pattern.len();
-        let at = sn.col_ptr_for_val()[s];
-        let upanel = MatRef::from_column_major_slice(&num.u[at..at + rows * w], rows, w);
-        let ubot = upanel.subrows(w, pattern.len());
+        let (lpanel, upanel) = (&num.l[val_at[s]..val_at[s] + rows * w], &num.u[val_at[s]..val_at[s] + rows * w]);
         for j in 0..w {
-            let mut acc = 0.0;
-            for (i, &r) in pattern.iter().enumerate() {
-                acc += ubot[(i, j)] * x[r];
-            }
+            let ucol = &upanel[j * rows + w..(j + 1) * rows];
+            let acc: f64 = pattern.iter().zip(ucol).map(|(&r, u)| u * x[r]).sum();
             x[s0 + j] -= acc;
         }
-        let panel = MatRef::from_column_major_slice(&num.l[at..at + rows * w], rows, w);
-        let xs = MatMut::from_column_major_slice_mut(&mut x[s0..s1], w, 1);
-        solve_upper_triangular_in_place(panel.split_at_row(w).0, xs, Par::Seq);
+        // Upper diagonal block, by columns from the last.
+        for j in (0..w).rev() {
+            let col = &lpanel[j * rows..j * rows + w];
+            let xj = x[s0 + j] / col[j];
+            x[s0 + j] = xj;
+            for (i, u) in col[..j].iter().enumerate() {
+                x[s0 + i] -= u * xj;
+            }
+        }
     }
 }
