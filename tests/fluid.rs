@@ -279,6 +279,63 @@ type = "fluid"
     assert!(contacts > 0.0);
 }
 
+#[test]
+fn a_flying_particle_against_a_wall_keeps_no_velocity_it_does_not_move_with() {
+    // One particle (too few to mesh) 0.45 h beside a column of wall particles, within the
+    // contact reach (h / 2) of each: falling, its path passes within reach of the wall particle
+    // below it. The contact used to keep it in place and drop only the velocity towards that
+    // wall particle, so gravity's part along the wall grew every step with no motion: in the
+    // dam break a splash particle held so on the right wall reached 29 m/s, and its h / |v|
+    // set the length of every step to the end (13,825 steps to 4 s instead of about 2,200).
+    // Now each step it moves with the velocity it keeps: the velocity left after the contact
+    // (sliding) when that path is free, else none.
+    let text = r#"dim = 2
+h = 0.01
+gravity = [0.0, -9.81]
+[time]
+end = 0.3
+dt = 0.005
+[remesh]
+every = 1
+[materials.water]
+density = 998.2
+viscosity = 1.002e-3
+[[bodies]]
+kind = "fluid"
+material = "water"
+box = { min = [-0.0045, 0.195], max = [0.0056, 0.2051] }
+[[bodies]]
+kind = "wall"
+box = { min = [0.0, -0.5], max = [0.02, 0.3] }
+[[fields]]
+type = "fluid"
+"#;
+    let mut b = parse(text).unwrap().build::<D2>(None).unwrap();
+    let fluid = |b: &pfem::core::scene::build::Built<D2>| {
+        let p = &b.sim.world.particles;
+        let i = (0..p.len()).find(|&i| p.flags()[i].contains(Flags::FLUID)).expect("the particle is kept");
+        let v = p.get(&Attr::<<D2 as Dim>::Point>::new("velocity")).unwrap()[i];
+        (p.positions()[i], v)
+    };
+    let (mut x, _) = fluid(&b);
+    let (mut fastest, mut worst) = (0.0f64, 0.0f64);
+    while !b.sim.finished() {
+        b.sim.step().unwrap();
+        let (y, v) = fluid(&b);
+        // The step's displacement against the velocity the particle keeps.
+        worst = worst.max(((y - x) - v * 0.005).length());
+        fastest = fastest.max(v.length());
+        x = y;
+    }
+    let contacts = b.sim.fields[0].figures()["wall_contacts"];
+    eprintln!(
+        "at {x:?} after 0.3 s; fastest {fastest:.3} m/s; displacement off dt v by {worst:.2e} m; {contacts} contacts"
+    );
+    assert!(contacts > 0.0, "the particle never touched the wall");
+    assert!(worst < 1e-12, "it kept a velocity it did not move with (off by {worst:e} m in a step)");
+    assert!(fastest <= 9.81 * 0.3 + 1e-9, "faster than free fall: {fastest} m/s");
+}
+
 /// The default dam break (`scenarios/dam_break.toml`), built, to run until `end` seconds with
 /// `extra` in the fluid table.
 fn dam_break(extra: &str, end: f64) -> pfem::core::scene::build::Built<D2> {

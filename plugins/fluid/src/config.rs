@@ -132,8 +132,9 @@ pub struct FluidConfig {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tau_time: Option<f64>,
     /// Keep isolated particles from passing through walls: a particle in free flight that
-    /// would come closer than `wall_contact * h` to a wall particle stops there and loses its
-    /// velocity towards the wall (0 turns it off).
+    /// would come closer than `wall_contact * h` to a wall particle loses its velocity towards
+    /// the wall and slides with the rest, or stays at rest where that path too comes that close
+    /// (0 turns it off).
     #[serde(default = "default_wall_contact")]
     pub wall_contact: f64,
     /// Give back the volume remeshing creates or destroys. The alpha shape adds elements no

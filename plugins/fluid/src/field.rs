@@ -1262,11 +1262,22 @@ impl<D: Dim> Field<D> for Fluid<D> {
                     pos[i][k] += ctx.dt * vel[i][k];
                 }
                 if let Some(n) = wall_contact::<D>(&walls, &start, &pos[i], reach) {
-                    // Stop at the contact and drop the velocity towards the wall.
-                    pos[i] = start;
+                    // An inelastic contact: the velocity towards the wall goes, and the particle
+                    // slides with the rest if that path is free, else stays at rest. It always
+                    // moves with the velocity it keeps: held in place with the rest kept (as
+                    // before), a particle beside a wall gained gravity's share along it every
+                    // step without moving (29 m/s on the dam break's right wall, whose h / |v|
+                    // then set every step's length).
                     let vn = vel[i].dot_with(&n);
                     if vn < 0.0 {
                         vel[i] -= n * vn;
+                    }
+                    let slide = start + vel[i] * ctx.dt;
+                    if wall_contact::<D>(&walls, &start, &slide, reach).is_some() {
+                        pos[i] = start;
+                        vel[i] = D::Point::zero();
+                    } else {
+                        pos[i] = slide;
                     }
                     self.contacts += 1;
                 }
