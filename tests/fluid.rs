@@ -288,8 +288,17 @@ fn a_flying_particle_against_a_wall_keeps_no_velocity_it_does_not_move_with() {
     // dam break a splash particle held so on the right wall reached 29 m/s, and its h / |v|
     // set the length of every step to the end (13,825 steps to 4 s instead of about 2,200).
     // Now each step it moves with the velocity it keeps: the velocity left after the contact
-    // (sliding) when that path is free, else none.
-    let text = r#"dim = 2
+    // (sliding) when that path is free, else none. Started level between two wall particles
+    // (y = 0.2), and 2 mm above one (y = 0.197: within reach of it from the start).
+    for y in [0.2, 0.197] {
+        flying_particle_beside_a_wall(y);
+    }
+}
+
+/// One particle falling from height `y` beside a wall column (see the test above).
+fn flying_particle_beside_a_wall(y: f64) {
+    let text = format!(
+        r#"dim = 2
 h = 0.01
 gravity = [0.0, -9.81]
 [time]
@@ -303,14 +312,17 @@ viscosity = 1.002e-3
 [[bodies]]
 kind = "fluid"
 material = "water"
-box = { min = [-0.0045, 0.195], max = [0.0056, 0.2051] }
+box = {{ min = [-0.0045, {lo}], max = [0.0056, {hi}] }}
 [[bodies]]
 kind = "wall"
-box = { min = [0.0, -0.5], max = [0.02, 0.3] }
+box = {{ min = [0.0, -0.5], max = [0.02, 0.3] }}
 [[fields]]
 type = "fluid"
-"#;
-    let mut b = parse(text).unwrap().build::<D2>(None).unwrap();
+"#,
+        lo = y - 0.005,
+        hi = y + 0.0051,
+    );
+    let mut b = parse(&text).unwrap().build::<D2>(None).unwrap();
     let fluid = |b: &pfem::core::scene::build::Built<D2>| {
         let p = &b.sim.world.particles;
         let i = (0..p.len()).find(|&i| p.flags()[i].contains(Flags::FLUID)).expect("the particle is kept");
@@ -318,6 +330,7 @@ type = "fluid"
         (p.positions()[i], v)
     };
     let (mut x, _) = fluid(&b);
+    let start = x;
     let (mut fastest, mut worst) = (0.0f64, 0.0f64);
     while !b.sim.finished() {
         b.sim.step().unwrap();
@@ -329,11 +342,13 @@ type = "fluid"
     }
     let contacts = b.sim.fields[0].figures()["wall_contacts"];
     eprintln!(
-        "at {x:?} after 0.3 s; fastest {fastest:.3} m/s; displacement off dt v by {worst:.2e} m; {contacts} contacts"
+        "from y = {y}: at {x:?} after 0.3 s; fastest {fastest:.3} m/s; displacement off dt v by {worst:.2e} m; {contacts} contacts"
     );
     assert!(contacts > 0.0, "the particle never touched the wall");
     assert!(worst < 1e-12, "it kept a velocity it did not move with (off by {worst:e} m in a step)");
     assert!(fastest <= 9.81 * 0.3 + 1e-9, "faster than free fall: {fastest} m/s");
+    // And it slides off instead of hanging on the wall at rest: free fall over 0.3 s is 0.441 m.
+    assert!(start.y - x.y > 0.4, "fell only {} m", start.y - x.y);
 }
 
 /// The default dam break (`scenarios/dam_break.toml`), built, to run until `end` seconds with

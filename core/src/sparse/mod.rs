@@ -549,6 +549,9 @@ impl UnpivotedSymbolic {
         // The entry (j, i) of each (i, j): column i meets the rows j in ascending order.
         let (col_ptr, row) = (a.col_ptr(), a.row_idx());
         let mut next: Vec<usize> = col_ptr[..n].to_vec();
+        if row.len() > u32::MAX as usize {
+            return Err(SparseError::Pattern(format!("{} entries: more than u32 indices address", row.len())));
+        }
         let mut transpose = vec![0u32; row.len()];
         for j in 0..n {
             for k in a.col_range(j) {

@@ -19,8 +19,10 @@ use faer::sparse::linalg::cholesky::supernodal::SymbolicSupernodalCholesky;
 use faer::sparse::linalg::cholesky::{SymbolicCholesky, SymbolicCholeskyRaw};
 use faer::{Accum, MatMut, MatRef, Par};
 
-/// A pivot this small against the largest entry of its column in the assembled matrix stops
-/// the factorisation (the caller then pivots).
+/// A pivot this small against the largest assembled entry of its column (diagonal block and
+/// below) stops the factorisation (the caller then pivots). It catches vanishing pivots only,
+/// not growth: rounding that grows stays in the solution, which the fluid's chord iterations
+/// (whose residual is exact) remove.
 const PIVOT_RATIO: f64 = 1e-12;
 
 /// The structure of the factors: faer's supernodes of the permuted pattern, and where each
@@ -71,6 +73,10 @@ impl Structure {
         };
         let n = sn.nrows();
         let ns = sn.n_supernodes();
+        // Value offsets are kept as u32 (`u32::MAX` marks the diagonal's missing transpose).
+        if sn.len_val() >= u32::MAX as usize {
+            return Err(format!("{} factor values: more than u32 offsets address", sn.len_val()));
+        }
         let mut of = vec![0u32; n];
         for s in 0..ns {
             let (s0, s1) = (sn.supernode_begin()[s], sn.supernode_end()[s]);
@@ -89,8 +95,7 @@ impl Structure {
                 let s = of[pattern[k]] as usize;
                 updates[s].push(d as u32);
                 let mid = pattern[k..].partition_point(|&r| (of[r] as usize) == s);
-                let wd = sn.supernode_end()[d] - sn.supernode_begin()[d];
-                largest_update = largest_update.max((pattern.len() - k) * mid.max(1)).max(wd);
+                largest_update = largest_update.max((pattern.len() - k) * mid);
                 k += mid;
             }
         }
@@ -134,7 +139,8 @@ impl Structure {
 pub(super) struct Numeric {
     pub(super) l: Vec<f64>,
     pub(super) u: Vec<f64>,
-    /// Largest assembled entry of each column, for the pivot test.
+    /// Largest assembled entry of each column's diagonal block and lower part (not of its
+    /// upper part), for the pivot test.
     scale: Vec<f64>,
     work: Vec<f64>,
 }

@@ -837,23 +837,34 @@ fn collapsed<D: Dim>() -> f64 {
 }
 
 /// The unit normal (from the wall particle towards the path) of the first wall particle that
-/// the straight path `a -> b` passes within `reach` of, if any. Isolated particles are few, so
-/// a scan over the wall particles is cheap enough.
+/// the straight path `a -> b` approaches within `reach` of, if any: at the path's closest point
+/// to it, or at `a` when `a` is within reach already (a particle touching a wall particle then
+/// slides around it: a path along that normal's tangent does not approach it). Isolated
+/// particles are few, so a scan over the wall particles is cheap enough.
 fn wall_contact<D: Dim>(walls: &[D::Point], a: &D::Point, b: &D::Point, reach: f64) -> Option<D::Point> {
     let d = *b - *a;
     let len2 = d.norm_sq();
     let mut best: Option<(f64, D::Point)> = None;
     for w in walls {
-        if (*w - *a).dot_with(&d) <= 0.0 {
-            continue; // moving away from this wall particle
+        let towards = (*w - *a).dot_with(&d);
+        // Moving away from this wall particle, or along its tangent (to rounding).
+        if towards <= 1e-12 * (*w - *a).length() * len2.sqrt() {
+            continue;
         }
         // Closest point of the segment to w.
-        let t = if len2 > 0.0 { ((*w - *a).dot_with(&d) / len2).clamp(0.0, 1.0) } else { 0.0 };
+        let t = if len2 > 0.0 { (towards / len2).clamp(0.0, 1.0) } else { 0.0 };
         let q = *a + d * t;
         let r = q - *w;
         let dist = r.length();
         if dist < reach && best.as_ref().is_none_or(|(bt, _)| t < *bt) {
-            let n = if dist > 0.0 { r * (1.0 / dist) } else { d * (-1.0 / len2.sqrt().max(f64::MIN_POSITIVE)) };
+            let at_start = *a - *w;
+            let n = if at_start.length() < reach {
+                at_start * (1.0 / at_start.length().max(f64::MIN_POSITIVE))
+            } else if dist > 0.0 {
+                r * (1.0 / dist)
+            } else {
+                d * (-1.0 / len2.sqrt().max(f64::MIN_POSITIVE))
+            };
             best = Some((t, n));
         }
     }

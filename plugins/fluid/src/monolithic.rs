@@ -409,10 +409,12 @@ impl System {
             if !newton {
                 self.subtract_product(local, x, &mut r);
             }
-            let resolved = if self.pivoting {
-                self.pattern.lu_resolve(&mut r)?
-            } else {
-                self.pattern.unpivoted_resolve(&mut r)?
+            let resolved =
+                if self.pivoting { self.pattern.lu_resolve(&mut r) } else { self.pattern.unpivoted_resolve(&mut r) };
+            // A non-finite update from the old factors: factorise anew below.
+            let resolved = match resolved {
+                Err(SparseError::NonFinite) => false,
+                r => r?,
             };
             if resolved {
                 if newton {
@@ -427,7 +429,13 @@ impl System {
         x.copy_from_slice(&local.rhs);
         if !self.pivoting {
             match self.pattern.unpivoted_solve(&self.values, x) {
-                Err(SparseError::ZeroPivot(_) | SparseError::NonFinite) => {
+                // A vanishing pivot, or rounding grown past the finite range: the pivoting LU,
+                // for this pattern from now on, in COLAMD's order (the node order is AMD's on the
+                // graph, not the order of `A^T A` that a pivoting LU fills least in). Values
+                // that are not finite are no reason to pivot.
+                Err(SparseError::ZeroPivot(_) | SparseError::NonFinite)
+                    if self.values.iter().all(|v| v.is_finite()) =>
+                {
                     self.pivoting = true;
                     self.fell_back = true;
                     self.pattern.clear_ordering();
