@@ -390,36 +390,9 @@ impl Pattern {
         let a = Matrix::of(&self.symbolic, self.argsort.as_ref(), self.entries, values)?;
         let a = a.as_ref();
         if self.llt.is_none() {
-            let fail = |e: faer::sparse::FaerError| SparseError::Factor(format!("{e:?}"));
-            let (fwd, inv) = match &self.ordering {
-                Some(o) => o.clone(),
-                None => {
-                    let n = self.n;
-                    let nnz = a.symbolic().compute_nnz();
-                    let req = faer::sparse::linalg::amd::order_maybe_unsorted_scratch::<usize>(n, nnz);
-                    let (mut fwd, mut inv) = (vec![0usize; n], vec![0usize; n]);
-                    faer::sparse::linalg::amd::order_maybe_unsorted(
-                        &mut fwd,
-                        &mut inv,
-                        a.symbolic(),
-                        Default::default(),
-                        stack(&mut self.scratch, req)?,
-                    )
-                    .map_err(fail)?;
-                    (fwd, inv)
-                }
-            };
-            let permuted = Permuted::new(a.symbolic(), fwd, &inv);
-            let params = CholeskySymbolicParams {
-                supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
-                ..Default::default()
-            };
-            // faer's symbolic analysis reads the upper triangle in the identity order: the
-            // permuted lower one's transpose.
-            let upper = permuted.upper();
-            let sym = factorize_symbolic_cholesky(upper.as_ref(), Side::Upper, SymmetricOrdering::Identity, params)
-                .map_err(fail)?;
-            self.llt = Some(Arc::new(LltSymbolic { symbolic: sym, permuted }));
+            let (fwd, inv) = elimination_order(&self.ordering, &mut self.scratch, a.symbolic())?;
+            let (permuted, symbolic) = symbolic_cholesky(a.symbolic(), fwd, &inv)?;
+            self.llt = Some(Arc::new(LltSymbolic { symbolic, permuted }));
         }
         let sym = self.llt.clone().expect("set");
         let val = a.val();
@@ -464,15 +437,7 @@ impl Pattern {
         let a = Matrix::of(&self.symbolic, self.argsort.as_ref(), self.entries, values)?;
         let a = a.as_ref();
         if self.unpivoted.is_none() {
-            let (fwd, inv) = match &self.ordering {
-                Some(o) => o.clone(),
-                None => {
-                    let fwd = amd_order(self.n, a.symbolic().col_ptr(), a.symbolic().row_idx())?;
-                    let mut inv = vec![0; self.n];
-                    fwd.iter().enumerate().for_each(|(k, &u)| inv[u] = k);
-                    (fwd, inv)
-                }
-            };
+            let (fwd, inv) = elimination_order(&self.ordering, &mut self.scratch, a.symbolic())?;
             self.unpivoted = Some(Arc::new(UnpivotedSymbolic::new(a.symbolic(), fwd, &inv)?));
         }
         let sym = self.unpivoted.clone().expect("set");
@@ -481,7 +446,7 @@ impl Pattern {
         let upper: Vec<f64> = sym.upper_from.iter().map(|&k| val[k as usize]).collect();
         let mut num = self.unpivoted_numeric.take().unwrap_or_default();
         unpivoted::factorize(&sym.structure, &lower, &upper, &mut num)
-            .map_err(|k| SparseError::ZeroPivot(sym.permuted.fwd[k]))?;
+            .map_err(|k| SparseError::ZeroPivot(sym.fwd[k]))?;
         self.unpivoted_numeric = Some(num);
         self.unpivoted_resolve(b).map(|_| ())
     }
@@ -495,7 +460,7 @@ impl Pattern {
         if b.len() != self.n {
             return Err(SparseError::Pattern(format!("a right-hand side of {} for a matrix of {}", b.len(), self.n)));
         }
-        let fwd = &sym.permuted.fwd;
+        let fwd = &sym.fwd;
         let mut x: Vec<f64> = fwd.iter().map(|&u| b[u]).collect();
         unpivoted::solve(&sym.structure, num, &mut x);
         if !x.iter().all(|v| v.is_finite()) {
@@ -533,11 +498,12 @@ pub fn amd_order(n: usize, col_ptr: &[usize], rows: &[usize]) -> Result<Vec<usiz
     Ok(fwd)
 }
 
-/// The symbolic part of the LU without pivoting: the permuted lower triangle, the index among
-/// the matrix's values of each of its entries and of their transposes, and the factors'
-/// structure.
+/// The symbolic part of the LU without pivoting: the elimination order, the index among the
+/// matrix's values of each entry of the permuted lower triangle and of its transpose, and the
+/// factors' structure.
 struct UnpivotedSymbolic {
-    permuted: Permuted,
+    /// `fwd[k]`: the unknown eliminated `k`-th.
+    fwd: Vec<usize>,
     lower_from: Vec<u32>,
     upper_from: Vec<u32>,
     structure: unpivoted::Structure,
@@ -564,14 +530,7 @@ impl UnpivotedSymbolic {
                 next[i] += 1;
             }
         }
-        let permuted = Permuted::new(a, fwd, inv);
-        let upper = permuted.upper();
-        let params = CholeskySymbolicParams {
-            supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
-            ..Default::default()
-        };
-        let cholesky = factorize_symbolic_cholesky(upper.as_ref(), Side::Upper, SymmetricOrdering::Identity, params)
-            .map_err(|e| SparseError::Factor(format!("{e:?}")))?;
+        let (permuted, cholesky) = symbolic_cholesky(a, fwd, inv)?;
         let l = permuted.lower.as_ref();
         let structure = unpivoted::Structure::new(cholesky, l.col_ptr(), l.row_idx()).map_err(SparseError::Factor)?;
         // `Permuted` keeps the lower triangle of `A`; where the order swaps an entry across the
@@ -588,8 +547,46 @@ impl UnpivotedSymbolic {
                 }
             }
         }
-        Ok(Self { permuted, lower_from, upper_from, structure })
+        Ok(Self { fwd: permuted.fwd, lower_from, upper_from, structure })
     }
+}
+
+/// The elimination order of the symmetric factorisations (Cholesky, LU without pivoting) of
+/// the pattern `a` (forward, inverse): the one `given`, else AMD's.
+fn elimination_order(
+    given: &Option<(Vec<usize>, Vec<usize>)>,
+    scratch: &mut Vec<std::mem::MaybeUninit<u8>>,
+    a: SymbolicSparseColMatRef<'_, usize>,
+) -> Result<(Vec<usize>, Vec<usize>), SparseError> {
+    if let Some(o) = given {
+        return Ok(o.clone());
+    }
+    let n = a.ncols();
+    let req = faer::sparse::linalg::amd::order_maybe_unsorted_scratch::<usize>(n, a.compute_nnz());
+    let (mut fwd, mut inv) = (vec![0usize; n], vec![0usize; n]);
+    faer::sparse::linalg::amd::order_maybe_unsorted(&mut fwd, &mut inv, a, Default::default(), stack(scratch, req)?)
+        .map_err(|e| SparseError::Factor(format!("{e:?}")))?;
+    Ok((fwd, inv))
+}
+
+/// The lower triangle of `a` permuted into the order `fwd` (`inv` its inverse), and faer's
+/// supernodal symbolic Cholesky factorisation of it in the identity order: faer's analysis
+/// reads the upper triangle, the permuted lower one's transpose. Supernodal kernels are forced
+/// (see [`Pattern::lu`]).
+fn symbolic_cholesky(
+    a: SymbolicSparseColMatRef<'_, usize>,
+    fwd: Vec<usize>,
+    inv: &[usize],
+) -> Result<(Permuted, SymbolicCholesky<usize>), SparseError> {
+    let permuted = Permuted::new(a, fwd, inv);
+    let params = CholeskySymbolicParams {
+        supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
+        ..Default::default()
+    };
+    let upper = permuted.upper();
+    let symbolic = factorize_symbolic_cholesky(upper.as_ref(), Side::Upper, SymmetricOrdering::Identity, params)
+        .map_err(|e| SparseError::Factor(format!("{e:?}")))?;
+    Ok((permuted, symbolic))
 }
 
 /// A symbolic LU: the column order and faer's supernodal structure for it.

@@ -857,9 +857,9 @@ fn wall_contact<D: Dim>(walls: &[D::Point], a: &D::Point, b: &D::Point, reach: f
         let r = q - *w;
         let dist = r.length();
         if dist < reach && best.as_ref().is_none_or(|(bt, _)| t < *bt) {
-            let at_start = *a - *w;
-            let n = if at_start.length() < reach {
-                at_start * (1.0 / at_start.length().max(f64::MIN_POSITIVE))
+            let (at_start, from_start) = (*a - *w, (*a - *w).length());
+            let n = if from_start < reach {
+                at_start * (1.0 / from_start.max(f64::MIN_POSITIVE))
             } else if dist > 0.0 {
                 r * (1.0 / dist)
             } else {
