@@ -690,7 +690,8 @@ mod tests {
         assert_eq!(on_plane.kind, FacetKind::Mirror);
         let mut f = flags.clone();
         mirrored.update_flags(&mut f, &[0; 9]);
-        assert!(f[3].contains(Flags::BOUNDARY) && !f[3].contains(Flags::FREE_SURFACE), "{:?}", f[3]);
+        // A particle on the plane only is interior (the plane continues the domain).
+        assert!(!f[3].intersects(Flags::BOUNDARY | Flags::FREE_SURFACE), "{:?}", f[3]);
         // The top corner on the plane is on the free surface too.
         assert!(f[6].contains(Flags::FREE_SURFACE) && f[7].contains(Flags::FREE_SURFACE));
     }

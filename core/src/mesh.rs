@@ -168,7 +168,9 @@ impl<D: Dim> Mesh<D> {
                 }
             }
         }
-        for b in &self.boundary {
+        // A facet on a mirror plane bounds the mesh but not the domain, which the mirror image
+        // continues: its particles are interior for the alpha shape's boundary rules.
+        for b in self.boundary.iter().filter(|b| b.kind != FacetKind::Mirror) {
             for &v in b.nodes.as_ref() {
                 let f = &mut flags[v as usize];
                 f.insert(Flags::BOUNDARY);

@@ -29,7 +29,8 @@ bitflags::bitflags! {
         const FLUID = 1 << 0;
         /// Belongs to a wall: its motion is prescribed (fixed when at rest); never removed.
         const WALL = 1 << 1;
-        /// On the boundary of the meshed domain after the last remesh.
+        /// On the boundary of the meshed domain after the last remesh (a wall or free-surface
+        /// facet; not a mirror plane's, which the mirror image continues).
         const BOUNDARY = 1 << 2;
         /// A fluid particle on the boundary that is not on a wall: the free surface.
         const FREE_SURFACE = 1 << 3;

@@ -813,6 +813,54 @@ mod tests {
     }
 
     #[test]
+    fn a_mirror_plane_is_no_boundary_for_the_boundary_alpha() {
+        // A block of fluid against the mirror plane x = 0, with a hole beside the plane: the
+        // particle at (h, 3h) is missing and the ones above and below it are 0.1 h further
+        // away, so the two elements that close the hole against the plane have R = 1.105 h,
+        // outside `alpha_boundary` = 1.0 but inside `alpha`. In the whole block (the half and
+        // its mirror image) the hole is inside the fluid and they stay; the half must keep
+        // them too, since the plane continues the domain rather than bounding it.
+        let h = 0.1;
+        let block = |whole: bool| {
+            let mut p = Particles::<D2>::new();
+            let from = if whole { -6 } else { 0 };
+            for j in 0..7 {
+                for i in from..=6i32 {
+                    if i.abs() == 1 && j == 3 {
+                        continue;
+                    }
+                    let y = match (i.abs(), j) {
+                        (1, 2) => 1.9,
+                        (1, 4) => 4.1,
+                        _ => j as f64,
+                    };
+                    p.add(D2::point(&[i as f64 * h, y * h]), Flags::FLUID, 0);
+                }
+            }
+            p
+        };
+        let volume = |whole: bool| {
+            let cfg = RemeshConfig {
+                alpha_boundary: Some(1.0),
+                insert_size: 0.0,
+                remove_distance: 0.0,
+                ..RemeshConfig::default()
+            };
+            let mut r = Remesher::<D2>::new(cfg, h).unwrap();
+            if !whole {
+                r.set_mirrors(vec![crate::mesh::MirrorPlane { axis: 0, offset: 0.0, within: None }]);
+            }
+            let mut p = block(whole);
+            r.remesh(&mut p).unwrap();
+            // Again, with the flags of the first mesh (the alpha for "last step's boundary").
+            r.remesh(&mut p).unwrap().report.volume_after
+        };
+        let (half, whole) = (volume(false), volume(true));
+        assert!((2.0 * half - whole).abs() < 1e-12, "half {half}, whole {whole}");
+        assert!((whole - 2.0 * 6.0 * 6.0 * h * h).abs() < 1e-12, "the whole block keeps its hole closed: {whole}");
+    }
+
+    #[test]
     fn surface_elements_get_particles_only_where_surface_insertion_allows() {
         // A lattice whose top row has a gap of three particles at the middle: the large
         // elements bridging it have free-surface nodes and no wall node.
