@@ -1190,6 +1190,54 @@ fn a_particle_on_the_edge_of_two_symmetry_planes_keeps_to_both() {
     }
 }
 
+#[test]
+fn a_particle_beside_a_symmetry_plane_in_a_refined_zone_is_not_held_on_it() {
+    // A free block pulled away from the plane x = 0 translates as a whole (v = g t). Its first
+    // column starts 2 mm from the plane: within a quarter of the scene's h (2.5 mm) but not of
+    // the refinement zone's spacing there (1.25 mm), which the remesher takes (its facets
+    // there are free surface, not mirror). Taking the scene's h held that column on the plane:
+    // it did not move, and held the rest back (2.71 mm instead of 2.75, measured).
+    let text = r#"dim = 2
+h = 0.01
+gravity = [2.0, 0.0]
+[time]
+end = 0.05
+dt = 0.005
+[remesh]
+every = 1
+zones = [{ region = { shape = "box", min = [-0.1, -0.1], max = [0.2, 0.2] }, h = 0.005 }]
+[materials.oil]
+density = 900.0
+viscosity = 0.1
+[[bodies]]
+kind = "fluid"
+material = "oil"
+h = 0.005
+box = { min = [-0.0005, 0.0], max = [0.0295, 0.02] }
+[[fields]]
+type = "fluid"
+symmetry = [{ point = [0.0, 0.0], normal = [1.0, 0.0] }]
+"#;
+    let mut b = parse(text).unwrap().build::<D2>(None).unwrap();
+    let start: Vec<f64> = b.sim.world.particles.positions().iter().map(|x| x[0]).collect();
+    assert!(start.iter().any(|&x| (x - 0.002).abs() < 1e-12), "a column at 2 mm");
+    while !b.sim.finished() {
+        b.sim.step().unwrap();
+    }
+    let p = &b.sim.world.particles;
+    assert_eq!(p.len(), start.len(), "no particle inserted or removed");
+    let moved: Vec<f64> = p.positions().iter().zip(&start).map(|(x, x0)| x[0] - x0).collect();
+    // Backward Euler: dt^2 g (1 + ... + 10) = 2.75 mm.
+    let expected = 0.005f64.powi(2) * 2.0 * 55.0;
+    let worst = moved.iter().map(|d| (d - expected).abs()).fold(0.0, f64::max);
+    eprintln!(
+        "moved {:.4e}..{:.4e} m, expected {expected:.4e}",
+        moved.iter().cloned().fold(f64::INFINITY, f64::min),
+        moved.iter().cloned().fold(0.0, f64::max)
+    );
+    assert!(worst < 1e-9, "the block does not translate whole: worst deviation {worst:.3e} m");
+}
+
 /// Fluid velocities after 0.1 s of a block (0.1 x 0.05 m, h = 0.01) of a viscous fluid pushed
 /// along a floor by a horizontal body force of 2 m/s^2 (no gravity), with `extra` in the fluid
 /// table.

@@ -109,6 +109,12 @@ pub struct RefinementZone {
     pub alpha: Option<f64>,
 }
 
+/// The particle spacing at `x`: the smallest of `h` and the spacings of the zones holding it
+/// (the remesher's, and the tolerance of the planes that fields and remesher share).
+pub fn zone_spacing(zones: &[RefinementZone], h: f64, x: &[f64]) -> f64 {
+    zones.iter().filter(|z| z.region.contains(x)).filter_map(|z| z.h).fold(h, f64::min)
+}
+
 /// Remeshing parameters.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
@@ -367,19 +373,14 @@ impl<D: Dim> Remesher<D> {
         if self.config.zones.is_empty() {
             return (None, None);
         }
-        let mut hs = vec![self.h; pts.len()];
+        let hs = pts.iter().map(|p| zone_spacing(&self.config.zones, self.h, p.coords())).collect();
         let mut alphas = vec![self.config.alpha; pts.len()];
         let mut any_alpha = false;
         for (i, p) in pts.iter().enumerate() {
-            for z in &self.config.zones {
-                if z.region.contains(p.coords()) {
-                    if let Some(hz) = z.h {
-                        hs[i] = hs[i].min(hz);
-                    }
-                    if let Some(a) = z.alpha {
-                        alphas[i] = a;
-                        any_alpha = true;
-                    }
+            for z in self.config.zones.iter().filter(|z| z.region.contains(p.coords())) {
+                if let Some(a) = z.alpha {
+                    alphas[i] = a;
+                    any_alpha = true;
                 }
             }
         }
@@ -815,31 +816,33 @@ mod tests {
     #[test]
     fn a_mirror_plane_is_no_boundary_for_the_boundary_alpha() {
         // A block of fluid against the mirror plane x = 0, with a hole beside the plane: the
-        // particle at (h, 3h) is missing and the ones above and below it are 0.1 h further
-        // away, so the two elements that close the hole against the plane have R = 1.105 h,
-        // outside `alpha_boundary` = 1.0 but inside `alpha`. In the whole block (the half and
-        // its mirror image) the hole is inside the fluid and they stay; the half must keep
-        // them too, since the plane continues the domain rather than bounding it.
+        // particle at (h, 3h) is missing, the ones above and below it are 0.1 h further away
+        // and the one right of it 0.3 h. The hole's Delaunay cells are (0, 3h), (h, 1.9h),
+        // (h, 4.1h) with R = 1.105 h, which touches the plane, and (h, 1.9h), (2.3h, 3h),
+        // (h, 4.1h) with R = 1.115 h: outside `alpha_boundary` = 1.0, inside `alpha`. In the
+        // whole block (the half and its mirror image) the hole is inside the fluid and both
+        // stay; the half must keep them too, since the plane continues the domain rather than
+        // bounding it. Without the mirror, x = 0 is a free surface and the first cell goes
+        // (the control: the boundary alpha is in effect).
         let h = 0.1;
         let block = |whole: bool| {
             let mut p = Particles::<D2>::new();
             let from = if whole { -6 } else { 0 };
             for j in 0..7 {
                 for i in from..=6i32 {
-                    if i.abs() == 1 && j == 3 {
-                        continue;
-                    }
-                    let y = match (i.abs(), j) {
-                        (1, 2) => 1.9,
-                        (1, 4) => 4.1,
-                        _ => j as f64,
+                    let (x, y) = match (i.abs(), j) {
+                        (1, 3) => continue,
+                        (1, 2) => (i as f64, 1.9),
+                        (1, 4) => (i as f64, 4.1),
+                        (2, 3) => (2.3 * i.signum() as f64, 3.0),
+                        _ => (i as f64, j as f64),
                     };
-                    p.add(D2::point(&[i as f64 * h, y * h]), Flags::FLUID, 0);
+                    p.add(D2::point(&[x * h, y * h]), Flags::FLUID, 0);
                 }
             }
             p
         };
-        let volume = |whole: bool| {
+        let volume = |whole: bool, mirror: bool| {
             let cfg = RemeshConfig {
                 alpha_boundary: Some(1.0),
                 insert_size: 0.0,
@@ -847,7 +850,7 @@ mod tests {
                 ..RemeshConfig::default()
             };
             let mut r = Remesher::<D2>::new(cfg, h).unwrap();
-            if !whole {
+            if mirror {
                 r.set_mirrors(vec![crate::mesh::MirrorPlane { axis: 0, offset: 0.0, within: None }]);
             }
             let mut p = block(whole);
@@ -855,9 +858,10 @@ mod tests {
             // Again, with the flags of the first mesh (the alpha for "last step's boundary").
             r.remesh(&mut p).unwrap().report.volume_after
         };
-        let (half, whole) = (volume(false), volume(true));
-        assert!((2.0 * half - whole).abs() < 1e-12, "half {half}, whole {whole}");
+        let (half, whole, open) = (volume(false, true), volume(true, false), volume(false, false));
         assert!((whole - 2.0 * 6.0 * 6.0 * h * h).abs() < 1e-12, "the whole block keeps its hole closed: {whole}");
+        assert!((2.0 * half - whole).abs() < 1e-12, "half {half}, whole {whole}");
+        assert!((half - open - 1.1 * h * h).abs() < 1e-12, "without the mirror: {open}, with it: {half}");
     }
 
     #[test]

@@ -225,6 +225,7 @@ impl<D: Dim> Simulation<D> {
         time: TimeControl,
         shuffle: Option<u64>,
     ) -> Result<Self, SimError> {
+        world.zones = remesher.config().zones.clone();
         for f in fields.iter_mut() {
             f.setup(&mut world)?;
         }

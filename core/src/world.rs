@@ -75,6 +75,9 @@ pub struct World<D: Dim> {
     /// Mirror (symmetry) planes the fields declared in their setup: the remesher treats the
     /// mesh boundary on them as neither free surface nor wall.
     pub mirror_planes: Vec<crate::mesh::MirrorPlane>,
+    /// The remesher's refinement zones (set by the simulation before the fields' setup), for
+    /// [`World::spacing_at`].
+    pub zones: Vec<crate::remesher::RefinementZone>,
 }
 
 impl<D: Dim> World<D> {
@@ -93,7 +96,14 @@ impl<D: Dim> World<D> {
             remeshed_volume: 0.0,
             unmeasured_remeshes: 0,
             mirror_planes: Vec::new(),
+            zones: Vec::new(),
         }
+    }
+
+    /// The particle spacing at `x` (coordinates): `h`, or a refinement zone's smaller one.
+    /// Fields take their tolerances on planes from it, as the remesher does.
+    pub fn spacing_at(&self, x: &[f64]) -> f64 {
+        crate::remesher::zone_spacing(&self.zones, self.h, x)
     }
 
     /// A material property, or a message naming the material and the property.

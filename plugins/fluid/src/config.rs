@@ -110,14 +110,16 @@ pub struct FluidConfig {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub body_force: Option<Vec<f64>>,
     /// Symmetry planes (every scheme; planes normal to an axis, the normal pointing into the
-    /// fluid): fluid particles on a plane (within h/4) keep a zero normal velocity and slide
+    /// fluid): fluid particles on a plane (within a quarter of the local spacing: h, or a
+    /// refinement zone's) keep a zero normal velocity and slide
     /// freely along it (zero tangential traction); particles that would cross it stop on it.
     /// The mesh boundary on a plane is a mirror, not a free surface (the remesher's rules for
     /// free surfaces leave it alone; the volume correction moves its particles along it).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub symmetry: Vec<PlaneSpec>,
     /// Free-slip walls (implicit schemes; planes normal to an axis, the normal pointing into
-    /// the fluid): wall particles on the plane or behind it (within h/4 on the fluid side, or
+    /// the fluid): wall particles on the plane or behind it (within a quarter of the local
+    /// spacing on the fluid side, or
     /// anywhere on the other) prescribe only the normal component of the fluid's velocity (the
     /// wall's own); the tangential component is free (zero tangential traction). Wall particles
     /// behind two such planes of different axes (corners) stay no-slip.

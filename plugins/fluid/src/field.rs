@@ -279,9 +279,11 @@ impl<D: Dim> Fluid<D> {
     /// a particle on the edge of two keeps to both), and wall particles of one free-slip wall
     /// (on or behind its plane); a wall particle behind two walls of different axes stays
     /// no-slip (0: its whole velocity is prescribed).
-    fn on_planes(&self, x: &[[f64; 3]], flags: &[Flags], h: f64) -> Vec<u8> {
+    fn on_planes(&self, x: &[[f64; 3]], flags: &[Flags], world: &World<D>) -> Vec<u8> {
         (0..x.len())
             .map(|i| {
+                // A quarter of the local spacing, as the remesher's mirror test.
+                let h = world.spacing_at(&x[i][..D::N]);
                 if !flags[i].intersects(PRESCRIBED) {
                     return self
                         .mirrors
@@ -605,7 +607,7 @@ impl<D: Dim> Fluid<D> {
         // Particles on a symmetry plane stay on it (found only when there are planes).
         let plane = (!self.mirrors.is_empty()).then(|| {
             let x: Vec<[f64; 3]> = world.particles.positions().iter().map(to_array::<D>).collect();
-            self.on_planes(&x, &flags, world.h)
+            self.on_planes(&x, &flags, world)
         });
         let free =
             |i: usize, c: usize| !flags[i].intersects(PRESCRIBED) && plane.as_ref().is_none_or(|p| p[i] & 1 << c == 0);
@@ -1180,7 +1182,7 @@ impl<D: Dim> Field<D> for Fluid<D> {
         }
         let v_before = world.mesh.total_measure(p.positions());
         // Particles on a symmetry plane: no velocity across it.
-        self.on_plane = self.on_planes(&s0.x, p.flags(), world.h);
+        self.on_plane = self.on_planes(&s0.x, p.flags(), world);
         self.free_slip_particles =
             self.on_plane.iter().zip(p.flags()).filter(|(k, f)| **k != 0 && f.contains(Flags::WALL)).count();
         for (i, &mask) in self.on_plane.iter().enumerate() {
