@@ -87,6 +87,43 @@ fn remeshing_can_wait_for_the_quality_to_drop() {
 }
 
 #[test]
+fn remeshing_on_quality_in_3d_waits_for_elements_that_degrade() {
+    // A 3D Delaunay mesh of a disordered cloud always has slivers, so the worst element alone
+    // called for a remesh at every step, even of a block that only translates (measured: 10
+    // remeshes in 10 steps). Only elements that lose quality count now.
+    let block = |drift: &str| {
+        format!(
+            "dim = 3\nh = 0.1\n[time]\nend = 0.1\ndt = 0.01\n[materials.m]\ndensity = 2.0\n[[bodies]]\nkind = \"fluid\"\n\
+             material = \"m\"\nbox = {{ min = [0.0, 0.0, 0.0], max = [1.0, 0.5, 0.5] }}\n[remesh]\nevery = 1000\n\
+             min_quality = 0.3\n[[fields]]\ntype = \"drift\"\n{drift}\n"
+        )
+    };
+    let remeshes = |drift: &str| {
+        let mut b = parse(&block(drift)).build::<pfem::core::D3>(None).unwrap();
+        // Disorder the lattice by 0.2 h (a fixed pseudo-random sequence) and mesh it again.
+        let mut seed = 12345u64;
+        for x in b.sim.world.particles.positions_mut() {
+            for k in 0..3 {
+                seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                x[k] += 0.02 * ((seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5);
+            }
+        }
+        b.sim.remesh().unwrap();
+        let q0 = b.sim.world.mesh.quality_range(b.sim.world.particles.positions()).0;
+        let before = b.sim.remeshes;
+        for _ in 0..10 {
+            b.sim.step().unwrap();
+        }
+        (q0, b.sim.remeshes - before)
+    };
+    let (q0, translated) = remeshes("velocity = [0.1, 0.0, 0.0]");
+    assert!(q0 < 0.3, "the disordered mesh has elements below the threshold (worst {q0})");
+    assert_eq!(translated, 0, "a translated mesh keeps its shape: no remesh");
+    let (_, sheared) = remeshes("shear_rate = 4.0");
+    assert!(sheared > 0 && sheared < 10, "shear distorts the mesh: {sheared} remeshes in 10 steps");
+}
+
+#[test]
 fn a_body_from_a_gmsh_file() {
     let text =
         BLOCK.replace("box = { min = [0.0, 0.0], max = [1.0, 0.5] }", "mesh = { file = \"square.msh\", physical = 7 }");

@@ -116,6 +116,19 @@ impl<D: Dim> Mesh<D> {
         total_measure::<D>(pts, &self.elements)
     }
 
+    /// The radius-ratio quality of each element (0 for a flat or inverted one).
+    pub fn qualities(&self, pts: &[D::Point]) -> Vec<f64> {
+        let zero = D::Point::zero();
+        let mut r: [&D::Point; 4] = [&zero; 4];
+        self.elements
+            .iter()
+            .map(|s| {
+                gather::<D>(pts, s.as_ref(), &mut r);
+                quality::<D>(&r[..D::V])
+            })
+            .collect()
+    }
+
     /// Smallest and largest radius-ratio quality.
     pub fn quality_range(&self, pts: &[D::Point]) -> (f64, f64) {
         let mut lo = f64::INFINITY;

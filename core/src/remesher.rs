@@ -121,8 +121,10 @@ pub fn zone_spacing(zones: &[RefinementZone], h: f64, x: &[f64]) -> f64 {
 pub struct RemeshConfig {
     /// Remesh every this many steps (1: every step, the original PFEM).
     pub every: u64,
-    /// Also remesh as soon as the worst element quality (radius ratio, 1 for a regular simplex)
-    /// falls below this value.
+    /// Also remesh as soon as an element's quality (radius ratio, 1 for a regular simplex)
+    /// falls below this value: an element at or above it after the last remesh, or one not
+    /// flat then that is flat or inverted now (slivers and a lattice fill's flat tetrahedra,
+    /// below it from the start, do not count).
     pub min_quality: Option<f64>,
     /// Alpha-shape threshold (seed eq. 3): an element is kept when its circumradius is at most
     /// `alpha * h`. At least 1; peers use 1.2-1.25 for fluids.

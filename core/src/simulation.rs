@@ -89,7 +89,10 @@ pub enum StepSize {
 pub struct RemeshPolicy {
     /// Every this many steps (`None`: never after the first mesh).
     pub every: Option<u64>,
-    /// Also when the worst element quality falls below this.
+    /// Also when an element's quality falls below this: one at or above it after the last
+    /// remesh, or one that was not flat then and is now flat or inverted. (Elements already
+    /// below it at the remesh do not count: a 3D Delaunay mesh always has slivers, and a
+    /// lattice fill flat tetrahedra, so the worst element alone would remesh every step.)
     pub min_quality: Option<f64>,
     /// Whether there is a mesh at all.
     pub mesh: bool,
@@ -198,6 +201,8 @@ pub struct Simulation<D: Dim> {
     pub remeshes: u64,
     /// Last remesh's report.
     pub last_remesh: Option<RemeshReport>,
+    /// Each element's quality right after the last remesh (with a `min_quality` policy).
+    remeshed_quality: Vec<f64>,
     /// Domain measure of the first mesh.
     pub initial_volume: f64,
     /// Domain measure after the last step (computed once per step; streams and probes read it).
@@ -280,6 +285,7 @@ impl<D: Dim> Simulation<D> {
             coupling,
             remeshes: 0,
             last_remesh: None,
+            remeshed_quality: Vec::new(),
             initial_volume: 0.0,
             volume_now: 0.0,
             max_volume_change: 0.0,
@@ -539,7 +545,21 @@ impl<D: Dim> Simulation<D> {
             return true;
         }
         if let Some(q) = self.remesh_policy.min_quality {
-            return self.world.mesh.quality_range(self.world.particles.positions()).0 < q;
+            let mesh = &self.world.mesh;
+            let pts = self.world.particles.positions();
+            if pts.is_empty() {
+                return false;
+            }
+            if mesh.elements.is_empty() || self.remeshed_quality.len() != mesh.elements.len() {
+                // No element (remeshing may reconnect particles), or no record of this mesh (a
+                // resumed run): the worst element decides, as 0 for no element.
+                return mesh.quality_range(pts).0 < q;
+            }
+            let now = mesh.qualities(pts);
+            return now
+                .iter()
+                .zip(&self.remeshed_quality)
+                .any(|(&now, &then)| (now < q && then >= q) || (now <= 0.0 && then > 0.0));
         }
         false
     }
@@ -594,6 +614,10 @@ impl<D: Dim> Simulation<D> {
         })?;
         self.world.mesh = out.mesh;
         self.world.mesh_version += 1;
+        self.remeshed_quality = match self.remesh_policy.min_quality {
+            Some(_) => self.world.mesh.qualities(self.world.particles.positions()),
+            None => Vec::new(),
+        };
         self.remeshes += 1;
         match out.report.volume_change().or(before.map(|v| out.report.volume_after - v)) {
             Some(dv) => self.world.remeshed_volume += dv,
