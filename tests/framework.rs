@@ -100,12 +100,11 @@ fn remeshing_on_quality_in_3d_waits_for_elements_that_degrade() {
     };
     let remeshes = |drift: &str| {
         let mut b = parse(&block(drift)).build::<pfem::core::D3>(None).unwrap();
-        // Disorder the lattice by 0.2 h (a fixed pseudo-random sequence) and mesh it again.
-        let mut seed = 12345u64;
+        // Disorder the lattice by up to 0.1 h per axis (a fixed sequence) and mesh it again.
+        let mut rng = pfem::core::point_sets::SplitMix::new(12345);
         for x in b.sim.world.particles.positions_mut() {
             for k in 0..3 {
-                seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-                x[k] += 0.02 * ((seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5);
+                x[k] += 0.01 * rng.symmetric();
             }
         }
         b.sim.remesh().unwrap();

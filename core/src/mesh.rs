@@ -116,30 +116,19 @@ impl<D: Dim> Mesh<D> {
         total_measure::<D>(pts, &self.elements)
     }
 
-    /// The radius-ratio quality of each element (0 for a flat or inverted one).
-    pub fn qualities(&self, pts: &[D::Point]) -> Vec<f64> {
-        let zero = D::Point::zero();
-        let mut r: [&D::Point; 4] = [&zero; 4];
-        self.elements
-            .iter()
-            .map(|s| {
-                gather::<D>(pts, s.as_ref(), &mut r);
-                quality::<D>(&r[..D::V])
-            })
-            .collect()
+    /// The radius-ratio quality of each element, in element order (0 for a flat or inverted
+    /// one).
+    pub fn qualities<'a>(&'a self, pts: &'a [D::Point]) -> impl Iterator<Item = f64> + 'a {
+        self.elements.iter().map(move |s| {
+            let mut r: [&D::Point; 4] = [&pts[s.as_ref()[0] as usize]; 4];
+            gather::<D>(pts, s.as_ref(), &mut r);
+            quality::<D>(&r[..D::V])
+        })
     }
 
     /// Smallest and largest radius-ratio quality.
     pub fn quality_range(&self, pts: &[D::Point]) -> (f64, f64) {
-        let mut lo = f64::INFINITY;
-        let mut hi = 0.0f64;
-        let mut r: [&D::Point; 4] = [&pts[0]; 4];
-        for s in &self.elements {
-            gather::<D>(pts, s.as_ref(), &mut r);
-            let q = quality::<D>(&r[..D::V]);
-            lo = lo.min(q);
-            hi = hi.max(q);
-        }
+        let (lo, hi) = self.qualities(pts).fold((f64::INFINITY, 0.0f64), |(lo, hi), q| (lo.min(q), hi.max(q)));
         if self.elements.is_empty() { (0.0, 0.0) } else { (lo, hi) }
     }
 

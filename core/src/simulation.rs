@@ -555,11 +555,10 @@ impl<D: Dim> Simulation<D> {
                 // resumed run): the worst element decides, as 0 for no element.
                 return mesh.quality_range(pts).0 < q;
             }
-            let now = mesh.qualities(pts);
-            return now
-                .iter()
+            return mesh
+                .qualities(pts)
                 .zip(&self.remeshed_quality)
-                .any(|(&now, &then)| (now < q && then >= q) || (now <= 0.0 && then > 0.0));
+                .any(|(now, &then)| (now < q && then >= q) || (now <= 0.0 && then > 0.0));
         }
         false
     }
@@ -615,7 +614,7 @@ impl<D: Dim> Simulation<D> {
         self.world.mesh = out.mesh;
         self.world.mesh_version += 1;
         self.remeshed_quality = match self.remesh_policy.min_quality {
-            Some(_) => self.world.mesh.qualities(self.world.particles.positions()),
+            Some(_) => self.world.mesh.qualities(self.world.particles.positions()).collect(),
             None => Vec::new(),
         };
         self.remeshes += 1;
