@@ -97,6 +97,36 @@ fn a_free_slip_plane_narrowed_by_within_leaves_the_side_walls_no_slip() {
     assert!(e.contains("free_slip[0].within.max"), "{e}");
 }
 
+#[test]
+fn an_explicit_tank_with_free_slip_walls_settles_at_rest() {
+    // The explicit column of `an_explicit_weakly_compressible_column_settles_to_hydrostatic_pressure`
+    // (released with p = 0, K = 1e5 Pa, c_L = 0.3) with free-slip walls: after 2 s within issue
+    // 4's bounds (1 % of rho g H, 1e-3 m/s). The floor's plane alone also takes the side walls'
+    // two bottom rows, whose corner particle then slides along the floor against the side
+    // wall: its momentum must take the pressure in gradient form. Measured: all three walls
+    // 3.9e-3 and 2.0e-4 m/s, the floor alone 4.3e-3 and 1.6e-4 m/s, the side walls alone
+    // 4.3e-3 and 1.7e-4 m/s (no-slip: 3.9e-3, 1.0e-4 m/s). With the divergence form there
+    // (`int p grad N`, whose boundary term at that corner is the side wall's reaction) the
+    // floor alone rang at 0.84 of rho g H and 0.15 m/s, and the side walls alone diverged.
+    let left = "{ point = [0.0, 0.0], normal = [1.0, 0.0] }";
+    let right = "{ point = [0.2, 0.0], normal = [-1.0, 0.0] }";
+    let floor = "{ point = [0.0, 0.0], normal = [0.0, 1.0] }";
+    for (walls, planes) in [
+        ("all three walls", format!("{left}, {right}, {floor}")),
+        ("the floor", floor.into()),
+        ("the side walls", format!("{left}, {right}")),
+    ] {
+        let (worst, speed, figures) = explicit_tank(&format!("free_slip = [{planes}]"));
+        let sliding = figures["free_slip_particles"];
+        println!(
+            "explicit tank, free-slip {walls} ({sliding} sliding particles): pressure off by {worst:.2e} of rho g H, speed {speed:.2e} m/s"
+        );
+        assert!(sliding > 0.0, "{walls}: no particle slides");
+        assert!(worst < 0.01, "{walls}: pressure error {worst}");
+        assert!(speed < 1e-3, "{walls}: speed {speed}");
+    }
+}
+
 fn hydrostatic_tank(extra: &str) {
     // Reference: p = rho g (y_s - y) with y_s the free surface (the top row of particles), and
     // v = 0 (issue 4: within 1 % of rho g depth and below 1e-3 m/s over 2 s). The walls rise
@@ -144,14 +174,12 @@ fn unavailable_options_are_refused_with_the_key() {
     for word in ["auto", "iterate"] {
         assert!(parse(&tank(0.2, 0.1, 0.01, &format!("scheme = \"fractional-step\"\npasses = \"{word}\""))).is_ok());
     }
-    // Free-slip walls stay implicit-only; symmetry planes take every scheme.
+    // Free-slip walls and symmetry planes take every scheme.
     let plane = "[{ point = [0.0, 0.0], normal = [0.0, 1.0] }]";
-    let e = parse(&tank(0.2, 0.1, 0.01, &format!("scheme = \"explicit\"\nbulk_modulus = 1e5\nfree_slip = {plane}")))
-        .unwrap_err();
-    assert!(e.contains("free_slip[0]") && e.contains("implicit"), "{e}");
-    assert!(
-        parse(&tank(0.2, 0.1, 0.01, &format!("scheme = \"explicit\"\nbulk_modulus = 1e5\nsymmetry = {plane}"))).is_ok()
-    );
+    for key in ["free_slip", "symmetry"] {
+        let extra = format!("scheme = \"explicit\"\nbulk_modulus = 1e5\n{key} = {plane}");
+        assert!(parse(&tank(0.2, 0.1, 0.01, &extra)).is_ok(), "{key}");
+    }
     let e = parse(&tank(0.2, 0.1, 0.01, "pressure_solver = \"cg\"")).unwrap_err();
     assert!(e.contains("pressure_solver") && e.contains("fractional-step"), "{e}");
     // `auto` (the default) and `cholesky` mean Cholesky outside the fractional step: accepted.
@@ -705,18 +733,26 @@ fn an_explicit_weakly_compressible_column_settles_to_hydrostatic_pressure() {
     // bounds). The step conserves acoustic energy: with the default c_L = 0.06 the ringing
     // decays slowly (measured 22 % of rho g H left at 2 s), with c_L = 0.3 it settles
     // (measured 4e-3 of rho g H, 2e-4 m/s).
-    let (w, depth, h) = (0.2, 0.1, 0.01);
-    let extra = "scheme = \"explicit\"\nbulk_modulus = 1e5\nbulk_viscosity = 0.3";
     // dt = 0.01 s is about 30 times the acoustic limit: the field sub-cycles on each mesh.
-    let b = settle::<D2>(&tank(w, depth, h, extra));
-    let (worst, speed) = off_hydrostatic(&b.sim, depth);
-    let sub = b.sim.fields[0].figures()["substeps_per_step"];
+    let (worst, speed, figures) = explicit_tank("");
+    let sub = figures["substeps_per_step"];
     println!(
         "explicit column after 2 s ({sub} sub-steps per step): pressure off by {worst:.2e} of rho g H, speed {speed:.2e} m/s"
     );
     assert!(sub > 10.0, "the step should be sub-cycled: {sub}");
     assert!(worst < 0.01, "pressure error {worst}");
     assert!(speed < 1e-3, "speed {speed}");
+}
+
+/// The 0.2 x 0.1 m water tank with the explicit scheme (K = 1e5 Pa, c_L = 0.3, `extra` added),
+/// released with p = 0, after 2 s: its worst pressure off hydrostatic as a share of rho g H, its
+/// fastest particle's speed, and the field's figures.
+fn explicit_tank(extra: &str) -> (f64, f64, std::collections::BTreeMap<String, f64>) {
+    let (w, depth, h) = (0.2, 0.1, 0.01);
+    let extra = format!("scheme = \"explicit\"\nbulk_modulus = 1e5\nbulk_viscosity = 0.3\n{extra}");
+    let b = settle::<D2>(&tank(w, depth, h, &extra));
+    let (worst, speed) = off_hydrostatic(&b.sim, depth);
+    (worst, speed, b.sim.fields[0].figures())
 }
 
 #[test]
@@ -1296,21 +1332,20 @@ fn a_block_on_a_free_slip_floor_slides_as_a_plug() {
     let plane = "volume_correction = false\nfree_slip = [{ point = [0.0, 0.0], normal = [0.0, 1.0] }]";
     let stuck = block_on_floor("");
     let slowest = stuck.iter().map(|v| v[0]).fold(f64::INFINITY, f64::min);
-    for scheme in ["monolithic", "fractional-step"] {
-        let slip = block_on_floor(&format!("scheme = \"{scheme}\"\n{plane}"));
+    for scheme in ["monolithic", "fractional-step", "explicit"] {
+        let bulk = if scheme == "explicit" { "bulk_modulus = 1e5\n" } else { "" };
+        let slip = block_on_floor(&format!("scheme = \"{scheme}\"\n{bulk}{plane}"));
         let worst = slip.iter().map(|v| (v[0] - expected).abs().max(v[1].abs())).fold(0.0, f64::max);
         eprintln!("{scheme}, free slip: worst deviation {worst:.3e} m/s of {expected}");
         // Measured: monolithic 1.2e-15 m/s; fractional step 3.6e-9 m/s, its inner tolerances
-        // (conjugate gradients to 1e-8, pressure to 1e-3), as for its tank at rest.
-        let tolerance = if scheme == "monolithic" { 1e-9 } else { 1e-7 };
+        // (conjugate gradients to 1e-8, pressure to 1e-3), as for its tank at rest; explicit
+        // (no solve) 7.8e-16 m/s.
+        let tolerance = if scheme == "fractional-step" { 1e-7 } else { 1e-9 };
         assert!(worst <= tolerance * expected, "{scheme}: free slip is not a plug: {worst}");
     }
     eprintln!("no slip: slowest {slowest:.4} m/s");
     // With the no-slip floor the bottom row moves at 0.63 g t.
     assert!(slowest < 0.75 * expected, "the no-slip floor should hold the block's bottom back: {slowest}");
-    // The explicit scheme does not take it yet.
-    let e = parse(&tank(0.2, 0.1, 0.01, &format!("scheme = \"explicit\"\nbulk_modulus = 1e5\n{plane}"))).unwrap_err();
-    assert!(e.contains("free_slip[0]") && e.contains("implicit"), "{e}");
 }
 
 #[test]
@@ -1348,18 +1383,20 @@ type = "fluid"
     let expected = 2.0 * 0.1;
     // Volume correction off, as in 2D (the block's corners wet and dry the floor).
     let plane = "volume_correction = false\nfree_slip = [{ point = [0.0, 0.0, 0.0], normal = [0.0, 0.0, 1.0] }]";
-    for scheme in ["monolithic", "fractional-step"] {
-        let slip = block(&format!("scheme = \"{scheme}\"\n{plane}"));
+    for scheme in ["monolithic", "fractional-step", "explicit"] {
+        let bulk = if scheme == "explicit" { "bulk_modulus = 1e5\n" } else { "" };
+        let slip = block(&format!("scheme = \"{scheme}\"\n{bulk}{plane}"));
         let worst = slip.iter().map(|v| (v[0] - expected).abs().max(v[1].abs()).max(v[2].abs())).fold(0.0, f64::max);
         eprintln!("3D, {scheme}, free slip: worst deviation {worst:.3e} m/s of {expected}, {} particles", slip.len());
-        let tolerance = if scheme == "monolithic" { 1e-9 } else { 1e-7 };
+        let tolerance = if scheme == "fractional-step" { 1e-7 } else { 1e-9 };
         assert!(worst <= tolerance * expected, "{scheme}: free slip is not a plug in 3D: {worst}");
     }
     let stuck = block("");
     let slowest = stuck.iter().map(|v| v[0]).fold(f64::INFINITY, f64::min);
     eprintln!("3D, no slip: slowest {slowest:.4} m/s");
     // Measured: the bottom layer (h / 2 above the wall particles) at 0.82 g t, the plug's
-    // deviations 2.5e-15 m/s (monolithic) and 4.8e-9 m/s (fractional step).
+    // deviations 1.1e-16 m/s (monolithic), 4.8e-9 m/s (fractional step) and 1.4e-16 m/s
+    // (explicit).
     assert!(slowest < 0.9 * expected, "the no-slip floor should hold the block's bottom back: {slowest}");
 }
 

@@ -117,8 +117,8 @@ pub struct FluidConfig {
     /// free surfaces leave it alone; the volume correction moves its particles along it).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub symmetry: Vec<PlaneSpec>,
-    /// Free-slip walls (implicit schemes; planes normal to an axis, the normal pointing into
-    /// the fluid): wall particles on the plane or behind it (within a quarter of the local
+    /// Free-slip walls (every scheme; planes normal to an axis, the normal pointing into the
+    /// fluid): wall particles on the plane or behind it (within a quarter of the local
     /// spacing on the fluid side, or
     /// anywhere on the other) prescribe only the normal component of the fluid's velocity (the
     /// wall's own); the tangential component is free (zero tangential traction). Wall particles
@@ -542,12 +542,6 @@ impl FluidConfig {
                         format!("max[{a}] = {} is not above min[{a}] = {}", b.max[a], b.min[a]),
                     ));
                 }
-            }
-            if self.scheme == Scheme::Explicit && key == "free_slip" {
-                return Err(ConfigError::new(
-                    format!("{key}[{k}]"),
-                    "free-slip walls are available with the implicit schemes only so far (tried with the explicit scheme: a tank at rest settles with free-slip walls on all sides, or with `within` boxes that keep each plane to its own wall, but a free-slip floor whose plane also takes the side walls' lowest particles rang at 0.15 m/s where the implicit schemes hold it at rest; docs/validation.md)",
-                ));
             }
             if p.axis().is_none() {
                 return Err(ConfigError::new(

@@ -13,6 +13,13 @@
 //!    b` the momentum residual (PSPG, explicit: it damps the P1/P1 pressure checkerboard and
 //!    vanishes at hydrostatic rest).
 //!
+//! At a free-slip wall's particle the wall prescribes its motion and the velocity along the
+//! wall's normal; the velocity along the wall is the fluid's sliding past it (`u`, updated by
+//! the same lumped momentum). There the momentum takes the pressure in gradient form,
+//! `-int N grad p` (as the implicit element does: a corner's missing element adds no slanted
+//! traction), and the continuity the wall's motion, while the viscous stress and the PSPG
+//! residual take the fluid's velocity.
+//!
 //! The step is stable for `dt <= 0.5 h_min / (c + |v|)` with `c = sqrt(K / rho)` and for the
 //! viscous limit `dt <= h_min^2 / (2 N nu)`; [`limit`] gives both.
 
@@ -27,12 +34,13 @@ pub struct Explicit<'a, D: Dim> {
     /// Per element: flat (see [`element::flat`]): only its volume rate and the pressure's work
     /// on it count, and neither its measure's sign nor its height limits the step.
     pub flat: &'a [bool],
-    /// Velocity prescribed (wall particles).
+    /// Velocity prescribed (wall particles): whole, or along `plane`'s axes only at a free-slip
+    /// wall's particle.
     pub fixed: &'a [bool],
     /// Whether each particle belongs to the mesh.
     pub meshed: &'a [bool],
     /// Per flowing particle on symmetry planes, bit `k` set for each plane's normal axis `k`:
-    /// no velocity along it.
+    /// no velocity along it; per wall particle of a free-slip wall, its normal axis.
     pub plane: &'a [u8],
     /// Linear artificial bulk viscosity coefficient `c_L` (`zeta = c_L rho c h`).
     pub bulk_viscosity: f64,
@@ -60,24 +68,46 @@ where
         .reduce(|| f64::INFINITY, f64::min)
 }
 
+/// Per element: its nodes' forces, each node's share of its mass and its input, or the element
+/// itself when its measure is not positive.
+type ElementForces = Result<([[f64; 3]; 4], f64, ElementInput), usize>;
+
+/// The new nodal state of one explicit step.
+pub struct Stepped {
+    /// Positions.
+    pub x: Vec<[f64; 3]>,
+    /// Velocities (the particles' motion).
+    pub v: Vec<[f64; 3]>,
+    /// The fluid's velocity: `v`, except along a free-slip wall at its particles.
+    pub u: Vec<[f64; 3]>,
+    /// Pressures.
+    pub p: Vec<f64>,
+}
+
 impl<D: Dim> Explicit<'_, D> {
-    /// One step of `dt`: the new `(x, v, p)`, or the first element whose measure is not
-    /// positive. `props(e, geometry, velocities)` gives the element's input.
-    #[allow(clippy::type_complexity)] // the three new nodal arrays
+    /// Whether particle `i` is a free-slip wall's: prescribed along its plane's normal only.
+    fn sliding(&self, i: usize) -> bool {
+        self.fixed[i] && self.plane[i] != 0
+    }
+
+    /// One step of `dt` from positions `x`, velocities `v` (the particles' motion), the fluid's
+    /// velocity `u` (see [`Stepped::u`]) and pressures `p`, or the first element whose measure
+    /// is not positive. `props(e, geometry, velocities)` gives the element's input.
     pub fn step<F>(
         &self,
         x: &[[f64; 3]],
         v: &[[f64; 3]],
+        u: &[[f64; 3]],
         p: &[f64],
         dt: f64,
         props: F,
-    ) -> Result<(Vec<[f64; 3]>, Vec<[f64; 3]>, Vec<f64>), usize>
+    ) -> Result<Stepped, usize>
     where
         F: Fn(usize, &element::Geometry, &[[f64; 3]]) -> ElementInput + Sync,
     {
         let (n, nv) = (D::N, D::V);
         // 1. Forces and lumped masses.
-        let per: Vec<Result<([[f64; 3]; 4], f64, ElementInput), usize>> = self
+        let per: Vec<ElementForces> = self
             .elements
             .par_iter()
             .enumerate()
@@ -92,9 +122,15 @@ impl<D: Dim> Explicit<'_, D> {
                 let mut ve = [[0.0; 3]; 4];
                 let mut pm = 0.0;
                 for a in 0..nv {
-                    ve[a] = v[ids[a] as usize];
+                    ve[a] = u[ids[a] as usize];
                     pm += p[ids[a] as usize] / nv as f64;
                 }
+                // The pressure's force on node a along i is `int p d_i N_a` (a divergence form
+                // whose boundary term is the walls' reaction); at a sliding wall particle it is
+                // `-int N_a d_i p` (`|e| grad N_b` is the measure's gradient, also when flat).
+                let sliding: [bool; 4] = std::array::from_fn(|a| a < nv && self.sliding(ids[a] as usize));
+                let gradient_form =
+                    |i: usize| -(0..nv).map(|b| p[ids[b] as usize] * g.measure_grad[b][i]).sum::<f64>() / nv as f64;
                 let inp = props(e, &g, &ve[..nv]);
                 // Linear artificial bulk viscosity (Landshoff; LS-DYNA's linear term):
                 // zeta = c_L rho c h damps the acoustic ringing symplectic Euler keeps.
@@ -110,7 +146,8 @@ impl<D: Dim> Explicit<'_, D> {
                     let m = vol.abs() / nv as f64;
                     for a in 0..nv {
                         for i in 0..n {
-                            f[a][i] = pm * g.measure_grad[a][i] + inp.rho * m * inp.body[i];
+                            let pressure = if sliding[a] { gradient_form(i) } else { pm * g.measure_grad[a][i] };
+                            f[a][i] = pressure + inp.rho * m * inp.body[i];
                         }
                     }
                     return Ok((f, inp.rho * m, inp));
@@ -118,11 +155,12 @@ impl<D: Dim> Explicit<'_, D> {
                 let sv = viscous_stress::<D>(&g, &ve[..nv], inp.mu, zeta);
                 for a in 0..nv {
                     for i in 0..n {
-                        let mut s = pm * g.grad[a][i];
+                        let mut s = if sliding[a] { 0.0 } else { pm * g.grad[a][i] };
                         for j in 0..n {
                             s -= sv[i][j] * g.grad[a][j];
                         }
-                        f[a][i] = vol * s + inp.rho * vol / nv as f64 * inp.body[i];
+                        let pressure = if sliding[a] { gradient_form(i) } else { 0.0 };
+                        f[a][i] = vol * s + pressure + inp.rho * vol / nv as f64 * inp.body[i];
                     }
                 }
                 Ok((f, inp.rho * vol / nv as f64, inp))
@@ -133,21 +171,26 @@ impl<D: Dim> Explicit<'_, D> {
         let mut mass = vec![0.0; np];
         for (e, r) in per.iter().enumerate() {
             let (f, m, _) = r.as_ref().map_err(|&e| e)?;
-            for (a, &u) in self.elements[e].as_ref().iter().enumerate() {
+            for (a, &w) in self.elements[e].as_ref().iter().enumerate() {
                 for i in 0..n {
-                    force[u as usize][i] += f[a][i];
+                    force[w as usize][i] += f[a][i];
                 }
-                mass[u as usize] += m;
+                mass[w as usize] += m;
             }
         }
-        let (mut x1, mut v1) = (x.to_vec(), v.to_vec());
-        for u in (0..np).filter(|&u| self.meshed[u]) {
+        let (mut x1, mut v1, mut u1) = (x.to_vec(), v.to_vec(), u.to_vec());
+        for w in (0..np).filter(|&w| self.meshed[w]) {
+            let sliding = self.sliding(w);
             for i in 0..n {
-                if !self.fixed[u] && self.plane[u] & 1 << i == 0 {
-                    v1[u][i] = v[u][i] + dt * force[u][i] / mass[u];
+                let along = self.plane[w] & 1 << i == 0;
+                if !self.fixed[w] && along {
+                    v1[w][i] = v[w][i] + dt * force[w][i] / mass[w];
+                    u1[w][i] = v1[w][i];
+                } else if sliding && along {
+                    u1[w][i] = u[w][i] + dt * force[w][i] / mass[w];
                 }
                 // Walls move with their prescribed velocity.
-                x1[u][i] = x[u][i] + dt * v1[u][i];
+                x1[w][i] = x[w][i] + dt * v1[w][i];
             }
         }
         // 3. Pressure from the mid-step divergence and the PSPG residual.
@@ -176,10 +219,11 @@ impl<D: Dim> Explicit<'_, D> {
                 let tau = element::tau_pspg(inp.tau_time, inp.mu / inp.rho, h, inp.stab);
                 let (mut div, mut r) = (0.0, [0.0; 3]);
                 for a in 0..nv {
-                    let (u, g_a) = (ids[a] as usize, &g.grad[a]);
+                    let (w, g_a) = (ids[a] as usize, &g.grad[a]);
                     for i in 0..n {
-                        div += v1[u][i] * mid.grad[a][i];
-                        r[i] += (v1[u][i] - v[u][i]) / (dt * nv as f64) + p[u] * g_a[i] / inp.rho;
+                        // The volume follows the motion; the acceleration is the fluid's.
+                        div += v1[w][i] * mid.grad[a][i];
+                        r[i] += (u1[w][i] - u[w][i]) / (dt * nv as f64) + p[w] * g_a[i] / inp.rho;
                     }
                 }
                 for i in 0..n {
@@ -196,15 +240,15 @@ impl<D: Dim> Explicit<'_, D> {
             .collect();
         let (mut rate, mut compliance) = (vec![0.0; np], vec![0.0; np]);
         for (e, (r, c)) in q.iter().enumerate() {
-            for (a, &u) in self.elements[e].as_ref().iter().enumerate() {
-                rate[u as usize] += r[a];
-                compliance[u as usize] += c[a];
+            for (a, &w) in self.elements[e].as_ref().iter().enumerate() {
+                rate[w as usize] += r[a];
+                compliance[w as usize] += c[a];
             }
         }
         let p1 = (0..np)
-            .map(|u| if self.meshed[u] && compliance[u] > 0.0 { p[u] - dt * rate[u] / compliance[u] } else { p[u] })
+            .map(|w| if self.meshed[w] && compliance[w] > 0.0 { p[w] - dt * rate[w] / compliance[w] } else { p[w] })
             .collect();
-        Ok((x1, v1, p1))
+        Ok(Stepped { x: x1, v: v1, u: u1, p: p1 })
     }
 }
 

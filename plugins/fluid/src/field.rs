@@ -728,9 +728,19 @@ impl<D: Dim> Fluid<D> {
         let stepper =
             crate::explicit::Explicit::<D> { elements, flat, fixed: &fixed, meshed: &meshed, plane, bulk_viscosity };
         let mut s = s0.clone();
+        // The fluid's velocity: the particles', except along a free-slip wall at its particles
+        // (the fluid's sliding there, carried from one sub-step to the next).
+        let mut u = s0.v.clone();
+        if let Some(slip) = &s0.slip {
+            for (i, &mask) in self.on_plane.iter().enumerate().filter(|&(i, &m)| fixed[i] && m != 0) {
+                for k in (0..D::N).filter(|&k| mask & 1 << k == 0) {
+                    u[i][k] = slip[i][k];
+                }
+            }
+        }
         let visc = self.viscosity(world);
         let visc = visc.view();
-        let vmax = s0.v.iter().map(|v| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()).fold(0.0, f64::max);
+        let vmax = u.iter().map(|v| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()).fold(0.0, f64::max);
         let lim = self.explicit_limit(world, elements, flat, &s.x, &s.p, visc, vmax, dt);
         let count = if lim.is_finite() && lim > 0.0 { (dt / lim).ceil().max(1.0) as usize } else { 1 };
         if count > MAX_SUBSTEPS {
@@ -740,18 +750,20 @@ impl<D: Dim> Fluid<D> {
         }
         let h = dt / count as f64;
         for _ in 0..count {
-            let (x1, v1, p1) = stepper
-                .step(&s.x, &s.v, &s.p, h, |e, g, ve| {
+            let next = stepper
+                .step(&s.x, &s.v, &u, &s.p, h, |e, g, ve| {
                     self.explicit_input(world, visc, elements[e].as_ref(), g, ve, &s.p, h)
                 })
                 .map_err(Failure::Inverted)?;
-            if let Some(e) = element::first_inverted::<D, _>(elements, flat, &x1) {
+            if let Some(e) = element::first_inverted::<D, _>(elements, flat, &next.x) {
                 return Err(Failure::Inverted(e));
             }
-            if v1.iter().any(|v| !v.iter().all(|c| c.is_finite())) || p1.iter().any(|p| !p.is_finite()) {
+            let finite = |v: &[[f64; 3]]| v.iter().all(|v| v.iter().all(|c| c.is_finite()));
+            if !finite(&next.u) || next.p.iter().any(|p| !p.is_finite()) {
                 return Err(Failure::NotConverged(f64::NAN));
             }
-            s = State { x: x1, v: v1, p: p1, history: None, slip: None };
+            u = next.u;
+            s = State { x: next.x, v: next.v, p: next.p, history: None, slip: s0.slip.as_ref().map(|_| u.clone()) };
         }
         Ok((s, count))
     }
