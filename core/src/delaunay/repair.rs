@@ -525,6 +525,10 @@ impl<D: Dim> Delaunay<D> {
                 n_neg += 1;
             }
         }
+        if D::N == 2 && n_neg == 0 {
+            self.flip22(c, i, stack);
+            return Flip::Done;
+        }
         let mut olds = [c, n, NONE];
         let mut news = [D::Simplex::default(); 3];
         let mut n_new = 0;
@@ -566,6 +570,63 @@ impl<D: Dim> Delaunay<D> {
             }
             None => Flip::Stuck,
         }
+    }
+
+    /// The 2D edge flip of facet (c, i) in place, for a convex quadrilateral: what
+    /// [`Self::replace`] does for it (the same cells under the same ids, the same neighbours and
+    /// facets queued in the same order), without its sort of the facets and its three
+    /// allocations per flip. With `a = c[i]`, `p = c[i+1]`, `q = c[i+2]` and `b` the apex of
+    /// the neighbour `n` across `pq`, the cells become `(a, b, q)` and `(a, p, b)`, in `c`'s
+    /// slots.
+    fn flip22(&mut self, c: u32, i: usize, stack: &mut Vec<u32>) {
+        let (i1, i2) = ((i + 1) % 3, (i + 2) % 3);
+        let e = self.cells[c as usize].n[i];
+        let (n, j) = (cell_of(e), slot_of(e));
+        let vc = self.cells[c as usize].v;
+        let vn = self.cells[n as usize].v;
+        let (p, q, b) = (vc[i1], vc[i2], vn[j]);
+        let slot_in_n = |w: u32| (0..3).find(|&k| vn[k] == w).expect("shared edge");
+        // Outer neighbours: of c across (a, q) and (a, p); of n across (b, q) and (p, b).
+        let c_aq = self.cells[c as usize].n[i1];
+        let c_ap = self.cells[c as usize].n[i2];
+        let n_bq = self.cells[n as usize].n[slot_in_n(p)];
+        let n_pb = self.cells[n as usize].n[slot_in_n(q)];
+        let (mut va, mut vb) = (vc, vc);
+        va[i1] = b;
+        vb[i2] = b;
+        // `replace` lists the new cells in the order of the slot whose vertex `b` replaces, and
+        // its release-then-allocate gives the first n's id, the second c's.
+        let (ca, cb) = if i1 < i2 { (n, c) } else { (c, n) };
+        let mut na = D::Simplex::default();
+        let mut nb = D::Simplex::default();
+        na[i] = n_bq;
+        na[i1] = c_aq;
+        na[i2] = enc(cb, i1);
+        nb[i] = n_pb;
+        nb[i1] = enc(ca, i2);
+        nb[i2] = c_ap;
+        self.cells[ca as usize].v = va;
+        self.cells[ca as usize].n = na;
+        self.cells[cb as usize].v = vb;
+        self.cells[cb as usize].n = nb;
+        for (cell, slot, outer) in [(ca, i, n_bq), (ca, i1, c_aq), (cb, i, n_pb), (cb, i2, c_ap)] {
+            self.cells[cell_of(outer) as usize].n[slot_of(outer)] = enc(cell, slot);
+        }
+        if self.vertex_cells_valid {
+            let (first, second) = if i1 < i2 { ((ca, va), (cb, vb)) } else { ((cb, vb), (ca, va)) };
+            for (cell, s) in [first, second] {
+                for &w in s.as_ref().iter().filter(|&&w| w != INF) {
+                    self.vertex_cell[w as usize] = cell;
+                }
+            }
+        }
+        for m in [n, c] {
+            for k in 0..3 {
+                stack.push(enc(m, k));
+            }
+        }
+        self.bump_epoch();
+        self.hint = n;
     }
 
     /// Whether every finite cell is positive and every facet locally Delaunay at the internal
