@@ -362,11 +362,18 @@ fn fill_wall_corners<D: Dim>(
         }
         gather::<D>(pts, s.as_ref(), &mut r);
         let centre = centroid::<D>(&r[..D::V]);
-        let covered = s.as_ref().iter().any(|&v| {
+        let ids = s.as_ref();
+        let covered = ids.iter().enumerate().any(|(j, &v)| {
             let r = row[v as usize] as usize;
             around[start[r] as usize..start[r + 1] as usize].iter().any(|&k| {
-                gather::<D>(pts, &last.nodes[k as usize * D::V..(k as usize + 1) * D::V], &mut q);
-                barycentric::<D>(&q[..D::V], &centre)[..D::V].iter().all(|&x| x >= 0.0)
+                let nodes = &last.nodes[k as usize * D::V..(k as usize + 1) * D::V];
+                // A simplex through an earlier node of the candidate was tested in its row.
+                if ids[..j].iter().any(|w| nodes.contains(w)) {
+                    return false;
+                }
+                gather::<D>(pts, nodes, &mut q);
+                !outside_box::<D>(&q[..D::V], &centre)
+                    && barycentric::<D>(&q[..D::V], &centre)[..D::V].iter().all(|&x| x >= 0.0)
             })
         });
         if covered {
@@ -374,6 +381,18 @@ fn fill_wall_corners<D: Dim>(
         }
     }
     out
+}
+
+/// Whether `q` lies outside the bounding box of the simplex `p` by more than a millionth of the
+/// box's extent: far beyond the rounding of [`barycentric`], so such a point never has all its
+/// barycentric coordinates non-negative, and the box spares computing them (most of last
+/// step's simplices around a node do not hold a given point).
+fn outside_box<D: Dim>(p: &[&D::Point], q: &D::Point) -> bool {
+    (0..D::N).any(|k| {
+        let (lo, hi) = p.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), x| (lo.min(x[k]), hi.max(x[k])));
+        let margin = 1e-6 * (hi - lo);
+        q[k] < lo - margin || q[k] > hi + margin
+    })
 }
 
 /// In 3D, drops the tetrahedra that hold a dry wall particle: one higher, against gravity, by
