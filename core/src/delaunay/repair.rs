@@ -8,9 +8,10 @@
 //!    simplex is inverted.
 //! 2. Bistellar flips (2-2 in 2D; 2-3 and 3-2 in 3D) make every facet locally Delaunay; a facet
 //!    no flip can fix (a degenerate or non-convex configuration in 3D) gets a local rebuild.
-//! 3. The pulled-back vertices are relocated: removed together (their stars re-tessellated
-//!    from a small fresh tessellation, which matches the region's boundary because the
-//!    tessellation is Delaunay there) and inserted again at their new positions.
+//! 3. The pulled-back vertices are relocated: removed (in 2D one by one by flips, see
+//!    `remove_by_flips`; otherwise together, their stars re-tessellated from a small fresh
+//!    tessellation, which matches the region's boundary because the tessellation is Delaunay
+//!    there) and inserted again at their new positions.
 //!
 //! Every facet is tested after its last change or its points' motion (one none of whose points
 //! moved is still locally Delaunay) and every finite simplex is positive, so by the Delaunay
@@ -30,7 +31,8 @@ pub struct RepairReport {
     pub relocated: usize,
     /// Bistellar flips performed.
     pub flips: usize,
-    /// Regions re-tessellated locally (relocation clusters and stuck facets).
+    /// Regions re-tessellated locally (relocation clusters and stuck facets; a 2D vertex
+    /// removed by flips is none).
     pub local_rebuilds: usize,
     /// Whether the tessellation had to be rebuilt from scratch.
     pub full_rebuild: bool,
@@ -266,10 +268,23 @@ impl<D: Dim> Delaunay<D> {
         self.ensure_vertex_cells();
         // Small clusters go in one local rebuild; vertices of large clusters (whose union of
         // stars would be a big region) one by one, each removal keeping the tessellation
-        // Delaunay for the next.
+        // Delaunay for the next. In 2D each goes by flips, one by one, where it can.
         const MAX_CLUSTER: usize = 8;
         let mut groups = Vec::new();
-        for cluster in self.vertex_clusters(back) {
+        let mut left = back.to_vec();
+        if D::N == 2 {
+            left.clear();
+            for &l in back {
+                let (removed, changed) = self.remove_by_flips(np, l);
+                if !matches!(self.restore_delaunay_around(np, &changed), Ok(true)) {
+                    return false;
+                }
+                if !removed {
+                    left.push(l);
+                }
+            }
+        }
+        for cluster in self.vertex_clusters(&left) {
             if cluster.len() <= MAX_CLUSTER {
                 groups.push(cluster);
             } else {
@@ -627,6 +642,108 @@ impl<D: Dim> Delaunay<D> {
         }
         self.bump_epoch();
         self.hint = n;
+    }
+
+    /// Removes the interior 2D vertex `l` by flips: edges at `l` whose quadrilateral is convex
+    /// are flipped away until three are left, the three triangles then merge into one, and
+    /// Lawson's flips make the changed cells Delaunay again (they always do in 2D). Returns the
+    /// whether `l` was removed: not when it is on the hull or no edge at it can be flipped (its
+    /// neighbours co-circular about it, as at a lattice cell's centre), and then the caller
+    /// removes it from a fresh tessellation of its star. Either way the flips made leave a
+    /// valid tessellation that is Delaunay again once they are restored: the changed cells are
+    /// returned for [`Self::restore_delaunay_around`]. 3.7-4.8 µs per removal with the
+    /// restoring, against 8.3-9.1 from the fresh tessellation (`cargo run --release -p xtask
+    /// --example removal_probe 2 2000`, 2D jittered lattice). The vertex map must be valid.
+    pub(super) fn remove_by_flips(&mut self, pos: &[D::Point], l: u32) -> (bool, Vec<u32>) {
+        debug_assert!(D::N == 2 && self.vertex_cells_valid);
+        let mut changed: Vec<u32> = Vec::new();
+        let mut star: Vec<u32> = Vec::new();
+        let mut ignored = Vec::new();
+        loop {
+            if self.ccw_star(l, &mut star).is_none() {
+                return (false, changed);
+            }
+            if star.len() == 3 {
+                break;
+            }
+            // The first edge at `l` whose flip leaves both triangles positive.
+            let flip = star.iter().find_map(|&c| {
+                let v = self.cells[c as usize].v;
+                let k = v.position(l).expect("in the star");
+                let i = (k + 1) % 3; // the edge (l, v[k + 2]) lies opposite slot k + 1
+                let e = self.cells[c as usize].n[i];
+                let apex = self.cells[cell_of(e) as usize].v[slot_of(e)];
+                let (mut s1, mut s2) = (v, v);
+                s1[(i + 1) % 3] = apex;
+                s2[(i + 2) % 3] = apex;
+                (orient_cell::<D>(pos, &s1) > 0.0 && orient_cell::<D>(pos, &s2) > 0.0).then_some((c, i))
+            });
+            let Some((c, i)) = flip else { return (false, changed) };
+            let n = cell_of(self.cells[c as usize].n[i]);
+            self.flip22(c, i, &mut ignored);
+            // The cell that no longer holds `l` is final here; Lawson's flips check it below.
+            let ear = if self.cells[c as usize].v.contains(l) { n } else { c };
+            if !changed.contains(&ear) {
+                changed.push(ear);
+            }
+        }
+        // Three triangles (l, u_k, u_k+1) around l: one (u_0, u_1, u_2) in the first's slot.
+        let outer: Vec<(u32, u32, u32)> = star
+            .iter()
+            .map(|&t| {
+                let v = self.cells[t as usize].v;
+                let k = v.position(l).expect("in the star");
+                (v[(k + 1) % 3], v[(k + 2) % 3], self.cells[t as usize].n[k])
+            })
+            .collect();
+        let keep = star[0];
+        let mut v = D::Simplex::default();
+        let mut nb = D::Simplex::default();
+        for (j, &(a, _, e)) in outer.iter().enumerate() {
+            // Edge (u_j, u_j+1) lies opposite u_j+2, in slot j + 2.
+            v[j] = a;
+            nb[(j + 2) % 3] = e;
+        }
+        for &t in &star[1..] {
+            self.release(t);
+            changed.retain(|&c| c != t);
+        }
+        self.cells[keep as usize].v = v;
+        self.cells[keep as usize].n = nb;
+        for slot in 0..3 {
+            let e = nb[slot];
+            self.cells[cell_of(e) as usize].n[slot_of(e)] = enc(keep, slot);
+            self.vertex_cell[v[slot] as usize] = keep;
+        }
+        self.is_vtx[l as usize] = false;
+        self.vertex_cell[l as usize] = NONE;
+        self.hint = keep;
+        changed.push(keep);
+        (true, changed)
+    }
+
+    /// The cells around local vertex `l` in counter-clockwise order (2D), or `None` when one
+    /// is a ghost (`l` on the hull). The vertex map must be valid.
+    fn ccw_star(&self, l: u32, out: &mut Vec<u32>) -> Option<()> {
+        out.clear();
+        let c0 = self.vertex_cell[l as usize];
+        if c0 == NONE {
+            return None;
+        }
+        let mut c = c0;
+        loop {
+            let v = self.cells[c as usize].v;
+            if v.contains(INF) || out.len() > 64 {
+                return None;
+            }
+            out.push(c);
+            // In (l, a, b) the next cell counter-clockwise shares (l, b), opposite a.
+            let k = v.position(l).expect("the vertex map points at a cell holding l");
+            c = cell_of(self.cells[c as usize].n[(k + 1) % 3]);
+            if c == c0 {
+                return Some(());
+            }
+        }
     }
 
     /// Whether every finite cell is positive and every facet locally Delaunay at the internal

@@ -318,3 +318,30 @@ fn removing_a_3d_lattice_vertex_rebuilds_only_its_star() {
     certify(&pts, &t);
     assert!(!t.is_vertex(v as u32));
 }
+
+#[test]
+fn removing_2d_vertices_by_flips_leaves_the_tessellation_of_the_rest() {
+    // Points in general position have one Delaunay triangulation: after removing every third
+    // vertex (by flips where they can go so, hull vertices from a fresh tessellation of their
+    // star), the triangles must be exactly those of a build over the remaining points.
+    let pts = uniform::<D2>(3000, 17);
+    let mut t = build_and_certify::<D2>(&pts);
+    let gone: Vec<u32> = (0..pts.len() as u32).step_by(3).collect();
+    for &v in &gone {
+        assert!(!t.remove_vertex(v).unwrap(), "vertex {v}: fell back to a full rebuild");
+    }
+    t.validate(&pts).unwrap();
+    assert!(t.is_locally_delaunay());
+    let rest: Vec<u32> = (0..pts.len() as u32).filter(|v| !gone.contains(v)).collect();
+    let sub: Vec<_> = rest.iter().map(|&v| pts[v as usize]).collect();
+    let fresh = Delaunay::<D2>::new(&sub).unwrap();
+    let sorted = |mut s: [u32; 3]| {
+        s.sort_unstable();
+        s
+    };
+    let mut ours: Vec<[u32; 3]> = t.simplices().map(|(_, s)| sorted(s)).collect();
+    let mut theirs: Vec<[u32; 3]> = fresh.simplices().map(|(_, s)| sorted(s.map(|i| rest[i as usize]))).collect();
+    ours.sort_unstable();
+    theirs.sort_unstable();
+    assert_eq!(ours, theirs);
+}

@@ -272,6 +272,15 @@ impl<D: Dim> Delaunay<D> {
     }
 
     pub(super) fn remove_local(&mut self, pos: &[D::Point], l: u32) -> Result<bool, DelaunayError> {
+        if D::N == 2 {
+            let (removed, changed) = self.remove_by_flips(pos, l);
+            let local = self.restore_delaunay_around(pos, &changed)?;
+            if removed {
+                return Ok(!local);
+            }
+            // (A full rebuild by the restoring left the vertex map to be made again.)
+            self.ensure_vertex_cells();
+        }
         for rings in 0..3 {
             let region = self.region_around(&[l], rings);
             if let Some(ids) = self.rebuild_region(pos, &region, &[l]) {
