@@ -384,9 +384,12 @@ fn fill_wall_corners<D: Dim>(
 }
 
 /// Whether `q` lies outside the bounding box of the simplex `p` by more than a millionth of the
-/// box's extent: far beyond the rounding of [`barycentric`], so such a point never has all its
-/// barycentric coordinates non-negative, and the box spares computing them (most of last
-/// step's simplices around a node do not hold a given point).
+/// box's extent: such a point is not in the simplex, and the box spares computing its
+/// [`barycentric`] coordinates (most of last step's simplices around a node do not hold a given
+/// point). For a simplex of any useful shape that is far beyond their rounding, so the answer
+/// is theirs; for a (near-)flat one (quality below about 1e-9: last step's 3D mesh keeps flat
+/// tetrahedra) the coordinates are rounding noise that could hold a point well outside, and the
+/// box rejects it.
 fn outside_box<D: Dim>(p: &[&D::Point], q: &D::Point) -> bool {
     (0..D::N).any(|k| {
         let (lo, hi) = p.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), x| (lo.min(x[k]), hi.max(x[k])));

@@ -108,6 +108,9 @@ pub struct Counters {
     pub walk_steps: u64,
     /// Simplices removed by insertion cavities.
     pub cavity_cells: u64,
+    /// 2D vertices removed by flips (the others from a fresh tessellation of their star).
+    #[serde(default)]
+    pub removed_by_flips: u64,
 }
 
 /// A Delaunay tessellation over an indexed point set.

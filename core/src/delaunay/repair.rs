@@ -29,7 +29,8 @@ pub struct RepairReport {
     pub inverted: usize,
     /// Vertices pulled back and relocated by removal and re-insertion.
     pub relocated: usize,
-    /// Bistellar flips performed.
+    /// Bistellar flips performed (not counting those of 2D vertex removals, see
+    /// [`super::Counters::removed_by_flips`]).
     pub flips: usize,
     /// Regions re-tessellated locally (relocation clusters and stuck facets; a 2D vertex
     /// removed by flips is none).
@@ -44,7 +45,8 @@ pub struct RepairPolicy {
     /// Largest share of the vertices that may be relocated (removed and inserted again) before
     /// a full rebuild is cheaper. Relocating one vertex costs about 16 insertions of a rebuild
     /// (removal by a small fresh tessellation of its star), measured with
-    /// `cargo xtask bench remesh`, hence the default 1/16.
+    /// `cargo xtask bench remesh`, hence the default 1/16. (Measured before 2D removals went
+    /// by flips, at about half that cost: the 2D threshold is not measured again.)
     pub max_relocated_share: f64,
 }
 
@@ -645,13 +647,14 @@ impl<D: Dim> Delaunay<D> {
     }
 
     /// Removes the interior 2D vertex `l` by flips: edges at `l` whose quadrilateral is convex
-    /// are flipped away until three are left, the three triangles then merge into one, and
-    /// Lawson's flips make the changed cells Delaunay again (they always do in 2D). Returns the
-    /// whether `l` was removed: not when it is on the hull or no edge at it can be flipped (its
-    /// neighbours co-circular about it, as at a lattice cell's centre), and then the caller
-    /// removes it from a fresh tessellation of its star. Either way the flips made leave a
-    /// valid tessellation that is Delaunay again once they are restored: the changed cells are
-    /// returned for [`Self::restore_delaunay_around`]. 3.7-4.8 µs per removal with the
+    /// are flipped away until three are left, and the three triangles then merge into one.
+    /// Returns whether `l` was removed: not when it is on the hull, its star is larger than 64
+    /// cells, or no edge at it can be flipped (its neighbours co-circular about it, as at a
+    /// lattice cell's centre); the caller then removes it from a fresh tessellation of its star.
+    /// Either way the flips leave a valid tessellation whose only edges that may not be locally
+    /// Delaunay are those of the cells returned (the ears cut off, the merged cell, and on
+    /// failure `l`'s star): [`Self::restore_delaunay_around`] them (Lawson's flips; a collinear
+    /// case goes to the stuck-facet rebuild). 3.7-4.8 µs per removal with the
     /// restoring, against 8.3-9.1 from the fresh tessellation (`cargo run --release -p xtask
     /// --example removal_probe 2 2000`, 2D jittered lattice). The vertex map must be valid.
     pub(super) fn remove_by_flips(&mut self, pos: &[D::Point], l: u32) -> (bool, Vec<u32>) {
@@ -661,6 +664,7 @@ impl<D: Dim> Delaunay<D> {
         let mut ignored = Vec::new();
         loop {
             if self.ccw_star(l, &mut star).is_none() {
+                // (A hull or oversized star: no flip was made, since flips keep it so.)
                 return (false, changed);
             }
             if star.len() == 3 {
@@ -678,7 +682,11 @@ impl<D: Dim> Delaunay<D> {
                 s2[(i + 2) % 3] = apex;
                 (orient_cell::<D>(pos, &s1) > 0.0 && orient_cell::<D>(pos, &s2) > 0.0).then_some((c, i))
             });
-            let Some((c, i)) = flip else { return (false, changed) };
+            let Some((c, i)) = flip else {
+                // The flips made so far changed edges between cells of the star too.
+                changed.extend_from_slice(&star);
+                return (false, changed);
+            };
             let n = cell_of(self.cells[c as usize].n[i]);
             self.flip22(c, i, &mut ignored);
             // The cell that no longer holds `l` is final here; Lawson's flips check it below.
@@ -719,6 +727,7 @@ impl<D: Dim> Delaunay<D> {
         self.vertex_cell[l as usize] = NONE;
         self.hint = keep;
         changed.push(keep);
+        self.counters.removed_by_flips += 1;
         (true, changed)
     }
 

@@ -272,11 +272,12 @@ impl<D: Dim> Delaunay<D> {
     }
 
     pub(super) fn remove_local(&mut self, pos: &[D::Point], l: u32) -> Result<bool, DelaunayError> {
+        let mut rebuilt = false;
         if D::N == 2 {
             let (removed, changed) = self.remove_by_flips(pos, l);
-            let local = self.restore_delaunay_around(pos, &changed)?;
+            rebuilt = !self.restore_delaunay_around(pos, &changed)?;
             if removed {
-                return Ok(!local);
+                return Ok(rebuilt);
             }
             // (A full rebuild by the restoring left the vertex map to be made again.)
             self.ensure_vertex_cells();
@@ -285,7 +286,7 @@ impl<D: Dim> Delaunay<D> {
             let region = self.region_around(&[l], rings);
             if let Some(ids) = self.rebuild_region(pos, &region, &[l]) {
                 self.hint = ids.iter().copied().find(|&c| !self.is_ghost(c)).unwrap_or(ids[0]);
-                return Ok(!self.restore_delaunay_around(pos, &ids)?);
+                return Ok(!self.restore_delaunay_around(pos, &ids)? || rebuilt);
             }
         }
         // Last resort: rebuild without the vertex. When the rest cannot be tessellated (too

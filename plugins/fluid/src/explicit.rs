@@ -186,7 +186,8 @@ impl<D: Dim> Explicit<'_, D> {
                 if !self.fixed[w] && along {
                     v1[w][i] = v[w][i] + dt * force[w][i] / mass[w];
                     u1[w][i] = v1[w][i];
-                } else if sliding && along {
+                } else if sliding && along && mass[w] > 0.0 {
+                    // (A sliding particle in flat tetrahedra only has no mass to move.)
                     u1[w][i] = u[w][i] + dt * force[w][i] / mass[w];
                 }
                 // Walls move with their prescribed velocity.

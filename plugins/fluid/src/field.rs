@@ -763,8 +763,9 @@ impl<D: Dim> Fluid<D> {
                 return Err(Failure::NotConverged(f64::NAN));
             }
             u = next.u;
-            s = State { x: next.x, v: next.v, p: next.p, history: None, slip: s0.slip.as_ref().map(|_| u.clone()) };
+            s = State { x: next.x, v: next.v, p: next.p, history: None, slip: None };
         }
+        s.slip = s0.slip.as_ref().map(|_| u);
         Ok((s, count))
     }
 
