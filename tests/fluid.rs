@@ -391,6 +391,40 @@ fn dam_break(extra: &str, end: f64) -> pfem::core::scene::build::Built<D2> {
     Scene::parse(&path, &text).unwrap().build::<D2>(None).unwrap()
 }
 
+#[test]
+fn a_step_too_long_for_the_mesh_stops_with_a_hint_in_local_spacings() {
+    // The dam break at a fixed 5 ms step with no halving: the front's particles soon move more
+    // than half a spacing per step and an element turns inside out. The diagnostic names the
+    // particles and says how far they move per step, in particle spacings (a refinement zone's
+    // where one applies). Measured: step 29, "up to 1.4 particle spacings".
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/dam_break.toml");
+    let text = std::fs::read_to_string(&path)
+        .unwrap()
+        .replace("adaptive = { initial = 1e-3, min = 1e-6, max = 5e-3, safety = 0.5 }", "dt = 5e-3")
+        .replace("type = \"fluid\"", "type = \"fluid\"\nmax_cuts = 0");
+    pfem::link_plugins();
+    let mut b = Scene::parse(&path, &text).unwrap().build::<D2>(None).unwrap();
+    let e = loop {
+        match b.sim.step() {
+            Ok(_) if b.sim.world.time < 0.3 => continue,
+            Ok(_) => panic!("no step failed by t = 0.3 s"),
+            Err(e) => break e.to_string(),
+        }
+    };
+    println!("{e}");
+    let moved: f64 = e
+        .split("Particles move up to ")
+        .nth(1)
+        .and_then(|r| r.split(' ').next())
+        .and_then(|x| x.parse().ok())
+        .unwrap_or_else(|| panic!("no motion hint in: {e}"));
+    assert!(
+        e.contains("particle spacings (h, or a refinement zone's) per step") && e.contains("turned inside out"),
+        "{e}"
+    );
+    assert!(moved > 0.5, "{e}");
+}
+
 /// The default dam break to t = 0.25 s with `extra` in the fluid table: the largest volume
 /// change (share of the first mesh's) and the front (m) at t = 0.05, 0.1, ..., 0.25 s.
 fn dam_break_volume(extra: &str) -> (f64, Vec<f64>) {

@@ -622,21 +622,28 @@ impl<D: Dim> Fluid<D> {
     /// What a failed step suggests: too long a step for the mesh to follow, or a viscosity the
     /// fractional step's splitting cannot handle.
     fn hint(&self, world: &World<D>, s0: &State, dt: f64) -> String {
-        let vmax = s0.v.iter().map(|v| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()).fold(0.0, f64::max);
         let mut out = String::new();
         let g = self.body.iter().map(|b| b * b).sum::<f64>().sqrt();
-        let cells = (vmax * dt + 0.5 * g * dt * dt) / world.h;
+        // In local spacings (a refinement zone's where there is one).
+        let spacing = |x: &[f64; 3]| world.spacing_at(&x[..D::N]);
+        let cells =
+            s0.v.iter()
+                .zip(&s0.x)
+                .map(|(v, x)| ((v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt() * dt + 0.5 * g * dt * dt) / spacing(x))
+                .fold(0.0, f64::max);
+        let h_min = s0.x.iter().map(spacing).fold(world.h, f64::min);
         if cells > 0.5 {
             out += &format!(
-                ". Particles move up to {cells:.1} h per step, more than the mesh (rebuilt once per step) can follow: lower dt or use an adaptive step"
+                ". Particles move up to {cells:.1} particle spacings (h, or a refinement zone's) per step, more than the mesh (rebuilt once per step) can follow: lower dt or use an adaptive step"
             );
         }
         if self.c.scheme == Scheme::FractionalStep {
-            // Largest viscous number nu dt / h^2, with a Bingham law's plastic viscosity at rest.
+            // Largest viscous number nu dt / h^2 (h the smallest spacing in use), with a Bingham
+            // law's plastic viscosity at rest.
             let worst = self
                 .laws
                 .iter()
-                .map(|l| (l.viscosity + 0.5 * l.yield_stress * l.m) / l.density * dt / (world.h * world.h))
+                .map(|l| (l.viscosity + 0.5 * l.yield_stress * l.m) / l.density * dt / (h_min * h_min))
                 .fold(0.0, f64::max);
             if worst > 1.0 {
                 out += &format!(
