@@ -77,28 +77,36 @@ pub struct LastMesh<'a> {
     pub nodes: &'a [u32],
 }
 
-/// The kept cells ordered by their lowest node (counting sort, cell order within a node: the
-/// same for any thread count). Cell slots are reused as the tessellation changes, so their
-/// order drifts from the particles'; in node order, the element loops of the solvers (gathering
-/// nodal values, scattering element matrices) touch memory that neighbouring elements share:
-/// on the dam break's fractional step (`passes = 1`), 0.7-1.0 % less per step, measured with
-/// the two builds running at once on the two cores (this machine's noise hides it otherwise).
-fn by_lowest_node<D: Dim>(tess: &Delaunay<D>, keep: &[bool], nodes: usize) -> Vec<u32> {
-    let lowest = |c: usize| tess.cell(c as u32).as_ref().iter().copied().min().unwrap_or(0) as usize;
+/// The kept cells' simplices ordered by their lowest node (counting sort, cell order within a
+/// node: the same for any thread count), and per cell its element index (`NO_ELEMENT` where not
+/// kept). Cell slots are reused as the tessellation changes, so their order drifts from the
+/// particles'; in node order, the element loops of the solvers (gathering nodal values,
+/// scattering element matrices) touch memory that neighbouring elements share: on the dam
+/// break's fractional step (`passes = 1`), 0.7-1.0 % less per step, measured with the two builds
+/// running at once on the two cores (this machine's noise hides it otherwise). Both passes read
+/// the cells in cell order (at 1e6 points, reading them in element order instead scattered the
+/// reads over the whole cell array).
+fn by_lowest_node<D: Dim>(tess: &Delaunay<D>, keep: &[bool], nodes: usize) -> (Vec<D::Simplex>, Vec<u32>) {
     let mut start = vec![0u32; nodes + 1];
+    let mut element_of = vec![NO_ELEMENT; keep.len()];
     for c in (0..keep.len()).filter(|&c| keep[c]) {
-        start[lowest(c) + 1] += 1;
+        let l = tess.cell(c as u32).as_ref().iter().copied().min().unwrap_or(0);
+        // (The lowest node, until the second pass puts the element index there.)
+        element_of[c] = l;
+        start[l as usize + 1] += 1;
     }
     for i in 0..nodes {
         start[i + 1] += start[i];
     }
-    let mut order = vec![0u32; start[nodes] as usize];
+    let mut elements = vec![D::Simplex::default(); start[nodes] as usize];
     for c in (0..keep.len()).filter(|&c| keep[c]) {
-        let l = lowest(c);
-        order[start[l] as usize] = c as u32;
+        let l = element_of[c] as usize;
+        let e = start[l];
         start[l] += 1;
+        elements[e as usize] = tess.cell(c as u32);
+        element_of[c] = e;
     }
-    order
+    (elements, element_of)
 }
 
 /// Whether every node of `ids` is a wall particle.
@@ -145,35 +153,29 @@ pub fn alpha_shape<D: Dim>(tess: &Delaunay<D>, pts: &[D::Point], flags: &[Flags]
         };
         drop_lone_wall_cells(tess, flags, keep)
     };
-    let order = by_lowest_node(tess, &keep, pts.len());
-    let mut element_of = vec![NO_ELEMENT; n_cells];
-    let mut mesh = Mesh::<D>::default();
-    mesh.elements.reserve(order.len());
-    for &c in &order {
-        element_of[c as usize] = mesh.elements.len() as u32;
-        mesh.elements.push(tess.cell(c));
-    }
-    mesh.neighbors = Vec::with_capacity(mesh.elements.len());
-    for &c in &order {
-        let c = c as usize;
-        let e = element_of[c];
-        let mut nb = D::Simplex::default();
+    let (elements, element_of) = by_lowest_node(tess, &keep, pts.len());
+    let mut mesh = Mesh::<D> { elements, ..Mesh::default() };
+    // Neighbours in cell order (the cells' reads in memory order), then the boundary facets in
+    // element order.
+    mesh.neighbors = vec![D::Simplex::default(); mesh.elements.len()];
+    for (c, &e) in element_of.iter().enumerate().filter(|(_, e)| **e != NO_ELEMENT) {
+        let nb = &mut mesh.neighbors[e as usize];
         for i in 0..D::V {
-            let n = tess.neighbor(c as u32, i) as usize;
-            nb[i] = element_of[n];
-            if nb[i] == NO_ELEMENT {
-                let nodes = facet_of::<D>(&mesh.elements[e as usize], i);
-                let kind = if all_wall(nodes.as_ref(), flags) {
-                    FacetKind::Wall
-                } else if on_mirror::<D>(nodes.as_ref(), pts, p.mirrors, |v| p.spacing.at(v)) {
-                    FacetKind::Mirror
-                } else {
-                    FacetKind::Free
-                };
-                mesh.boundary.push(BoundaryFacet { nodes, element: e, local: i as u8, kind });
-            }
+            nb[i] = element_of[tess.neighbor(c as u32, i) as usize];
         }
-        mesh.neighbors.push(nb);
+    }
+    for (e, nb) in mesh.neighbors.iter().enumerate() {
+        for i in (0..D::V).filter(|&i| nb[i] == NO_ELEMENT) {
+            let nodes = facet_of::<D>(&mesh.elements[e], i);
+            let kind = if all_wall(nodes.as_ref(), flags) {
+                FacetKind::Wall
+            } else if on_mirror::<D>(nodes.as_ref(), pts, p.mirrors, |v| p.spacing.at(v)) {
+                FacetKind::Mirror
+            } else {
+                FacetKind::Free
+            };
+            mesh.boundary.push(BoundaryFacet { nodes, element: e as u32, local: i as u8, kind });
+        }
     }
     mesh
 }
