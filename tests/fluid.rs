@@ -116,14 +116,10 @@ fn an_explicit_tank_with_free_slip_walls_settles_at_rest() {
         ("the floor", floor.into()),
         ("the side walls", format!("{left}, {right}")),
     ] {
-        let (worst, speed, figures) = explicit_tank(&format!("free_slip = [{planes}]"));
+        let figures = explicit_tank_settles(&format!("free-slip {walls}"), &format!("free_slip = [{planes}]"));
         let sliding = figures["free_slip_particles"];
-        println!(
-            "explicit tank, free-slip {walls} ({sliding} sliding particles): pressure off by {worst:.2e} of rho g H, speed {speed:.2e} m/s"
-        );
+        println!("  {sliding} sliding particles");
         assert!(sliding > 0.0, "{walls}: no particle slides");
-        assert!(worst < 0.01, "{walls}: pressure error {worst}");
-        assert!(speed < 1e-3, "{walls}: speed {speed}");
     }
 }
 
@@ -768,25 +764,23 @@ fn an_explicit_weakly_compressible_column_settles_to_hydrostatic_pressure() {
     // decays slowly (measured 22 % of rho g H left at 2 s), with c_L = 0.3 it settles
     // (measured 4e-3 of rho g H, 2e-4 m/s).
     // dt = 0.01 s is about 30 times the acoustic limit: the field sub-cycles on each mesh.
-    let (worst, speed, figures) = explicit_tank("");
-    let sub = figures["substeps_per_step"];
-    println!(
-        "explicit column after 2 s ({sub} sub-steps per step): pressure off by {worst:.2e} of rho g H, speed {speed:.2e} m/s"
-    );
+    let sub = explicit_tank_settles("no-slip walls", "")["substeps_per_step"];
+    println!("  {sub} sub-steps per step");
     assert!(sub > 10.0, "the step should be sub-cycled: {sub}");
-    assert!(worst < 0.01, "pressure error {worst}");
-    assert!(speed < 1e-3, "speed {speed}");
 }
 
 /// The 0.2 x 0.1 m water tank with the explicit scheme (K = 1e5 Pa, c_L = 0.3, `extra` added),
-/// released with p = 0, after 2 s: its worst pressure off hydrostatic as a share of rho g H, its
-/// fastest particle's speed, and the field's figures.
-fn explicit_tank(extra: &str) -> (f64, f64, std::collections::BTreeMap<String, f64>) {
+/// released with p = 0: after 2 s its pressure must be hydrostatic within 1 % of rho g H and its
+/// speed below 1e-3 m/s (issue 4's bounds). Returns the field's figures.
+fn explicit_tank_settles(what: &str, extra: &str) -> std::collections::BTreeMap<String, f64> {
     let (w, depth, h) = (0.2, 0.1, 0.01);
     let extra = format!("scheme = \"explicit\"\nbulk_modulus = 1e5\nbulk_viscosity = 0.3\n{extra}");
     let b = settle::<D2>(&tank(w, depth, h, &extra));
     let (worst, speed) = off_hydrostatic(&b.sim, depth);
-    (worst, speed, b.sim.fields[0].figures())
+    println!("explicit tank, {what}, after 2 s: pressure off by {worst:.2e} of rho g H, speed {speed:.2e} m/s");
+    assert!(worst < 0.01, "{what}: pressure error {worst}");
+    assert!(speed < 1e-3, "{what}: speed {speed}");
+    b.sim.fields[0].figures()
 }
 
 #[test]

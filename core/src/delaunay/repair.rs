@@ -695,22 +695,16 @@ impl<D: Dim> Delaunay<D> {
                 changed.push(ear);
             }
         }
-        // Three triangles (l, u_k, u_k+1) around l: one (u_0, u_1, u_2) in the first's slot.
-        let outer: Vec<(u32, u32, u32)> = star
-            .iter()
-            .map(|&t| {
-                let v = self.cells[t as usize].v;
-                let k = v.position(l).expect("in the star");
-                (v[(k + 1) % 3], v[(k + 2) % 3], self.cells[t as usize].n[k])
-            })
-            .collect();
+        // Three triangles (l, u_j, u_j+1) around l: one (u_0, u_1, u_2) in the first's slot,
+        // whose edge (u_j, u_j+1), opposite u_j+2 in slot j + 2, is triangle j's outer edge.
         let keep = star[0];
         let mut v = D::Simplex::default();
         let mut nb = D::Simplex::default();
-        for (j, &(a, _, e)) in outer.iter().enumerate() {
-            // Edge (u_j, u_j+1) lies opposite u_j+2, in slot j + 2.
-            v[j] = a;
-            nb[(j + 2) % 3] = e;
+        for (j, &t) in star.iter().enumerate() {
+            let vt = self.cells[t as usize].v;
+            let k = vt.position(l).expect("in the star");
+            v[j] = vt[(k + 1) % 3];
+            nb[(j + 2) % 3] = self.cells[t as usize].n[k];
         }
         for &t in &star[1..] {
             self.release(t);

@@ -86,7 +86,7 @@ pub struct Stepped {
 
 impl<D: Dim> Explicit<'_, D> {
     /// Whether particle `i` is a free-slip wall's: prescribed along its plane's normal only.
-    fn sliding(&self, i: usize) -> bool {
+    pub fn sliding(&self, i: usize) -> bool {
         self.fixed[i] && self.plane[i] != 0
     }
 

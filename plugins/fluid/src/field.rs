@@ -739,8 +739,8 @@ impl<D: Dim> Fluid<D> {
         // (the fluid's sliding there, carried from one sub-step to the next).
         let mut u = s0.v.clone();
         if let Some(slip) = &s0.slip {
-            for (i, &mask) in self.on_plane.iter().enumerate().filter(|&(i, &m)| fixed[i] && m != 0) {
-                for k in (0..D::N).filter(|&k| mask & 1 << k == 0) {
+            for i in (0..u.len()).filter(|&i| stepper.sliding(i)) {
+                for k in (0..D::N).filter(|&k| plane[i] & 1 << k == 0) {
                     u[i][k] = slip[i][k];
                 }
             }
