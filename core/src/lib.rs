@@ -8,6 +8,7 @@
 pub mod alpha_shape;
 pub mod coupling;
 pub mod delaunay;
+mod exact;
 pub mod field;
 pub mod math;
 pub mod mesh;

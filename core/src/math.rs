@@ -255,7 +255,12 @@ impl Dim for D2 {
     #[inline(always)]
     fn insphere(p: &[&Self::Point], q: &Self::Point) -> f64 {
         let r = filters::incircle(p[0], p[1], p[2], q);
-        if r != 0.0 { r } else { robust::incircle(c2(p[0]), c2(p[1]), c2(p[2]), c2(q)) }
+        if r != 0.0 {
+            return r;
+        }
+        // Exact, in integers where the coordinates allow (see `crate::exact`).
+        crate::exact::incircle(p[0], p[1], p[2], q)
+            .unwrap_or_else(|| robust::incircle(c2(p[0]), c2(p[1]), c2(p[2]), c2(q)))
     }
 
     /// Strict in 2D: the 2D repair never needed the tie broken (its local rebuilds succeed
@@ -328,11 +333,16 @@ fn perturbed_inside(vertices: &[&Vector3<f64>], q: &Vector3<f64>, sign_with_q_at
         |a: &Vector3<f64>, b: &Vector3<f64>| a.x.total_cmp(&b.x).then(a.y.total_cmp(&b.y)).then(a.z.total_cmp(&b.z));
     let m = vertices.len();
     let at = |r: usize| if r == m { q } else { vertices[r] };
-    // Roles 0..m: the vertices; m: q. Largest point first.
-    let mut roles = [0usize, 1, 2, 3, 4];
-    let roles = &mut roles[..=m];
-    roles.sort_unstable_by(|&a, &b| lexicographic(at(b), at(a)));
-    for &r in roles.iter() {
+    // Roles 0..m: the vertices; m: q. Largest point first, picked one at a time: the first
+    // or second usually decides, so sorting all of them would be wasted.
+    let mut left = (1u32 << (m + 1)) - 1;
+    while left != 0 {
+        let mut r = left.trailing_zeros() as usize;
+        for k in r + 1..=m {
+            if left & 1 << k != 0 && lexicographic(at(k), at(r)).is_gt() {
+                r = k;
+            }
+        }
         if r == m {
             return false;
         }
@@ -340,6 +350,7 @@ fn perturbed_inside(vertices: &[&Vector3<f64>], q: &Vector3<f64>, sign_with_q_at
         if o != 0.0 {
             return o > 0.0;
         }
+        left &= !(1 << r);
     }
     false
 }
@@ -382,15 +393,26 @@ impl Dim for D3 {
     #[inline(always)]
     fn orient(p: &[&Self::Point]) -> f64 {
         let r = filters::orient3(p[0], p[1], p[2], p[3]);
-        // Shewchuk's orient3d is positive for left-handed tetrahedra; negate for our convention.
-        if r != 0.0 { r } else { -robust::orient3d(c3(p[0]), c3(p[1]), c3(p[2]), c3(p[3])) }
+        if r != 0.0 {
+            return r;
+        }
+        // Exact, in integers where the coordinates allow (see `crate::exact`); Shewchuk's
+        // orient3d is positive for left-handed tetrahedra: negated for our convention.
+        crate::exact::orient3(p[0], p[1], p[2], p[3])
+            .unwrap_or_else(|| -robust::orient3d(c3(p[0]), c3(p[1]), c3(p[2]), c3(p[3])))
     }
 
     #[inline(always)]
     fn insphere(p: &[&Self::Point], q: &Self::Point) -> f64 {
         let r = filters::insphere(p[0], p[1], p[2], p[3], q);
-        // Shewchuk's insphere expects orient3d > 0, i.e. our negative orientation.
-        if r != 0.0 { r } else { -robust::insphere(c3(p[0]), c3(p[1]), c3(p[2]), c3(p[3]), c3(q)) }
+        if r != 0.0 {
+            return r;
+        }
+        // Exact, in integers where the coordinates allow (see `crate::exact`: the lattice fills'
+        // co-spherical points); Shewchuk's insphere expects orient3d > 0, i.e. our negative
+        // orientation.
+        crate::exact::insphere(p[0], p[1], p[2], p[3], q)
+            .unwrap_or_else(|| -robust::insphere(c3(p[0]), c3(p[1]), c3(p[2]), c3(p[3]), c3(q)))
     }
 
     /// Co-spherical points (every cube of a lattice fill: eight on one sphere) have many
