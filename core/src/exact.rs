@@ -133,7 +133,8 @@ fn scaled<const K: usize>(x: [f64; K]) -> Option<[i64; K]> {
     if lowest == i32::MAX {
         return Some([0; K]);
     }
-    if above - lowest > 62 || lowest < -1022 {
+    // 2^-lowest must be a normal number (all coordinates at 2^1023 would make it 0).
+    if above - lowest > 62 || !(-1022..=1022).contains(&lowest) {
         return None;
     }
     // Scaling by a power of two is exact, and so is the conversion of the integer it gives.
@@ -349,6 +350,36 @@ mod tests {
         assert_eq!(incircle(&Vector2::new(0.0, -0.0), &q, &r, &Vector2::new(0.5, 0.5)), Some(1.0));
     }
 
+    /// Coordinates spanning exactly the 62 binary orders allowed (1 and about 2^62), so that the
+    /// differences, minors, lifts and sums come near the bounds of their integer types.
+    #[test]
+    fn the_widest_coordinates_that_fit_give_the_adaptive_predicates_signs() {
+        let c2 = |p: &Vector2<f64>| robust::Coord { x: p.x, y: p.y };
+        let m = ((1u64 << 53) - 1) as f64 * 512.0; // 2^62 - 2^9
+        let values = [0.0, 1.0, -1.0, m, -m, m / 2.0, -m / 2.0, m - 512.0, 3.0, -m + 1536.0];
+        let mut rng = Rng(0x1234_5678_9ABC_DEF1);
+        let mut pick = || values[(rng.unit() * values.len() as f64) as usize];
+        let mut nonzero = 0;
+        for _ in 0..20_000 {
+            let pts: [Vector3<f64>; 5] = std::array::from_fn(|_| Vector3::new(pick(), pick(), pick()));
+            assert!(check(&pts), "{pts:?} fits in 62 bits");
+            let [a, b, c, d] = [0, 1, 2, 3].map(|i| Vector2::new(pts[i].x, pts[i].y));
+            let s = robust::incircle(c2(&a), c2(&b), c2(&c), c2(&d));
+            assert_eq!(incircle(&a, &b, &c, &d), Some(s.signum() * (s != 0.0) as u8 as f64), "{a} {b} {c} {d}");
+            nonzero += (s != 0.0) as usize;
+        }
+        assert!(nonzero > 10_000, "{nonzero} in-circle tests decided a side");
+        // One binary order more does not fit.
+        let (o, x) = (Vector3::new(0.5, 0.0, 0.0), Vector3::new(m, 0.0, 0.0));
+        assert_eq!(orient3(&o, &x, &Vector3::new(0.0, m, 0.0), &Vector3::new(0.0, 0.0, m)), None);
+        // Subnormal or huge coordinates are left to the adaptive predicates too.
+        let big = 2f64.powi(1023);
+        let axes = [Vector3::new(big, 0.0, 0.0), Vector3::new(0.0, big, 0.0), Vector3::new(0.0, 0.0, big)];
+        assert_eq!(orient3(&Vector3::zeros(), &axes[0], &axes[1], &axes[2]), None);
+        let tiny = Vector3::new(5e-324, 0.0, 0.0);
+        assert_eq!(orient3(&tiny, &axes[0], &axes[1], &axes[2]), None);
+    }
+
     #[test]
     fn wide_arithmetic_matches_i128_where_it_fits() {
         let vals = [0i64, 1, -1, 3, -7, i64::MAX / 2, -(i64::MAX / 2), 123_456_789_012_345];
@@ -364,7 +395,7 @@ mod tests {
                 assert_eq!(w.sub(w), Wide::ZERO);
             }
         }
-        // (2^62 - 1)^2 * (2^126) in magnitude, both signs.
+        // (2^62 - 1) (2^126 - 1), about 2^188 in magnitude, both signs.
         let big = Wide::mul_small((1 << 62) - 1, (1i128 << 126) - 1);
         assert_eq!(big.mul_unsigned(u128::MAX).signum(), 1.0);
         assert_eq!(big.negated().mul_unsigned(u128::MAX).signum(), -1.0);
