@@ -42,9 +42,12 @@ fn best<T>(repeat: usize, mut f: impl FnMut() -> T) -> (f64, T) {
     (t_best, out.unwrap())
 }
 
+/// The point sets: random, a lattice jittered by a quarter spacing, and an exact lattice (the
+/// particle fill of the scenes: co-circular or co-spherical everywhere).
 fn cloud<D: Dim>(kind: &str, n: usize) -> Vec<D::Point> {
     match kind {
         "random" => uniform::<D>(n, 1),
+        "exact-lattice" => lattice::<D>(n, 0.0, 1),
         _ => lattice::<D>(n, 0.25, 1),
     }
 }
@@ -161,12 +164,12 @@ pub fn run(json: Option<&Path>, quick: bool, repeat: usize) -> Result<(), String
         let mut cases = Vec::new();
         for &n in sizes {
             let r = if n >= 1_000_000 { 1.max(repeat.min(2)) } else { repeat };
-            for kind in ["random", "jittered-lattice"] {
+            for kind in ["random", "jittered-lattice", "exact-lattice"] {
                 let c = scratch_2d(kind, n, r);
                 print(&c);
                 cases.push(c);
             }
-            for kind in ["random", "jittered-lattice"] {
+            for kind in ["random", "jittered-lattice", "exact-lattice"] {
                 let c = scratch_3d(kind, n, r.min(2));
                 print(&c);
                 cases.push(c);
