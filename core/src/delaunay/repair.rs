@@ -149,9 +149,10 @@ impl<D: Dim> Delaunay<D> {
         // `np` now holds the pulled-back positions: the tessellation is valid there.
         let ok = match moved_back {
             Some(back) => {
-                // The pulled-back vertices are at their last positions again.
+                // The vertices pulled all the way back are at their last positions again.
+                let again = unmoved::<D>(&np, &self.pos);
                 for &l in &back {
-                    still[l as usize] = true;
+                    still[l as usize] = again[l as usize];
                 }
                 self.flip_all(&np, &still, &mut report) && self.relocate(&mut np, pts, &back, &mut report)
             }
@@ -193,13 +194,15 @@ impl<D: Dim> Delaunay<D> {
         }
     }
 
-    /// Moves vertices of invalid cells (inverted simplices, ghosts at reflex hull edges) back to
-    /// their previous positions in `np`, the one that moved most first, until every cell is
-    /// valid: then the complex is a triangulation with a convex hull and flips are safe. Returns
-    /// the moved vertices (local ids), or `None` once more than `budget` would have to move.
+    /// Moves vertices of invalid cells (inverted simplices, ghosts at reflex hull edges) back
+    /// towards their previous positions in `np`, until every cell is valid: then the complex is
+    /// a triangulation with a convex hull and flips are safe. Of a finite cell's vertices, the
+    /// first (most moved first) whose star some point on its way back makes valid goes there
+    /// ([`Self::part_way_back`]); otherwise the one that moved most goes all the way back.
+    /// Returns the moved vertices (local ids), or `None` once more than `budget` would have to
+    /// move.
     fn pull_back(&mut self, np: &mut [D::Point], invalid: &[u32], budget: usize) -> Option<Vec<u32>> {
         self.ensure_vertex_cells();
-        let old = &self.pos;
         let mut back: Vec<u32> = Vec::new();
         let mut is_back = vec![false; np.len()];
         let mut bad: Vec<u32> = invalid.to_vec();
@@ -220,14 +223,22 @@ impl<D: Dim> Delaunay<D> {
                         }
                     }
                 }
-                let pick = cand.into_iter().filter(|&w| w != INF && !is_back[w as usize]).max_by(|&a, &b| {
-                    let da = (np[a as usize] - old[a as usize]).norm_sq();
-                    let db = (np[b as usize] - old[b as usize]).norm_sq();
-                    da.total_cmp(&db).then(b.cmp(&a))
+                cand.retain(|&w| w != INF && !is_back[w as usize]);
+                // Most moved first (ties: the lower id).
+                cand.sort_unstable_by(|&a, &b| {
+                    let da = (np[a as usize] - self.pos[a as usize]).norm_sq();
+                    let db = (np[b as usize] - self.pos[b as usize]).norm_sq();
+                    db.total_cmp(&da).then(a.cmp(&b))
                 });
-                let Some(pick) = pick else { continue };
+                let Some(&first) = cand.first() else { continue };
+                let part = if self.is_ghost(c) {
+                    None
+                } else {
+                    cand.iter().find_map(|&w| self.part_way_back(np, w, &mut star).map(|p| (w, p)))
+                };
+                let (pick, to) = part.unwrap_or((first, self.pos[first as usize]));
                 is_back[pick as usize] = true;
-                np[pick as usize] = old[pick as usize];
+                np[pick as usize] = to;
                 back.push(pick);
                 changed.push(pick);
                 if back.len() > budget {
@@ -259,6 +270,64 @@ impl<D: Dim> Delaunay<D> {
             bad.dedup();
         }
         Some(back)
+    }
+
+    /// A point on vertex `w`'s way back from `np[w]` to its last position at which every cell
+    /// of its star is positive (exactly), if there is one. Each cell's measure is affine in the
+    /// position of one of its vertices, so along the segment the cells positive at both ends
+    /// stay positive, and each other cell bounds the part of the segment where it is: the
+    /// middle of their common part is taken. A smooth motion (a shear) that inverts a sliver
+    /// leaves such a point; going all the way back instead inverts cells of `w`'s star whose
+    /// other vertices moved with it, whose vertices then go back too: one inverted sliver of a
+    /// sheared 3D lattice of 1e5 points sent 1,381 vertices back (each then removed and
+    /// inserted again).
+    fn part_way_back(&self, np: &[D::Point], w: u32, star: &mut Vec<u32>) -> Option<D::Point> {
+        let (from, to) = (np[w as usize], self.pos[w as usize]);
+        self.star_local(w, star);
+        let (mut lo, mut hi) = (0.0f64, 1.0f64);
+        for &c in star.iter() {
+            let s = self.cells[c as usize].v;
+            if s.contains(INF) {
+                return None;
+            }
+            let measure_with = |q: &D::Point| {
+                let mut r: [&D::Point; 4] = [q; 4];
+                for j in 0..D::V {
+                    if s[j] != w {
+                        r[j] = &np[s[j] as usize];
+                    }
+                }
+                D::signed_measure(&r[..D::V])
+            };
+            // The measure along the way back, t = 0 at `from` and 1 at `to`.
+            let (m0, m1) = (measure_with(&from), measure_with(&to));
+            match (m0 > 0.0, m1 > 0.0) {
+                (true, true) => {}
+                (true, false) => hi = hi.min(m0 / (m0 - m1)),
+                (false, true) => lo = lo.max(m0 / (m0 - m1)),
+                (false, false) => return None,
+            }
+        }
+        if lo >= hi {
+            return None;
+        }
+        let t = 0.5 * (lo + hi);
+        let mut p = from;
+        for j in 0..D::N {
+            p[j] = from[j] + t * (to[j] - from[j]);
+        }
+        // Decided exactly at the rounded point.
+        let positive = star.iter().all(|&c| {
+            let s = self.cells[c as usize].v;
+            let mut q: [&D::Point; 4] = [&p; 4];
+            for j in 0..D::V {
+                if s[j] != w {
+                    q[j] = &np[s[j] as usize];
+                }
+            }
+            D::orient(&q[..D::V]) > 0.0
+        });
+        positive.then_some(p)
     }
 
     /// Removes the pulled-back vertices cluster by cluster, then inserts them at their new

@@ -121,6 +121,20 @@ fn repair_after_typical_step_2d_and_3d() {
 }
 
 #[test]
+fn a_sheared_3d_lattice_moves_one_vertex_per_inverted_sliver_part_way_back() {
+    // Half a spacing of smooth shear inverts a few slivers of a jittered 3D lattice.
+    let p0 = lattice::<D3>(8000, 0.25, 1);
+    let mut t = Delaunay::<D3>::with_options(&p0, Options { frame: Some(2.0), ..Options::default() }).unwrap();
+    let p1 = pfem_step::<D3>(&p0, spacing::<D3>(p0.len()), 0.0, 0.5, 7);
+    let r = t.repair(&p1).unwrap();
+    // Each goes by one vertex moved part way back, then relocated. All the way back, the first
+    // vertex inverted cells of its star whose other vertices had moved with it, which sent
+    // theirs back too: 372 vertices were relocated.
+    assert!(!r.full_rebuild && r.inverted > 0 && r.relocated <= r.inverted, "{r:?}");
+    certify(&p1, &t);
+}
+
+#[test]
 fn default_policy_rebuilds_when_relocation_would_cost_more() {
     let p0 = lattice::<D3>(1000, 0.3, 2);
     let mut t = Delaunay::<D3>::new(&p0).unwrap();
