@@ -48,18 +48,25 @@ pub struct RepairPolicy {
     /// `cargo xtask bench remesh`, hence the default 1/16. (Measured before 2D removals went
     /// by flips, at about half that cost: the 2D threshold is not measured again.)
     pub max_relocated_share: f64,
+    /// In 3D, the largest share of the vertices that the count of inverted simplices may reach
+    /// before the repair gives up at once, default 1/32. Vertices go back only part way, so
+    /// about one per inverted simplex is relocated: a jittered 3D lattice of 1e6 points after a
+    /// step of 0.1 h of jitter and 0.3 h of shear (52,289 inverted) stayed within 1/16 (58,511
+    /// vertices), and its flips at the pulled-back positions alone took 3.4 s, against 4.4 s for
+    /// a scratch build, before they stalled and the tessellation was rebuilt anyway.
+    pub max_inverted_share_3d: f64,
 }
 
 impl Default for RepairPolicy {
     fn default() -> Self {
-        Self { max_relocated_share: 1.0 / 16.0 }
+        Self { max_relocated_share: 1.0 / 16.0, max_inverted_share_3d: 1.0 / 32.0 }
     }
 }
 
 impl RepairPolicy {
     /// Never rebuild for cost reasons (only when local work fails).
     pub fn local_only() -> Self {
-        Self { max_relocated_share: f64::INFINITY }
+        Self { max_relocated_share: f64::INFINITY, max_inverted_share_3d: f64::INFINITY }
     }
 }
 
@@ -140,7 +147,9 @@ impl<D: Dim> Delaunay<D> {
         let budget = (policy.max_relocated_share * vertices as f64).min(usize::MAX as f64) as usize;
         let moved_back = if invalid.is_empty() {
             Some(Vec::new())
-        } else if invalid.len() > budget {
+        } else if invalid.len() > budget
+            || (D::N == 3 && report.inverted as f64 > policy.max_inverted_share_3d * vertices as f64)
+        {
             None
         } else {
             self.pull_back(&mut np, &invalid, budget)
