@@ -207,7 +207,8 @@ impl<D: Dim> Delaunay<D> {
     /// towards their previous positions in `np`, until every cell is valid: then the complex is
     /// a triangulation with a convex hull and flips are safe. Of a finite cell's vertices, the
     /// first (most moved first) whose star some point on its way back makes valid goes there
-    /// ([`Self::part_way_back`]); otherwise the one that moved most goes all the way back.
+    /// ([`Self::part_way_back`]); otherwise the one that moved most goes all the way back. A cell
+    /// still invalid once all its vertices are back sends those moved part way all the way.
     /// Returns the moved vertices (local ids), or `None` once more than `budget` would have to
     /// move.
     fn pull_back(&mut self, np: &mut [D::Point], invalid: &[u32], budget: usize) -> Option<Vec<u32>> {
@@ -239,7 +240,18 @@ impl<D: Dim> Delaunay<D> {
                     let db = (np[b as usize] - self.pos[b as usize]).norm_sq();
                     db.total_cmp(&da).then(a.cmp(&b))
                 });
-                let Some(&first) = cand.first() else { continue };
+                let Some(&first) = cand.first() else {
+                    // Every vertex is back: those only part way go all the way (a neighbour's
+                    // later move back can invert a cell their check saw positive); at its last
+                    // positions the cell is valid.
+                    for &w in self.cells[c as usize].v.as_ref() {
+                        if w != INF && np[w as usize] != self.pos[w as usize] {
+                            np[w as usize] = self.pos[w as usize];
+                            changed.push(w);
+                        }
+                    }
+                    continue;
+                };
                 let part = if self.is_ghost(c) {
                     None
                 } else {

@@ -131,7 +131,42 @@ fn a_sheared_3d_lattice_moves_one_vertex_per_inverted_sliver_part_way_back() {
     // vertex inverted cells of its star whose other vertices had moved with it, which sent
     // theirs back too: 372 vertices were relocated.
     assert!(!r.full_rebuild && r.inverted > 0 && r.relocated <= r.inverted, "{r:?}");
+    // Locally Delaunay everywhere (exact); too many points for the all-pairs empty-sphere
+    // check, which the next test makes.
     certify(&p1, &t);
+}
+
+#[test]
+fn vertices_moved_part_way_and_all_the_way_back_leave_an_exact_tessellation() {
+    // Jitter and shear, 2D and 3D, with and without a frame (a frameless hull's vertices go all
+    // the way back, next to interior ones moved part way): every repair exactly Delaunay, the
+    // frameless 3D ones the fresh tessellation itself. Cells left inverted with all their
+    // vertices back, whose part-way vertices then go all the way, occur 80 times here (counted
+    // once with a print in that branch).
+    let mut part_and_all = 0;
+    for seed in 0..6 {
+        for frame in [None, Some(2.0)] {
+            let opts = Options { frame, ..Options::default() };
+            let p0 = lattice::<D2>(1200, 0.25, seed);
+            let p1 = pfem_step::<D2>(&p0, spacing::<D2>(p0.len()), 0.15, 0.5, seed + 10);
+            let mut t = Delaunay::<D2>::with_options(&p0, opts).unwrap();
+            let r = t.repair_with(&p1, RepairPolicy::local_only()).unwrap();
+            certify(&p1, &t);
+            assert!(!r.full_rebuild, "{r:?}");
+            let q0 = lattice::<D3>(1000, 0.25, seed);
+            let q1 = pfem_step::<D3>(&q0, spacing::<D3>(q0.len()), 0.05, 0.5, seed + 10);
+            let mut t3 = Delaunay::<D3>::with_options(&q0, opts).unwrap();
+            let r3 = t3.repair_with(&q1, RepairPolicy::local_only()).unwrap();
+            certify(&q1, &t3);
+            if frame.is_none() {
+                // Unique (perturbed) and with the same hull: the fresh tessellation itself.
+                let fresh = Delaunay::<D3>::new(&q1).unwrap();
+                assert_eq!(tetrahedra_by_coordinates(&q1, &t3), tetrahedra_by_coordinates(&q1, &fresh));
+            }
+            part_and_all += (r.relocated > 0 && r3.relocated > 0) as usize;
+        }
+    }
+    assert!(part_and_all > 0, "the cases relocate vertices");
 }
 
 #[test]
