@@ -73,14 +73,12 @@ impl RepairPolicy {
 /// Per local vertex, whether it is where it was, bit for bit (a coordinate turning from 0.0 to
 /// -0.0 changes its rank in the perturbation's order, so it counts as moved).
 fn unmoved<D: Dim>(now: &[D::Point], before: &[D::Point]) -> Vec<bool> {
-    let bits = |p: &D::Point| -> [u64; 3] {
-        let mut b = [0; 3];
-        for (k, c) in p.coords().iter().enumerate() {
-            b[k] = c.to_bits();
-        }
-        b
-    };
-    now.iter().zip(before).map(|(a, b)| bits(a) == bits(b)).collect()
+    now.iter().zip(before).map(|(a, b)| same_bits::<D>(a, b)).collect()
+}
+
+/// Whether two points are the same bit for bit (see [`unmoved`]).
+fn same_bits<D: Dim>(a: &D::Point, b: &D::Point) -> bool {
+    a.coords().iter().zip(b.coords()).all(|(x, y)| x.to_bits() == y.to_bits())
 }
 
 enum Flip {
@@ -159,9 +157,8 @@ impl<D: Dim> Delaunay<D> {
         let ok = match moved_back {
             Some(back) => {
                 // The vertices pulled all the way back are at their last positions again.
-                let again = unmoved::<D>(&np, &self.pos);
                 for &l in &back {
-                    still[l as usize] = again[l as usize];
+                    still[l as usize] = same_bits::<D>(&np[l as usize], &self.pos[l as usize]);
                 }
                 self.flip_all(&np, &still, &mut report) && self.relocate(&mut np, pts, &back, &mut report)
             }
@@ -340,13 +337,7 @@ impl<D: Dim> Delaunay<D> {
         // Decided exactly at the rounded point.
         let positive = star.iter().all(|&c| {
             let s = self.cells[c as usize].v;
-            let mut q: [&D::Point; 4] = [&p; 4];
-            for j in 0..D::V {
-                if s[j] != w {
-                    q[j] = &np[s[j] as usize];
-                }
-            }
-            D::orient(&q[..D::V]) > 0.0
+            orient_replace::<D>(np, &s, s.position(w).expect("a star cell holds its vertex"), &p) > 0.0
         });
         positive.then_some(p)
     }
