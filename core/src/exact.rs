@@ -247,6 +247,30 @@ mod tests {
         }
     }
 
+    /// `P` points in `N` dimensions of one of four kinds (by `trial % 4`): random; lattice
+    /// points of a cell-centred fill, computed as the scenes compute them (co-spherical and
+    /// coplanar sets everywhere); lattice points one rounding away from that.
+    fn sample<const N: usize, const P: usize>(rng: &mut Rng, trial: usize) -> [[f64; N]; P] {
+        const H: f64 = 0.0073;
+        let origin: [f64; N] = std::array::from_fn(|k| {
+            let u = rng.unit();
+            [u - 0.2, u * 0.6, u * 0.3][k]
+        });
+        std::array::from_fn(|_| match trial % 4 {
+            0 => std::array::from_fn(|_| rng.unit()),
+            1 | 2 => std::array::from_fn(|_| -0.011 + ((rng.unit() * 3.0).floor() + 0.5) * H),
+            _ => {
+                let p: [f64; N] = std::array::from_fn(|k| origin[k] + (rng.unit() * 3.0).floor() * H);
+                p.map(|x| if rng.unit() < 0.2 { f64::from_bits(x.to_bits() + 1) } else { x })
+            }
+        })
+    }
+
+    /// -1, 0 or 1 (where `f64::signum` gives 1 for zero).
+    fn sign(x: f64) -> f64 {
+        if x == 0.0 { 0.0 } else { x.signum() }
+    }
+
     /// Our orientation and in-sphere signs agree with Shewchuk's (via `robust`: its orientation
     /// is positive for left-handed tetrahedra, its in-sphere test expects that orientation).
     fn check(pts: &[Vector3<f64>; 5]) -> bool {
@@ -256,8 +280,8 @@ mod tests {
         let (Some(oi), Some(si)) = (orient3(a, b, c, d), insphere(a, b, c, d, e)) else {
             return false;
         };
-        assert_eq!(oi, o.signum() * (o != 0.0) as u8 as f64, "orientation of {pts:?}");
-        assert_eq!(si, s.signum() * (s != 0.0) as u8 as f64, "in-sphere of {pts:?}");
+        assert_eq!(oi, sign(o), "orientation of {pts:?}");
+        assert_eq!(si, sign(s), "in-sphere of {pts:?}");
         true
     }
 
@@ -266,26 +290,7 @@ mod tests {
         let mut rng = Rng(0x9E37_79B9_7F4A_7C15);
         let (mut decided, mut zeros) = (0, 0);
         for trial in 0..20_000 {
-            let h = 0.0073;
-            let origin = Vector3::new(rng.unit() - 0.2, rng.unit() * 0.6, rng.unit() * 0.3);
-            let pts: [Vector3<f64>; 5] = std::array::from_fn(|_| {
-                match trial % 4 {
-                    // Random points.
-                    0 => Vector3::new(rng.unit(), rng.unit(), rng.unit()),
-                    // Lattice points of a cell-centred fill, computed as the scenes compute
-                    // them (co-spherical and coplanar sets everywhere).
-                    1 | 2 => {
-                        let mut k = || (rng.unit() * 3.0).floor() + 0.5;
-                        Vector3::new(-0.011 + k() * h, -0.011 + k() * h, -0.011 + k() * h)
-                    }
-                    // Lattice points one rounding away from co-spherical.
-                    _ => {
-                        let mut k = || (rng.unit() * 3.0).floor();
-                        let p = origin + Vector3::new(k() * h, k() * h, k() * h);
-                        p.map(|x| if rng.unit() < 0.2 { f64::from_bits(x.to_bits() + 1) } else { x })
-                    }
-                }
-            });
+            let pts = sample::<3, 5>(&mut rng, trial).map(Vector3::from);
             if check(&pts) {
                 decided += 1;
                 let s = robust::insphere(c3(&pts[0]), c3(&pts[1]), c3(&pts[2]), c3(&pts[3]), c3(&pts[4]));
@@ -304,24 +309,11 @@ mod tests {
         let mut rng = Rng(0x2545_F491_4F6C_DD1D);
         let (mut decided, mut zeros) = (0, 0);
         for trial in 0..20_000 {
-            let h = 0.0073;
-            let origin = Vector2::new(rng.unit() - 0.2, rng.unit() * 0.6);
-            let pts: [Vector2<f64>; 4] = std::array::from_fn(|_| match trial % 4 {
-                0 => Vector2::new(rng.unit(), rng.unit()),
-                1 | 2 => {
-                    let mut k = || (rng.unit() * 3.0).floor() + 0.5;
-                    Vector2::new(-0.011 + k() * h, -0.011 + k() * h)
-                }
-                _ => {
-                    let mut k = || (rng.unit() * 3.0).floor();
-                    let p = origin + Vector2::new(k() * h, k() * h);
-                    p.map(|x| if rng.unit() < 0.2 { f64::from_bits(x.to_bits() + 1) } else { x })
-                }
-            });
+            let pts = sample::<2, 4>(&mut rng, trial).map(Vector2::from);
             let [a, b, c, d] = &pts;
             let s = robust::incircle(c2(a), c2(b), c2(c), c2(d));
             if let Some(si) = incircle(a, b, c, d) {
-                assert_eq!(si, s.signum() * (s != 0.0) as u8 as f64, "in-circle of {pts:?}");
+                assert_eq!(si, sign(s), "in-circle of {pts:?}");
                 decided += 1;
                 zeros += (s == 0.0) as usize;
             }
@@ -365,7 +357,7 @@ mod tests {
             assert!(check(&pts), "{pts:?} fits in 62 bits");
             let [a, b, c, d] = [0, 1, 2, 3].map(|i| Vector2::new(pts[i].x, pts[i].y));
             let s = robust::incircle(c2(&a), c2(&b), c2(&c), c2(&d));
-            assert_eq!(incircle(&a, &b, &c, &d), Some(s.signum() * (s != 0.0) as u8 as f64), "{a} {b} {c} {d}");
+            assert_eq!(incircle(&a, &b, &c, &d), Some(sign(s)), "{a} {b} {c} {d}");
             nonzero += (s != 0.0) as usize;
         }
         assert!(nonzero > 10_000, "{nonzero} in-circle tests decided a side");
