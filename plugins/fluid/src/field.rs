@@ -7,7 +7,7 @@ use crate::config::{
 };
 use crate::element::{self, ElementInput};
 use crate::fractional::Fractional;
-use crate::monolithic::{Dofs, FIXED, Iterate, Local, NONE, System};
+use crate::monolithic::{Dofs, FIXED, Iterate, Local, NONE, System, chunk_len};
 use crate::rheology::Law;
 use crate::volume;
 use pfem_core::field::{Access, Field, FieldError, StepCtx, StepInfo, position};
@@ -383,9 +383,14 @@ impl<D: Dim> Fluid<D> {
                         System::new::<D>(elements, &dofs, &graph, old_system).map_err(solver)?,
                     )),
                 };
+                // The fractional step keeps a chunk's element matrices at a time.
+                let matrices = match linear {
+                    Linear::Fractional(_) => chunk_len::<D>().min(elements.len()),
+                    Linear::Monolithic(_) => elements.len(),
+                };
                 let local = match old_local {
-                    Some(l) => l.resized::<D>(elements.len(), dofs.count),
-                    None => Local::new::<D>(elements.len(), dofs.count),
+                    Some(l) => l.resized::<D>(matrices, elements.len(), dofs.count),
+                    None => Local::new::<D>(matrices, elements.len(), dofs.count),
                 };
                 self.system = Some(Cache { mesh_version: world.mesh_version, dofs, local, linear });
                 self.elements = elements.to_vec();
@@ -487,13 +492,26 @@ impl<D: Dim> Fluid<D> {
         for it in 1..=self.c.max_iterations {
             let ta = Instant::now();
             let iterate = Iterate { x0: &s0.x, x: &s.x, v: &s.v, p: &s.p, flat };
-            if newton {
-                local.assemble_newton::<D, _, _>(elements, dofs, &iterate, scale, refactor, position, props)
-            } else {
-                local.assemble::<D, _>(elements, dofs, &s0.v, &iterate, props)
+            // The fractional step adds each chunk of element matrices into its blocks as it is
+            // computed (that time is the solve's).
+            let mut scatter_seconds = 0.0;
+            match &mut cache.linear {
+                Linear::Fractional(fs) => {
+                    fs.clear();
+                    let mut sink = |first, k: &[f64]| {
+                        let t = Instant::now();
+                        fs.scatter::<D>(first, k);
+                        scatter_seconds += t.elapsed().as_secs_f64();
+                    };
+                    local.assemble::<D, _>(elements, dofs, &s0.v, &iterate, props, Some(&mut sink))
+                }
+                Linear::Monolithic(_) if newton => {
+                    local.assemble_newton::<D, _, _>(elements, dofs, &iterate, scale, refactor, position, props)
+                }
+                Linear::Monolithic(_) => local.assemble::<D, _>(elements, dofs, &s0.v, &iterate, props, None),
             }
             .map_err(Failure::Inverted)?;
-            assemble_seconds += ta.elapsed().as_secs_f64();
+            assemble_seconds += ta.elapsed().as_secs_f64() - scatter_seconds;
             gather_unknowns::<D>(dofs, &s, &mut x);
             match &mut cache.linear {
                 Linear::Monolithic(sys) => sys.solve(local, &mut x, refactor, newton).map(|f| {

@@ -288,18 +288,25 @@ impl Fractional {
         Some((order.iter().map(|&b| self.p_node[b]).collect(), fill as f64 / self.p_node.len().max(1) as f64))
     }
 
-    /// Adds the element matrices `k` into the blocks. Prescribed velocity components' rows
-    /// and columns stay out (their values are in the right-hand side already).
-    fn scatter<D: Dim>(&mut self, k: &[f64]) {
+    /// Clears the blocks for [`Self::scatter`].
+    pub fn clear(&mut self) {
+        for m in [&mut self.a, &mut self.g, &mut self.dt, &mut self.c] {
+            m.val.iter_mut().for_each(|x| *x = 0.0);
+        }
+    }
+
+    /// Adds the element matrices `k` of the elements from `first` on into the blocks.
+    /// Prescribed velocity components' rows and columns stay out (their values are in the
+    /// right-hand side already).
+    pub fn scatter<D: Dim>(&mut self, first: usize, k: &[f64]) {
         let (n, v) = (D::N, D::V);
         let s = (n + 1) * v;
         let Self { a, g, dt, c, graph, nodes, free, voff, vel_of, p_of, .. } = self;
         let full = (1u8 << n) - 1;
-        for m in [&mut *a, &mut *g, &mut *dt, &mut *c] {
-            m.val.iter_mut().for_each(|x| *x = 0.0);
-        }
-        for (e, ids) in nodes.chunks_exact(v).enumerate() {
-            let ke = &k[e * s * s..(e + 1) * s * s];
+        let count = k.len() / (s * s);
+        for (i, ids) in nodes[first * v..(first + count) * v].chunks_exact(v).enumerate() {
+            let e = first + i;
+            let ke = &k[i * s * s..(i + 1) * s * s];
             let slots = &graph.slot[e * v * v..(e + 1) * v * v];
             for (ia, &ua) in ids.iter().enumerate() {
                 let ua = ua as usize;
@@ -348,9 +355,6 @@ impl Fractional {
                     c.val[c_row + sl - lo_a] += kab(n, n);
                 }
             }
-        }
-        for &j in &self.held {
-            self.a.val[self.diag_at[j as usize] as usize] = 1.0;
         }
     }
 
@@ -471,10 +475,13 @@ impl Fractional {
         }
     }
 
-    /// One splitting iteration on the element matrices in `local`: `x` holds the last iterate
-    /// (all unknowns) and receives the next one.
+    /// One splitting iteration on the element matrices scattered since [`Self::clear`] and the
+    /// right-hand side in `local`: `x` holds the last iterate (all unknowns) and receives the
+    /// next one.
     pub fn solve<D: Dim>(&mut self, local: &Local, x: &mut [f64], cg_tolerance: f64) -> Result<(), SparseError> {
-        self.scatter::<D>(&local.k);
+        for &j in &self.held {
+            self.a.val[self.diag_at[j as usize] as usize] = 1.0;
+        }
         let (nv, np) = (self.a.rows(), self.c.rows());
         let (mut v, mut p, mut f, mut gq) = (vec![0.0; nv], vec![0.0; np], vec![0.0; nv], vec![0.0; np]);
         for i in 0..x.len() {

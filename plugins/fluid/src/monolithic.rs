@@ -12,6 +12,7 @@ use pfem_core::math::Dim;
 use pfem_core::node_graph::Graph;
 use pfem_core::sparse::{Pattern, SparseError};
 use rayon::prelude::*;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// The current nonlinear iterate: positions, velocities and pressures per particle.
 pub struct Iterate<'a> {
@@ -90,26 +91,34 @@ pub struct Local {
 }
 
 impl Local {
-    /// Buffers for `elements` elements and `unknowns` unknowns.
-    pub fn new<D: Dim>(elements: usize, unknowns: usize) -> Self {
+    /// Buffers for `elements` elements (the matrices of `matrices` of them) and `unknowns`
+    /// unknowns.
+    pub fn new<D: Dim>(matrices: usize, elements: usize, unknowns: usize) -> Self {
         let s = (D::N + 1) * D::V;
-        Self { k: vec![0.0; elements * s * s], f: vec![0.0; elements * s], rhs: vec![0.0; unknowns] }
+        Self { k: vec![0.0; matrices * s * s], f: vec![0.0; elements * s], rhs: vec![0.0; unknowns] }
     }
 
     /// The same buffers resized for another mesh (their memory reused: allocating megabytes
     /// anew every step costs page faults).
-    pub fn resized<D: Dim>(mut self, elements: usize, unknowns: usize) -> Self {
+    pub fn resized<D: Dim>(mut self, matrices: usize, elements: usize, unknowns: usize) -> Self {
         let s = (D::N + 1) * D::V;
-        self.k.resize(elements * s * s, 0.0);
+        self.k.resize(matrices * s * s, 0.0);
         self.f.resize(elements * s, 0.0);
         self.rhs.resize(unknowns, 0.0);
         self
     }
 
-    /// Computes every element's Picard matrix and vector at the iterate's positions in parallel, eliminates prescribed velocities and assembles the
-    /// right-hand side. `props(e, geometry, nodal velocities, mean pressure)` gives element
-    /// `e`'s input; `prescribed[i]` the velocity of fixed nodes. Fails with the first element
-    /// whose measure is not positive.
+    /// Computes every element's Picard matrix and vector at the iterate's positions in parallel,
+    /// eliminates prescribed velocities and assembles the right-hand side.
+    /// `props(e, geometry, nodal velocities, mean pressure)` gives element `e`'s input;
+    /// `prescribed[i]` the velocity of fixed nodes. Fails with the first element whose measure
+    /// is not positive.
+    ///
+    /// With a `sink`, the matrices are computed [`chunk_len`] elements at a time, each chunk's
+    /// handed to `sink(first element, matrices)` and then overwritten by the next chunk's: a
+    /// scheme that only adds them into its blocks keeps a chunk's worth (2 KB per tetrahedron)
+    /// instead of the whole mesh's, and reads them while they are still in the cache. Elements
+    /// past a failed chunk are not computed. Without one, `k` keeps every element's matrix.
     pub fn assemble<D: Dim, F>(
         &mut self,
         elements: &[D::Simplex],
@@ -117,42 +126,32 @@ impl Local {
         prescribed: &[[f64; 3]],
         it: &Iterate<'_>,
         props: F,
+        mut sink: Option<&mut ChunkSink<'_>>,
     ) -> Result<(), usize>
     where
         F: Fn(usize, &element::Geometry, &[[f64; 3]], f64) -> ElementInput + Sync,
     {
         let s = (D::N + 1) * D::V;
-        let bad = std::sync::atomic::AtomicUsize::new(usize::MAX);
-        self.k.par_chunks_mut(s * s).zip(self.f.par_chunks_mut(s)).enumerate().for_each(|(e, (k, f))| {
-            let ids = elements[e].as_ref();
-            let xe = element::gather::<D>(ids, it.x);
-            let xm = element::midpoints(&xe, &element::gather::<D>(ids, it.x0));
-            let g = element::geometry::<D>(&xe[..D::V]);
-            let mid = element::geometry::<D>(&xm[..D::V]);
-            if !it.flat[e] && (g.measure.is_nan() || g.measure <= 0.0) {
-                bad.fetch_min(e, std::sync::atomic::Ordering::Relaxed);
-                return;
-            }
-            let ve = element::gather::<D>(ids, it.v);
-            let pm = ids.iter().map(|&v| it.p[v as usize]).sum::<f64>() / D::V as f64;
-            let inp = props(e, &g, &ve[..D::V], pm);
-            element::picard::<D>(&g, &mid, &inp, k, f);
-            // Eliminate prescribed velocities.
-            for (a, &v) in ids.iter().enumerate() {
-                for c in 0..D::N {
-                    if dofs.index[v as usize][c] == FIXED {
-                        let col = a * (D::N + 1) + c;
-                        let val = prescribed[v as usize][c];
-                        if val != 0.0 {
-                            for r in 0..s {
-                                f[r] -= k[r * s + col] * val;
-                            }
-                        }
-                    }
+        let len = if sink.is_some() { chunk_len::<D>() } else { elements.len() }.max(1);
+        self.k.resize(len.min(elements.len()) * s * s, 0.0);
+        for first in (0..elements.len()).step_by(len) {
+            let count = len.min(elements.len() - first);
+            let bad = AtomicUsize::new(usize::MAX);
+            let (k, f) = (&mut self.k[..count * s * s], &mut self.f[first * s..(first + count) * s]);
+            k.par_chunks_mut(s * s).zip(f.par_chunks_mut(s)).enumerate().for_each(|(i, (k, f))| {
+                if !picard_element::<D, F>(elements, dofs, prescribed, it, &props, first + i, k, f) {
+                    bad.fetch_min(first + i, Ordering::Relaxed);
                 }
+            });
+            let bad = bad.into_inner();
+            if bad != usize::MAX {
+                return Err(bad);
             }
-        });
-        self.finish::<D>(elements, dofs, bad.into_inner())
+            if let Some(sink) = sink.as_mut() {
+                sink(first, k);
+            }
+        }
+        self.finish::<D>(elements, dofs, usize::MAX)
     }
 
     /// Newton: every element's Jacobian of its residual `R(u) = K(u) u - f(u)` (the Picard
@@ -182,7 +181,7 @@ impl Local {
     {
         let (n, nv) = (D::N, D::V);
         let s = (n + 1) * nv;
-        let bad = std::sync::atomic::AtomicUsize::new(usize::MAX);
+        let bad = AtomicUsize::new(usize::MAX);
         self.k.par_chunks_mut(s * s).zip(self.f.par_chunks_mut(s)).enumerate().for_each(|(e, (jac, f))| {
             let ids = elements[e].as_ref();
             let xs = element::gather::<D>(ids, it.x0);
@@ -217,7 +216,7 @@ impl Local {
             }
             let (mut r0, mut r1) = ([0.0; element::MAX_LOCAL], [0.0; element::MAX_LOCAL]);
             if !residual(&u[..s], &mut r0[..s]) {
-                bad.fetch_min(e, std::sync::atomic::Ordering::Relaxed);
+                bad.fetch_min(e, Ordering::Relaxed);
                 return;
             }
             jac.iter_mut().for_each(|x| *x = 0.0);
@@ -236,7 +235,7 @@ impl Local {
                         // The perturbed geometry inverted: the other side.
                         u[j] = keep - h;
                         if !residual(&u[..s], &mut r1[..s]) {
-                            bad.fetch_min(e, std::sync::atomic::Ordering::Relaxed);
+                            bad.fetch_min(e, Ordering::Relaxed);
                             return;
                         }
                         for i in 0..s {
@@ -276,6 +275,62 @@ impl Local {
         }
         Ok(())
     }
+}
+
+/// Receives a chunk of element matrices: `(first element, matrices)` (see [`Local::assemble`]).
+pub type ChunkSink<'a> = dyn FnMut(usize, &[f64]) + 'a;
+
+/// Elements per chunk of [`Local::assemble`] with a sink: their matrices take about 512 KB, half
+/// the machine's L2 cache per core (256 tetrahedra, 809 triangles).
+pub fn chunk_len<D: Dim>() -> usize {
+    let s = (D::N + 1) * D::V;
+    (512 * 1024 / (s * s * std::mem::size_of::<f64>())).max(1)
+}
+
+/// Element `e`'s Picard matrix `k` and vector `f` at the iterate's positions, prescribed
+/// velocities eliminated (see [`Local::assemble`]); false if its measure is not positive.
+#[allow(clippy::too_many_arguments)] // the inputs of one element's assembly
+fn picard_element<D: Dim, F>(
+    elements: &[D::Simplex],
+    dofs: &Dofs,
+    prescribed: &[[f64; 3]],
+    it: &Iterate<'_>,
+    props: &F,
+    e: usize,
+    k: &mut [f64],
+    f: &mut [f64],
+) -> bool
+where
+    F: Fn(usize, &element::Geometry, &[[f64; 3]], f64) -> ElementInput,
+{
+    let s = (D::N + 1) * D::V;
+    let ids = elements[e].as_ref();
+    let xe = element::gather::<D>(ids, it.x);
+    let xm = element::midpoints(&xe, &element::gather::<D>(ids, it.x0));
+    let g = element::geometry::<D>(&xe[..D::V]);
+    let mid = element::geometry::<D>(&xm[..D::V]);
+    if !it.flat[e] && (g.measure.is_nan() || g.measure <= 0.0) {
+        return false;
+    }
+    let ve = element::gather::<D>(ids, it.v);
+    let pm = ids.iter().map(|&v| it.p[v as usize]).sum::<f64>() / D::V as f64;
+    let inp = props(e, &g, &ve[..D::V], pm);
+    element::picard::<D>(&g, &mid, &inp, k, f);
+    // Eliminate prescribed velocities.
+    for (a, &v) in ids.iter().enumerate() {
+        for c in 0..D::N {
+            if dofs.index[v as usize][c] == FIXED {
+                let col = a * (D::N + 1) + c;
+                let val = prescribed[v as usize][c];
+                if val != 0.0 {
+                    for r in 0..s {
+                        f[r] -= k[r * s + col] * val;
+                    }
+                }
+            }
+        }
+    }
+    true
 }
 
 /// Unknowns of node `u`.
