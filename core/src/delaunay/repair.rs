@@ -39,8 +39,10 @@ pub struct RepairReport {
     pub full_rebuild: bool,
 }
 
-/// When repair gives up and rebuilds.
+/// When repair gives up and rebuilds. Built from [`Default`] or [`RepairPolicy::local_only`]
+/// (its fields may grow).
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
 pub struct RepairPolicy {
     /// Largest share of the vertices that may be relocated (removed and inserted again) before
     /// a full rebuild is cheaper. Relocating one vertex costs about 16 insertions of a rebuild
@@ -242,7 +244,7 @@ impl<D: Dim> Delaunay<D> {
                     // later move back can invert a cell their check saw positive); at its last
                     // positions the cell is valid.
                     for &w in self.cells[c as usize].v.as_ref() {
-                        if w != INF && np[w as usize] != self.pos[w as usize] {
+                        if w != INF && !same_bits::<D>(&np[w as usize], &self.pos[w as usize]) {
                             np[w as usize] = self.pos[w as usize];
                             changed.push(w);
                         }
