@@ -1302,10 +1302,10 @@ symmetry = [{ point = [0.0, 0.0], normal = [1.0, 0.0] }]
     assert!(worst < 1e-9, "the block does not translate whole: worst deviation {worst:.3e} m");
 }
 
-/// Fluid velocities after 0.1 s of a block (0.1 x 0.05 m, h = 0.01) of a viscous fluid pushed
-/// along a floor by a horizontal body force of 2 m/s^2 (no gravity), with `extra` in the fluid
-/// table.
-fn block_on_floor(extra: &str) -> Vec<[f64; 3]> {
+/// Fluid velocities and largest fluid pressure magnitude after 0.1 s of a block (0.1 x 0.05 m,
+/// h = 0.01) of a viscous fluid pushed along a floor by a horizontal body force of 2 m/s^2 (no
+/// gravity), with `extra` in the fluid table.
+fn block_on_floor(extra: &str) -> (Vec<[f64; 3]>, f64) {
     let text = format!(
         r#"dim = 2
 h = 0.01
@@ -1333,17 +1333,20 @@ type = "fluid"
     fluid_velocities(&settle::<D2>(&text).sim)
 }
 
-/// The velocities of the fluid particles (a zero third component in 2D).
-fn fluid_velocities<D: Dim>(sim: &pfem::core::simulation::Simulation<D>) -> Vec<[f64; 3]> {
+/// The velocities of the fluid particles (a zero third component in 2D), and the largest
+/// magnitude of their pressures.
+fn fluid_velocities<D: Dim>(sim: &pfem::core::simulation::Simulation<D>) -> (Vec<[f64; 3]>, f64) {
     let p = &sim.world.particles;
     let v = p.get(&Attr::<D::Point>::new("velocity")).unwrap();
-    let mut out = Vec::new();
+    let pr = p.get(&Attr::<f64>::new("pressure")).unwrap();
+    let (mut out, mut largest) = (Vec::new(), 0.0f64);
     for i in (0..p.len()).filter(|&i| p.flags()[i].contains(Flags::FLUID)) {
         let mut c = [0.0; 3];
         c[..D::N].copy_from_slice(v[i].coords());
         out.push(c);
+        largest = largest.max(pr[i].abs());
     }
-    out
+    (out, largest)
 }
 
 #[test]
@@ -1358,18 +1361,22 @@ fn a_block_on_a_free_slip_floor_slides_as_a_plug() {
     // a few thousandths of the block's volume in turn, and giving each back by moving the
     // particles leaves the plug exact to 6e-4 only (1.3e-4 m/s, measured).
     let plane = "volume_correction = false\nfree_slip = [{ point = [0.0, 0.0], normal = [0.0, 1.0] }]";
-    let stuck = block_on_floor("");
+    let (stuck, _) = block_on_floor("");
     let slowest = stuck.iter().map(|v| v[0]).fold(f64::INFINITY, f64::min);
+    // The pressure's scale: rho g times the block's length.
+    let pressure_scale = 900.0 * 2.0 * 0.1;
     for scheme in ["monolithic", "fractional-step", "explicit"] {
         let bulk = if scheme == "explicit" { "bulk_modulus = 1e5\n" } else { "" };
-        let slip = block_on_floor(&format!("scheme = \"{scheme}\"\n{bulk}{plane}"));
+        let (slip, pressure) = block_on_floor(&format!("scheme = \"{scheme}\"\n{bulk}{plane}"));
         let worst = slip.iter().map(|v| (v[0] - expected).abs().max(v[1].abs())).fold(0.0, f64::max);
-        eprintln!("{scheme}, free slip: worst deviation {worst:.3e} m/s of {expected}");
+        eprintln!("{scheme}, free slip: worst deviation {worst:.3e} m/s of {expected}, largest |p| {pressure:.3e} Pa");
         // Measured: monolithic 1.2e-15 m/s; fractional step 3.6e-9 m/s, its inner tolerances
         // (conjugate gradients to 1e-8, pressure to 1e-3), as for its tank at rest; explicit
-        // (no solve) 7.8e-16 m/s.
+        // (no solve) 7.8e-16 m/s. The pressure (p = 0 exactly, against rho g L = 180 Pa):
+        // 3.2e-14, 6.9e-7 and 1.1e-13 Pa.
         let tolerance = if scheme == "fractional-step" { 1e-7 } else { 1e-9 };
         assert!(worst <= tolerance * expected, "{scheme}: free slip is not a plug: {worst}");
+        assert!(pressure <= tolerance * pressure_scale, "{scheme}: the plug carries a pressure of {pressure} Pa");
     }
     eprintln!("no slip: slowest {slowest:.4} m/s");
     // With the no-slip floor the bottom row moves at 0.63 g t.
@@ -1381,7 +1388,7 @@ fn a_3d_block_on_a_free_slip_floor_slides_as_a_plug() {
     // The 2D plug above in 3D: a 0.1 x 0.1 x 0.04 m block of oil (h = 0.02 m) pushed along x by
     // a body force of 2 m/s^2 over a free-slip floor (z = 0) of two wall layers, ten steps of
     // 0.01 s. Exact: v = (g t, 0, 0), p = 0; a no-slip floor holds the bottom layer back.
-    let block = |extra: &str| -> Vec<[f64; 3]> {
+    let block = |extra: &str| -> (Vec<[f64; 3]>, f64) {
         let text = format!(
             r#"dim = 3
 h = 0.02
@@ -1408,23 +1415,28 @@ type = "fluid"
         );
         fluid_velocities(&settle::<D3>(&text).sim)
     };
+    let pressure_scale = 900.0 * 2.0 * 0.1;
     let expected = 2.0 * 0.1;
     // Volume correction off, as in 2D (the block's corners wet and dry the floor).
     let plane = "volume_correction = false\nfree_slip = [{ point = [0.0, 0.0, 0.0], normal = [0.0, 0.0, 1.0] }]";
     for scheme in ["monolithic", "fractional-step", "explicit"] {
         let bulk = if scheme == "explicit" { "bulk_modulus = 1e5\n" } else { "" };
-        let slip = block(&format!("scheme = \"{scheme}\"\n{bulk}{plane}"));
+        let (slip, pressure) = block(&format!("scheme = \"{scheme}\"\n{bulk}{plane}"));
         let worst = slip.iter().map(|v| (v[0] - expected).abs().max(v[1].abs()).max(v[2].abs())).fold(0.0, f64::max);
-        eprintln!("3D, {scheme}, free slip: worst deviation {worst:.3e} m/s of {expected}, {} particles", slip.len());
+        eprintln!(
+            "3D, {scheme}, free slip: worst deviation {worst:.3e} m/s of {expected}, largest |p| {pressure:.3e} Pa, {} particles",
+            slip.len()
+        );
         let tolerance = if scheme == "fractional-step" { 1e-7 } else { 1e-9 };
         assert!(worst <= tolerance * expected, "{scheme}: free slip is not a plug in 3D: {worst}");
+        assert!(pressure <= tolerance * pressure_scale, "{scheme}: the 3D plug carries a pressure of {pressure} Pa");
     }
-    let stuck = block("");
+    let (stuck, _) = block("");
     let slowest = stuck.iter().map(|v| v[0]).fold(f64::INFINITY, f64::min);
     eprintln!("3D, no slip: slowest {slowest:.4} m/s");
     // Measured: the bottom layer (h / 2 above the wall particles) at 0.82 g t, the plug's
     // deviations 1.1e-16 m/s (monolithic), 4.8e-9 m/s (fractional step) and 1.4e-16 m/s
-    // (explicit).
+    // (explicit), its largest pressures 3.8e-14, 9.8e-7 and 1.2e-13 Pa.
     assert!(slowest < 0.9 * expected, "the no-slip floor should hold the block's bottom back: {slowest}");
 }
 
