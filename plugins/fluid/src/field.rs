@@ -497,6 +497,7 @@ impl<D: Dim> Fluid<D> {
             let mut scatter_seconds = 0.0;
             match &mut cache.linear {
                 Linear::Fractional(fs) => {
+                    debug_assert!(!newton, "the fractional step is Picard only (the configuration refuses Newton)");
                     fs.clear();
                     let mut sink = |first, k: &[f64]| {
                         let t = Instant::now();

@@ -82,7 +82,8 @@ impl Dofs {
 /// The element matrices and vectors of one assembly (shared by the implicit schemes), with
 /// prescribed velocities eliminated, and the assembled right-hand side.
 pub struct Local {
-    /// Element matrices, `s x s` each, row-major (`s = (N + 1) V`).
+    /// Element matrices, `s x s` each, row-major (`s = (N + 1) V`): every element's, or after an
+    /// assembly with a sink the last chunk's only.
     pub k: Vec<f64>,
     /// Element vectors.
     pub f: Vec<f64>,
@@ -118,7 +119,8 @@ impl Local {
     /// handed to `sink(first element, matrices)` and then overwritten by the next chunk's: a
     /// scheme that only adds them into its blocks keeps a chunk's worth (2 KB per tetrahedron)
     /// instead of the whole mesh's, and reads them while they are still in the cache. Elements
-    /// past a failed chunk are not computed. Without one, `k` keeps every element's matrix.
+    /// past a failed chunk are not computed, but the chunks before it have gone to the sink: the
+    /// caller discards what it added. Without a sink, `k` keeps every element's matrix.
     pub fn assemble<D: Dim, F>(
         &mut self,
         elements: &[D::Simplex],
@@ -181,6 +183,7 @@ impl Local {
     {
         let (n, nv) = (D::N, D::V);
         let s = (n + 1) * nv;
+        debug_assert_eq!(self.k.len(), elements.len() * s * s, "Newton keeps every element's matrix");
         let bad = AtomicUsize::new(usize::MAX);
         self.k.par_chunks_mut(s * s).zip(self.f.par_chunks_mut(s)).enumerate().for_each(|(e, (jac, f))| {
             let ids = elements[e].as_ref();
@@ -281,7 +284,8 @@ impl Local {
 pub type ChunkSink<'a> = dyn FnMut(usize, &[f64]) + 'a;
 
 /// Elements per chunk of [`Local::assemble`] with a sink: their matrices take about 512 KB, half
-/// the machine's L2 cache per core (256 tetrahedra, 809 triangles).
+/// of a 1 MB L2 cache per core, as on the machines this was measured on (256 tetrahedra, 809
+/// triangles).
 pub fn chunk_len<D: Dim>() -> usize {
     let s = (D::N + 1) * D::V;
     (512 * 1024 / (s * s * std::mem::size_of::<f64>())).max(1)
@@ -514,6 +518,7 @@ impl System {
     fn scatter(&mut self, local: &Local) {
         self.values.iter_mut().for_each(|v| *v = 0.0);
         let s = local.k.len().checked_div(local.f.len()).unwrap_or(0);
+        debug_assert_eq!(local.k.len(), s * local.f.len(), "the monolithic scheme keeps every element's matrix");
         if s == 0 {
             return;
         }
