@@ -375,8 +375,9 @@ impl<D: Dim> Fluid<D> {
                     Scheme::FractionalStep => {
                         let rank = self.pressure_order.rank(p.ids());
                         self.order_pending = Some(rank.is_some());
-                        let mut fs = Fractional::new::<D>(elements, &dofs, graph, rank.as_deref()).map_err(solver)?;
-                        fs.pressure_cg = self.c.pressure_solver.uses_cg(D::N, fs.pressure_unknowns());
+                        let pressures = dofs.count - dofs.velocity.len();
+                        let cg = self.c.pressure_solver.uses_cg(D::N, pressures);
+                        let fs = Fractional::new::<D>(elements, &dofs, graph, rank.as_deref(), cg).map_err(solver)?;
                         Linear::Fractional(Box::new(fs))
                     }
                     _ => Linear::Monolithic(Box::new(

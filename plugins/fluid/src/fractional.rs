@@ -23,7 +23,7 @@
 use crate::monolithic::{Dofs, FIXED, Local};
 use pfem_core::math::Dim;
 use pfem_core::node_graph::{Graph, order_by_rank};
-use pfem_core::sparse::{Pattern, SparseError};
+use pfem_core::sparse::{Factor, Pattern, SparseError};
 use rayon::prelude::*;
 
 /// Products with fewer entries run on one thread.
@@ -114,10 +114,14 @@ pub struct Fractional {
     s_full: Csr,
     s_row_node: Vec<u32>,
     /// Pattern of the lower triangle of `(S + S^T) / 2`, the full entries it averages, and its
-    /// values.
-    s: Pattern,
+    /// values: built with the blocks for the Cholesky path, and by the conjugate-gradient path
+    /// only if its iterations stall (a 3D mesh large enough for that path has a triangle of
+    /// millions of entries).
+    s: Option<Pattern>,
     s_lower: Vec<(u32, u32)>,
     s_lower_values: Vec<f64>,
+    /// The elimination order to factorise in (from the last mesh's), if any.
+    s_order: Option<Vec<usize>>,
     /// Cholesky of `A` when conjugate gradients stall (very viscous flows).
     a_direct: Option<Pattern>,
     /// Conjugate-gradient iterations so far.
@@ -133,12 +137,15 @@ pub struct Fractional {
 impl Fractional {
     /// The blocks and the pattern of `S` for elements and a numbering. `rank`: per node, its
     /// place in the last mesh's elimination order of the pressure (`u32::MAX`: none), to
-    /// factorise `S` in that order instead of computing AMD's anew.
+    /// factorise `S` in that order instead of computing AMD's anew. `pressure_cg`: solve with
+    /// `S`'s symmetric part by conjugate gradients (see [`Self::pressure`]), so that its
+    /// Cholesky pattern is built only if they stall.
     pub fn new<D: Dim>(
         elements: &[D::Simplex],
         dofs: &Dofs,
         graph: Graph,
         rank: Option<&[u32]>,
+        pressure_cg: bool,
     ) -> Result<Self, SparseError> {
         let n = D::N;
         let nodes = dofs.index.len();
@@ -212,29 +219,7 @@ impl Fractional {
         // neighbours.
         let (s_col_ptr, s_rows) = graph.square(&p_node, &p_of, has_vel);
         let s_row_node: Vec<u32> = s_rows.iter().map(|&r| p_node[r as usize]).collect();
-        // Its lower triangle, symmetrised, for the Cholesky factorisation: each entry with the
-        // full entry of (b, c) and of (c, b). The pattern is symmetric and sorted, so column
-        // `pb` is asked for its rows `pc <= pb` in ascending order: a cursor per column finds
-        // them.
-        let mut next: Vec<usize> = s_col_ptr[..np as usize].to_vec();
-        let (mut l_col_ptr, mut l_rows, mut s_lower) = (vec![0usize], Vec::new(), Vec::new());
-        for pc in 0..np as usize {
-            for k in s_col_ptr[pc]..s_col_ptr[pc + 1] {
-                let pb = s_rows[k] as usize;
-                if pb >= pc {
-                    let t = next[pb];
-                    debug_assert_eq!(s_rows[t] as usize, pc, "symmetric pattern");
-                    next[pb] += 1;
-                    l_rows.push(pb);
-                    s_lower.push((k as u32, t as u32));
-                }
-            }
-            l_col_ptr.push(l_rows.len());
-        }
-        let mut sp = Pattern::from_columns(np as usize, l_col_ptr, l_rows)?;
-        if let Some(rank) = rank {
-            sp.set_ordering(order_by_rank(&graph, &p_node, rank))?;
-        }
+        let s_order = rank.map(|rank| order_by_rank(&graph, &p_node, rank));
         let s_full =
             Csr { row_ptr: s_col_ptr.iter().map(|&k| k as u32).collect(), val: vec![0.0; s_rows.len()], col: s_rows };
         let csr = |row_ptr: Vec<u32>, col: Vec<u32>| {
@@ -242,7 +227,7 @@ impl Fractional {
             Csr { row_ptr, col, val }
         };
         let transpose = graph.transpose();
-        Ok(Self {
+        let mut fs = Self {
             block,
             is_pressure,
             a: csr(a_ptr, a_col),
@@ -263,17 +248,63 @@ impl Fractional {
             p_of,
             p_node,
             graph,
-            s_lower_values: vec![0.0; s_lower.len()],
-            s: sp,
+            s_lower_values: Vec::new(),
+            s: None,
             s_full,
             s_row_node,
-            s_lower,
+            s_lower: Vec::new(),
+            s_order,
             a_direct: None,
             cg_iterations: 0,
             pressure_iterations: 0,
-            pressure_cg: false,
+            pressure_cg,
             pressure_cg_iterations: 0,
-        })
+        };
+        if !pressure_cg {
+            fs.cholesky_pattern()?;
+        }
+        Ok(fs)
+    }
+
+    /// The lower triangle of `(S + S^T) / 2` for the Cholesky factorisation, with the current
+    /// values: each entry with the full entries of (b, c) and of (c, b). The pattern is
+    /// symmetric and sorted, so column `pb` is asked for its rows `pc <= pb` in ascending
+    /// order: a cursor per column finds them.
+    fn cholesky_pattern(&mut self) -> Result<(), SparseError> {
+        let np = self.p_node.len();
+        let (ptr, rows) = (&self.s_full.row_ptr, &self.s_full.col);
+        let mut next: Vec<usize> = ptr[..np].iter().map(|&k| k as usize).collect();
+        let (mut l_col_ptr, mut l_rows, mut s_lower) = (vec![0usize], Vec::new(), Vec::new());
+        for pc in 0..np {
+            for k in ptr[pc] as usize..ptr[pc + 1] as usize {
+                let pb = rows[k] as usize;
+                if pb >= pc {
+                    let t = next[pb];
+                    debug_assert_eq!(rows[t] as usize, pc, "symmetric pattern");
+                    next[pb] += 1;
+                    l_rows.push(pb);
+                    s_lower.push((k as u32, t as u32));
+                }
+            }
+            l_col_ptr.push(l_rows.len());
+        }
+        let mut sp = Pattern::from_columns(np, l_col_ptr, l_rows)?;
+        if let Some(order) = self.s_order.take() {
+            sp.set_ordering(order)?;
+        }
+        self.s_lower_values = vec![0.0; s_lower.len()];
+        self.s_lower = s_lower;
+        self.symmetric_values();
+        self.s = Some(sp);
+        Ok(())
+    }
+
+    /// The Cholesky factor of `S`'s symmetric part (its pattern built first if need be).
+    fn cholesky(&mut self) -> Result<Factor, SparseError> {
+        if self.s.is_none() {
+            self.cholesky_pattern()?;
+        }
+        self.s.as_mut().expect("built").cholesky(&self.s_lower_values)
     }
 
     /// The number of pressure unknowns.
@@ -284,7 +315,7 @@ impl Fractional {
     /// The elimination order of the pressure unknowns, as nodes, and the factor's entries per
     /// unknown, once `S` has been factorised.
     pub fn pressure_order(&self) -> Option<(Vec<u32>, f64)> {
-        let (order, fill) = self.s.cholesky_order()?;
+        let (order, fill) = self.s.as_ref()?.cholesky_order()?;
         Some((order.iter().map(|&b| self.p_node[b]).collect(), fill as f64 / self.p_node.len().max(1) as f64))
     }
 
@@ -391,6 +422,12 @@ impl Fractional {
                 work[b] = 0.0;
             }
         }
+        self.symmetric_values();
+    }
+
+    /// The values of the lower triangle of `(S + S^T) / 2` from `S`'s (none before its pattern
+    /// is built).
+    fn symmetric_values(&mut self) {
         let full = &self.s_full.val;
         for (v, &(k, t)) in self.s_lower_values.iter_mut().zip(&self.s_lower) {
             *v = 0.5 * (full[k as usize] + full[t as usize]);
@@ -405,7 +442,7 @@ impl Fractional {
     fn pressure(&mut self, r: &mut [f64]) -> Result<(), SparseError> {
         const MAX_INNER: usize = 10;
         const INNER_TOLERANCE: f64 = 1e-3;
-        let mut factor = if self.pressure_cg { None } else { Some(self.s.cholesky(&self.s_lower_values)?) };
+        let mut factor = if self.pressure_cg { None } else { Some(self.cholesky()?) };
         let diag = if self.pressure_cg { self.s_diagonal()? } else { Vec::new() };
         let norm = |x: &[f64]| x.iter().map(|v| v * v).sum::<f64>().sqrt();
         let r0 = r.to_vec();
@@ -421,7 +458,7 @@ impl Fractional {
                     res.copy_from_slice(&z);
                 } else {
                     // As the momentum solve does: the exact factor for the rest of this solve.
-                    factor = Some(self.s.cholesky(&self.s_lower_values)?);
+                    factor = Some(self.cholesky()?);
                 }
             }
             if let Some(f) = &factor {
@@ -616,6 +653,44 @@ pub(crate) fn pcg_with(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use pfem_core::D2;
+
+    #[test]
+    fn the_conjugate_gradient_path_builds_the_same_cholesky_factor_when_it_needs_one() {
+        // A 3 x 3 lattice of nodes (8 triangles), every velocity and pressure an unknown.
+        let at = |i: u32, j: u32| j * 3 + i;
+        let mut elements = Vec::new();
+        for j in 0..2 {
+            for i in 0..2 {
+                elements.push([at(i, j), at(i + 1, j), at(i + 1, j + 1)]);
+                elements.push([at(i, j), at(i + 1, j + 1), at(i, j + 1)]);
+            }
+        }
+        let dofs = Dofs::new::<D2>(&elements, &[false; 9], &[0; 9]);
+        let build = |cg: bool| {
+            let mut fs = Fractional::new::<D2>(&elements, &dofs, Graph::new::<D2>(&elements, 9), None, cg).unwrap();
+            // A symmetric, diagonally dominant S in its pattern (each node has at most 8 others).
+            for pc in 0..fs.p_node.len() {
+                for k in fs.s_full.range(pc) {
+                    let own = fs.s_full.col[k] as usize == pc;
+                    fs.s_full.val[k] = if own { 10.0 + pc as f64 } else { -1.0 };
+                }
+            }
+            fs.symmetric_values();
+            fs
+        };
+        let (mut eager, mut lazy) = (build(false), build(true));
+        assert!(eager.s.is_some() && lazy.s.is_none(), "only the Cholesky path builds the pattern up front");
+        let b: Vec<f64> = (0..9).map(|i| 1.0 + i as f64).collect();
+        let (mut x, mut y) = (b.clone(), b.clone());
+        eager.cholesky().unwrap().solve(&mut x).unwrap();
+        lazy.cholesky().unwrap().solve(&mut y).unwrap();
+        assert_eq!(x, y);
+        // And it solves S x = b.
+        let mut sx = vec![0.0; 9];
+        lazy.s_full.mul_t(&x, &mut sx);
+        assert!(sx.iter().zip(&b).all(|(a, b)| (a - b).abs() < 1e-12), "{sx:?}");
+    }
 
     #[test]
     fn pcg_solves_an_spd_system() {
