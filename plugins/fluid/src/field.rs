@@ -7,7 +7,7 @@ use crate::config::{
 };
 use crate::element::{self, ElementInput};
 use crate::fractional::Fractional;
-use crate::monolithic::{Dofs, FIXED, Iterate, Local, NONE, System, chunk_len};
+use crate::monolithic::{Dofs, FIXED, Iterate, Local, NONE, System};
 use crate::rheology::Law;
 use crate::volume;
 use pfem_core::field::{Access, Field, FieldError, StepCtx, StepInfo, position};
@@ -384,14 +384,9 @@ impl<D: Dim> Fluid<D> {
                         System::new::<D>(elements, &dofs, &graph, old_system).map_err(solver)?,
                     )),
                 };
-                // The fractional step keeps a chunk's element matrices at a time.
-                let matrices = match linear {
-                    Linear::Fractional(_) => chunk_len::<D>().min(elements.len()),
-                    Linear::Monolithic(_) => elements.len(),
-                };
                 let local = match old_local {
-                    Some(l) => l.resized::<D>(matrices, elements.len(), dofs.count),
-                    None => Local::new::<D>(matrices, elements.len(), dofs.count),
+                    Some(l) => l.resized::<D>(elements.len(), dofs.count),
+                    None => Local::new::<D>(elements.len(), dofs.count),
                 };
                 self.system = Some(Cache { mesh_version: world.mesh_version, dofs, local, linear });
                 self.elements = elements.to_vec();

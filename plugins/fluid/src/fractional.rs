@@ -307,11 +307,6 @@ impl Fractional {
         self.s.as_mut().expect("built").cholesky(&self.s_lower_values)
     }
 
-    /// The number of pressure unknowns.
-    pub fn pressure_unknowns(&self) -> usize {
-        self.p_node.len()
-    }
-
     /// The elimination order of the pressure unknowns, as nodes, and the factor's entries per
     /// unknown, once `S` has been factorised.
     pub fn pressure_order(&self) -> Option<(Vec<u32>, f64)> {

@@ -92,18 +92,17 @@ pub struct Local {
 }
 
 impl Local {
-    /// Buffers for `elements` elements (the matrices of `matrices` of them) and `unknowns`
-    /// unknowns.
-    pub fn new<D: Dim>(matrices: usize, elements: usize, unknowns: usize) -> Self {
+    /// Buffers for `elements` elements and `unknowns` unknowns (the matrices' buffer is sized by
+    /// each assembly: every element's, or one chunk's).
+    pub fn new<D: Dim>(elements: usize, unknowns: usize) -> Self {
         let s = (D::N + 1) * D::V;
-        Self { k: vec![0.0; matrices * s * s], f: vec![0.0; elements * s], rhs: vec![0.0; unknowns] }
+        Self { k: Vec::new(), f: vec![0.0; elements * s], rhs: vec![0.0; unknowns] }
     }
 
     /// The same buffers resized for another mesh (their memory reused: allocating megabytes
     /// anew every step costs page faults).
-    pub fn resized<D: Dim>(mut self, matrices: usize, elements: usize, unknowns: usize) -> Self {
+    pub fn resized<D: Dim>(mut self, elements: usize, unknowns: usize) -> Self {
         let s = (D::N + 1) * D::V;
-        self.k.resize(matrices * s * s, 0.0);
         self.f.resize(elements * s, 0.0);
         self.rhs.resize(unknowns, 0.0);
         self
@@ -183,7 +182,7 @@ impl Local {
     {
         let (n, nv) = (D::N, D::V);
         let s = (n + 1) * nv;
-        debug_assert_eq!(self.k.len(), elements.len() * s * s, "Newton keeps every element's matrix");
+        self.k.resize(elements.len() * s * s, 0.0);
         let bad = AtomicUsize::new(usize::MAX);
         self.k.par_chunks_mut(s * s).zip(self.f.par_chunks_mut(s)).enumerate().for_each(|(e, (jac, f))| {
             let ids = elements[e].as_ref();
@@ -286,7 +285,7 @@ pub type ChunkSink<'a> = dyn FnMut(usize, &[f64]) + 'a;
 /// Elements per chunk of [`Local::assemble`] with a sink: their matrices take about 512 KB, half
 /// of a 1 MB L2 cache per core, as on the machines this was measured on (256 tetrahedra, 809
 /// triangles).
-pub fn chunk_len<D: Dim>() -> usize {
+fn chunk_len<D: Dim>() -> usize {
     let s = (D::N + 1) * D::V;
     (512 * 1024 / (s * s * std::mem::size_of::<f64>())).max(1)
 }
@@ -518,7 +517,6 @@ impl System {
     fn scatter(&mut self, local: &Local) {
         self.values.iter_mut().for_each(|v| *v = 0.0);
         let s = local.k.len().checked_div(local.f.len()).unwrap_or(0);
-        debug_assert_eq!(local.k.len(), s * local.f.len(), "the monolithic scheme keeps every element's matrix");
         if s == 0 {
             return;
         }
