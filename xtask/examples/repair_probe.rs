@@ -17,7 +17,13 @@ fn main() {
             let mut t = Delaunay::<$D>::with_options(&p0, opts).unwrap();
             let t0 = Instant::now();
             let r = t.repair(&p1).unwrap();
-            println!("repair {:.4} {:?}", t0.elapsed().as_secs_f64(), r);
+            let repair = t0.elapsed().as_secs_f64();
+            let t1 = Instant::now();
+            let fresh = Delaunay::<$D>::with_options(&p1, opts).unwrap();
+            let scratch = t1.elapsed().as_secs_f64();
+            // (Not the same simplex count: the fresh build's frame is that of the moved points.)
+            let _ = fresh.simplex_count();
+            println!("repair {repair:.4} scratch {scratch:.4} ratio {:.2} {r:?}", scratch / repair);
         }};
     }
     if d == 2 { run!(D2) } else { run!(D3) }

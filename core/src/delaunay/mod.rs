@@ -621,6 +621,14 @@ impl<D: Dim> Delaunay<D> {
                 }
                 if m != outside {
                     if conflicts::<D>(pos, &cells[n as usize].v, p) {
+                        if D::N == 3 {
+                            // Its neighbours are read next; a 3D cavity has about 20 cells, and
+                            // waiting for each neighbour's line was half of this search's time
+                            // (the 2D cavities are too small to gain).
+                            for &e in cells[n as usize].n.as_ref() {
+                                prefetch(&cells[cell_of(e) as usize]);
+                            }
+                        }
                         cells[n as usize].m = inside;
                         sc.cavity.push(n);
                         sc.stack.push(n);
@@ -886,6 +894,17 @@ fn conflicts<D: Dim>(pos: &[D::Point], s: &D::Simplex, p: &D::Point) -> bool {
             D::inside_facet_circle(&f[..D::N], p)
         }
     }
+}
+
+/// Hints the processor to load `x`'s cache line (reads a search or a sweep will make soon).
+#[inline(always)]
+pub(super) fn prefetch<T>(x: &T) {
+    // SAFETY: a prefetch only hints the cache and never faults, whatever the address; SSE,
+    // which it needs, is part of every x86_64 target.
+    #[cfg(target_arch = "x86_64")]
+    unsafe {
+        std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>((x as *const T).cast())
+    };
 }
 
 /// Checks that every coordinate is finite.

@@ -18,7 +18,7 @@
 //! lemma the result meets the same exact criterion as a fresh build. A full rebuild is
 //! the fallback if local work fails.
 
-use super::{Delaunay, DelaunayError, INF, NONE, cell_of, enc, slot_of};
+use super::{DEAD, Delaunay, DelaunayError, INF, NONE, cell_of, enc, prefetch, slot_of};
 use super::{conflicts, orient_cell, orient_replace};
 use crate::math::{Dim, Vector, VertexArray, sphere_test};
 
@@ -126,6 +126,15 @@ impl<D: Dim> Delaunay<D> {
         // A finite cell none of whose vertices moved is still positive.
         let mut still = unmoved::<D>(&np, &self.pos);
         for c in 0..self.cells.len() as u32 {
+            // Cells in memory order visit vertices scattered: ask for those of a later cell.
+            if let Some(far) = self.cells.get(c as usize + 16) {
+                for &w in far.v.as_ref() {
+                    if let (Some(p), Some(s)) = (np.get(w as usize), still.get(w as usize)) {
+                        prefetch(p);
+                        prefetch(s);
+                    }
+                }
+            }
             if !self.is_alive(c) {
                 continue;
             }
@@ -396,7 +405,11 @@ impl<D: Dim> Delaunay<D> {
         }
         // Insertion does not maintain the vertex map (also when it fails half way).
         self.vertex_cells_valid = false;
-        for &l in back {
+        // Along a Hilbert curve, so that each walk starts next to the last insertion (in the
+        // pull-back's order, 2D walks took 66 steps: a third of the repair's time).
+        let mut order = back.to_vec();
+        crate::spatial_sort::hilbert_sort::<D>(np, &mut order);
+        for &l in &order {
             if self.insert_local(np, l).is_err() {
                 return false;
             }
@@ -452,6 +465,7 @@ impl<D: Dim> Delaunay<D> {
         let at_rest = |w: u32| w == INF || still[w as usize];
         let mut c = 0u32;
         while (c as usize) < self.cells.len() {
+            self.prefetch_ahead(pos, c);
             // The cell's in-sphere cofactors serve all its facets (computed on first need).
             let mut cof: Option<([f64; 4], f64)> = None;
             for i in 0..D::V {
@@ -497,6 +511,32 @@ impl<D: Dim> Delaunay<D> {
             c += 1;
         }
         self.settle_stuck(pos, &mut stack, &mut stuck, report)
+    }
+
+    /// Asks for what the sweep of cell `c + AHEAD` will read: its neighbour cells (a sweep in
+    /// memory order meets them scattered, and waiting for each was most of the sweep's time),
+    /// and for the cell half as far ahead, whose neighbours are cached by now, the points
+    /// opposite its facets.
+    #[inline(always)]
+    fn prefetch_ahead(&self, pos: &[D::Point], c: u32) {
+        const AHEAD: usize = 16;
+        if let Some(far) = self.cells.get(c as usize + AHEAD) {
+            for &e in far.n.as_ref() {
+                if let Some(n) = self.cells.get(cell_of(e) as usize) {
+                    prefetch(n);
+                }
+            }
+        }
+        if let Some(near) = self.cells.get(c as usize + AHEAD / 2) {
+            if near.v[0] != DEAD {
+                for &e in near.n.as_ref() {
+                    let b = self.cells.get(cell_of(e) as usize).map_or(INF, |n| n.v[slot_of(e)]);
+                    if let Some(p) = pos.get(b as usize) {
+                        prefetch(p);
+                    }
+                }
+            }
+        }
     }
 
     /// Processes queued facets (encoded cell/slot) until none needs a flip.
