@@ -905,6 +905,9 @@ pub(super) fn prefetch<T>(x: &T) {
     unsafe {
         std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>((x as *const T).cast())
     };
+    // Elsewhere no hint (stable Rust has no portable prefetch).
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = x;
 }
 
 /// Checks that every coordinate is finite.
