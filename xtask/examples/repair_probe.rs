@@ -19,10 +19,8 @@ fn main() {
             let r = t.repair(&p1).unwrap();
             let repair = t0.elapsed().as_secs_f64();
             let t1 = Instant::now();
-            let fresh = Delaunay::<$D>::with_options(&p1, opts).unwrap();
+            let _fresh = Delaunay::<$D>::with_options(&p1, opts).unwrap();
             let scratch = t1.elapsed().as_secs_f64();
-            // (Not the same simplex count: the fresh build's frame is that of the moved points.)
-            let _ = fresh.simplex_count();
             println!("repair {repair:.4} scratch {scratch:.4} ratio {:.2} {r:?}", scratch / repair);
         }};
     }

@@ -72,6 +72,9 @@ impl RepairPolicy {
     }
 }
 
+/// How many cells ahead the repair's sweeps ask for what they will read (32 measured the same).
+const PREFETCH_AHEAD: usize = 16;
+
 /// Per local vertex, whether it is where it was, bit for bit (a coordinate turning from 0.0 to
 /// -0.0 changes its rank in the perturbation's order, so it counts as moved).
 fn unmoved<D: Dim>(now: &[D::Point], before: &[D::Point]) -> Vec<bool> {
@@ -126,15 +129,7 @@ impl<D: Dim> Delaunay<D> {
         // A finite cell none of whose vertices moved is still positive.
         let mut still = unmoved::<D>(&np, &self.pos);
         for c in 0..self.cells.len() as u32 {
-            // Cells in memory order visit vertices scattered: ask for those of a later cell.
-            if let Some(far) = self.cells.get(c as usize + 16) {
-                for &w in far.v.as_ref() {
-                    if let (Some(p), Some(s)) = (np.get(w as usize), still.get(w as usize)) {
-                        prefetch(p);
-                        prefetch(s);
-                    }
-                }
-            }
+            self.prefetch_vertices_ahead(&np, &still, c);
             if !self.is_alive(c) {
                 continue;
             }
@@ -513,21 +508,34 @@ impl<D: Dim> Delaunay<D> {
         self.settle_stuck(pos, &mut stack, &mut stuck, report)
     }
 
-    /// Asks for what the sweep of cell `c + AHEAD` will read: its neighbour cells (a sweep in
-    /// memory order meets them scattered, and waiting for each was most of the sweep's time),
-    /// and for the cell half as far ahead, whose neighbours are cached by now, the points
-    /// opposite its facets.
+    /// Asks for what the orientation sweep of cell `c + PREFETCH_AHEAD` will read: its
+    /// vertices' positions and flags (cells in memory order visit vertices scattered).
+    #[inline(always)]
+    fn prefetch_vertices_ahead(&self, pos: &[D::Point], still: &[bool], c: u32) {
+        if let Some(far) = self.cells.get(c as usize + PREFETCH_AHEAD) {
+            for &w in far.v.as_ref() {
+                if let (Some(p), Some(s)) = (pos.get(w as usize), still.get(w as usize)) {
+                    prefetch(p);
+                    prefetch(s);
+                }
+            }
+        }
+    }
+
+    /// Asks for what the flip sweep of cell `c + PREFETCH_AHEAD` will read: its neighbour
+    /// cells (a sweep in memory order meets them scattered, and waiting for each was most of
+    /// the sweep's time), and for the cell half as far ahead, whose neighbours are cached by
+    /// now, the points opposite its facets.
     #[inline(always)]
     fn prefetch_ahead(&self, pos: &[D::Point], c: u32) {
-        const AHEAD: usize = 16;
-        if let Some(far) = self.cells.get(c as usize + AHEAD) {
+        if let Some(far) = self.cells.get(c as usize + PREFETCH_AHEAD) {
             for &e in far.n.as_ref() {
                 if let Some(n) = self.cells.get(cell_of(e) as usize) {
                     prefetch(n);
                 }
             }
         }
-        if let Some(near) = self.cells.get(c as usize + AHEAD / 2) {
+        if let Some(near) = self.cells.get(c as usize + PREFETCH_AHEAD / 2) {
             if near.v[0] != DEAD {
                 for &e in near.n.as_ref() {
                     let b = self.cells.get(cell_of(e) as usize).map_or(INF, |n| n.v[slot_of(e)]);

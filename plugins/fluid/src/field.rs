@@ -375,8 +375,7 @@ impl<D: Dim> Fluid<D> {
                     Scheme::FractionalStep => {
                         let rank = self.pressure_order.rank(p.ids());
                         self.order_pending = Some(rank.is_some());
-                        let pressures = dofs.count - dofs.velocity.len();
-                        let cg = self.c.pressure_solver.uses_cg(D::N, pressures);
+                        let cg = self.c.pressure_solver.uses_cg(D::N, dofs.pressures());
                         let fs = Fractional::new::<D>(elements, &dofs, graph, rank.as_deref(), cg).map_err(solver)?;
                         Linear::Fractional(Box::new(fs))
                     }

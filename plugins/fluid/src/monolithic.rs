@@ -77,6 +77,11 @@ impl Dofs {
         }
         Self { index, count: count as usize, velocity }
     }
+
+    /// The number of pressure unknowns (one per meshed node).
+    pub fn pressures(&self) -> usize {
+        self.count - self.velocity.len()
+    }
 }
 
 /// The element matrices and vectors of one assembly (shared by the implicit schemes), with
