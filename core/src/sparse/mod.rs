@@ -22,6 +22,7 @@ use faer::sparse::{Pair, SparseColMat, SparseColMatRef, SymbolicSparseColMat, Sy
 use faer::{Conj, Par, Side};
 use std::sync::Arc;
 
+mod llt;
 mod unpivoted;
 
 /// Why a sparse solve failed.
@@ -379,7 +380,8 @@ impl Pattern {
 
     /// Factorises a symmetric positive definite matrix with Cholesky (the lower triangle is
     /// read); the symbolic part (the ordering, given or AMD's) is computed on first use.
-    /// Supernodal kernels are forced for the same reason as in [`Pattern::lu`]. The matrix is
+    /// The analysis is faer's supernodal one, the numeric factorisation [`llt`]'s (faer's kernels
+    /// cost more than their work on small meshes' matrices). The matrix is
     /// permuted into the elimination order here, once per pattern (two counting sorts: the
     /// permuted lower triangle, and its transpose for the symbolic analysis), and faer is given
     /// the identity order: given an ordering, faer permutes the matrix in its symbolic
@@ -392,10 +394,21 @@ impl Pattern {
         if self.llt.is_none() {
             let (fwd, inv) = elimination_order(&self.ordering, &mut self.scratch, a.symbolic())?;
             let (permuted, symbolic) = symbolic_cholesky(a.symbolic(), fwd, &inv)?;
-            self.llt = Some(Arc::new(LltSymbolic { symbolic, permuted }));
+            let lower = permuted.lower.as_ref();
+            let structure = llt::supernodal(&symbolic)
+                .map(|sn| llt::Structure::new(sn, lower.col_ptr(), lower.row_idx()))
+                .transpose()
+                .map_err(SparseError::Factor)?;
+            self.llt = Some(Arc::new(LltSymbolic { symbolic, permuted, structure }));
         }
         let sym = self.llt.clone().expect("set");
         let val = a.val();
+        if let (Some(st), Some(sn)) = (&sym.structure, llt::supernodal(&sym.symbolic)) {
+            let mut l = std::mem::take(&mut self.llt_values);
+            llt::factorize(sn, st, sym.permuted.from.iter().map(|&k| val[k as usize]), &mut l)
+                .map_err(|k| SparseError::Factor(format!("not positive definite (pivot {k} of {})", self.n)))?;
+            return Ok(Factor::Llt(Box::new(LltFactor { symbolic: sym, values: l })));
+        }
         let pa: Vec<f64> = sym.permuted.from.iter().map(|&k| val[k as usize]).collect();
         let pa = SparseColMatRef::new(sym.permuted.lower.as_ref(), &pa);
         let mut l = std::mem::take(&mut self.llt_values);
@@ -631,6 +644,8 @@ pub struct LuFactor {
 struct LltSymbolic {
     symbolic: SymbolicCholesky<usize>,
     permuted: Permuted,
+    /// Where the values go for [`llt::factorize`] (`None`: the analysis is not supernodal).
+    structure: Option<llt::Structure>,
 }
 
 /// A numeric Cholesky factorisation with its symbolic part.

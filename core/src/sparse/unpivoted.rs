@@ -211,15 +211,8 @@ fn update(
     u: &mut [f64],
     work: &mut [f64],
 ) {
-    let (s0, s1) = (sn.supernode_begin()[s], sn.supernode_end()[s]);
-    let rows_s = s1 - s0 + sn.supernode(s).pattern().len();
-    let at_s = sn.col_ptr_for_val()[s];
-    let wd = sn.supernode_end()[d] - sn.supernode_begin()[d];
+    let super::llt::Overlap { s0, s1: _, rows_s, at_s, wd, rows_d, at_d, a, b } = super::llt::Overlap::new(sn, d, s);
     let pattern = sn.supernode(d).pattern();
-    let rows_d = wd + pattern.len();
-    let at_d = sn.col_ptr_for_val()[d];
-    let a = pattern.partition_point(|&r| r < s0);
-    let b = a + pattern[a..].partition_point(|&r| r < s1);
     let (mid, all) = (b - a, pattern.len() - a);
     // `d` comes before `s`, and so do its values.
     let (l_head, l_s) = l.split_at_mut(at_s);

@@ -8,7 +8,7 @@
 //! 1. momentum with the old pressure: `A v~ = f - G p*` (symmetric positive definite: Jacobi
 //!    preconditioned conjugate gradients, a sparse Cholesky of `A` if they stall);
 //! 2. pressure increment: `S dp = g - D v~ - C p*` with `S = C - D diag(A)^-1 G` (the SIMPLE
-//!    approximation of the Schur complement), by Richardson iterations preconditioned with its
+//!    approximation of the Schur complement), by flexible GMRES preconditioned with its
 //!    symmetric part (its sparse Cholesky factor, or conjugate gradients on it with
 //!    `pressure_solver = "cg"`);
 //! 3. correction: `v = v~ - diag(A)^-1 G dp`, `p = p* + dp`.
@@ -126,7 +126,7 @@ pub struct Fractional {
     a_direct: Option<Pattern>,
     /// Conjugate-gradient iterations so far.
     pub cg_iterations: u64,
-    /// Pressure (Richardson) iterations so far.
+    /// Pressure (GMRES) iterations so far: one preconditioner solve each.
     pub pressure_iterations: u64,
     /// Solve with the symmetric part of `S` by conjugate gradients instead of its Cholesky.
     pub pressure_cg: bool,
@@ -429,47 +429,91 @@ impl Fractional {
         }
     }
 
-    /// Solves `S dp = r` (in place) by Richardson iterations preconditioned with the symmetric
-    /// part of `S` (its Cholesky factor, or conjugate gradients on it): `S` is not symmetric
-    /// (mid-step divergence, PSPG acceleration term), and its symmetric part alone leaves the
-    /// splitting converging at 0.2-0.3 per iteration instead of the monolithic 0.03 (measured on
-    /// the dam break).
+    /// Solves `S dp = r` (in place) by flexible GMRES preconditioned with the symmetric part of
+    /// `S` (its Cholesky factor, or conjugate gradients on it): `S` is not symmetric (mid-step
+    /// divergence, PSPG acceleration term), and its symmetric part alone leaves the splitting
+    /// converging at 0.2-0.3 per iteration instead of the monolithic 0.03 (measured on the dam
+    /// break). GMRES minimises the residual over the directions Richardson iterations with the
+    /// same preconditioner would take, so it needs no more preconditioner solves for the same
+    /// residual; flexible (the preconditioned directions kept), because the conjugate-gradient
+    /// preconditioner is inexact and may switch to the factor part-way.
     fn pressure(&mut self, r: &mut [f64]) -> Result<(), SparseError> {
         const MAX_INNER: usize = 10;
         const INNER_TOLERANCE: f64 = 1e-3;
         let mut factor = if self.pressure_cg { None } else { Some(self.cholesky()?) };
         let diag = if self.pressure_cg { self.s_diagonal()? } else { Vec::new() };
-        let norm = |x: &[f64]| x.iter().map(|v| v * v).sum::<f64>().sqrt();
-        let r0 = r.to_vec();
-        let n0 = norm(&r0);
-        let (mut dp, mut res, mut sx) = (vec![0.0; r.len()], r0.clone(), vec![0.0; r.len()]);
-        let mut z = vec![0.0; r.len()];
-        for _ in 0..MAX_INNER {
+        let np = r.len();
+        let dot = |x: &[f64], y: &[f64]| x.iter().zip(y).map(|(a, b)| a * b).sum::<f64>();
+        let beta = dot(r, r).sqrt();
+        if beta == 0.0 {
+            return Ok(());
+        }
+        // Arnoldi basis `v`, preconditioned directions `z`, Hessenberg columns `h` (rotated),
+        // and the rotated right-hand side `g` of the small least-squares problem.
+        let mut v: Vec<Vec<f64>> = vec![r.iter().map(|x| x / beta).collect()];
+        let mut z: Vec<Vec<f64>> = Vec::new();
+        let mut h: Vec<Vec<f64>> = Vec::new();
+        let (mut cs, mut sn, mut g): (Vec<f64>, Vec<f64>, _) = (Vec::new(), Vec::new(), vec![beta]);
+        let mut w = vec![0.0; np];
+        for j in 0..MAX_INNER {
+            let mut zj = v[j].clone();
             if factor.is_none() {
-                z.iter_mut().for_each(|v| *v = 0.0);
-                let (it, converged) = self.symmetric_cg(&diag, &res, &mut z);
+                let mut x = vec![0.0; np];
+                let (it, converged) = self.symmetric_cg(&diag, &zj, &mut x);
                 self.pressure_cg_iterations += it as u64;
                 if converged {
-                    res.copy_from_slice(&z);
+                    zj = x;
                 } else {
                     // As the momentum solve does: the exact factor for the rest of this solve.
                     factor = Some(self.cholesky()?);
                 }
             }
             if let Some(f) = &factor {
-                f.solve(&mut res)?;
+                f.solve(&mut zj)?;
             }
-            dp.iter_mut().zip(&res).for_each(|(d, z)| *d += z);
-            // res = r0 - S dp, with S stored by columns.
-            self.s_full.mul_t(&dp, &mut sx);
-            res.iter_mut().zip(r0.iter().zip(&sx)).for_each(|(x, (a, b))| *x = a - b);
+            // w = S z_j, with S stored by columns.
+            self.s_full.mul_t(&zj, &mut w);
+            z.push(zj);
+            let mut hj = Vec::with_capacity(j + 2);
+            for vi in &v {
+                let hij = dot(&w, vi);
+                w.iter_mut().zip(vi).for_each(|(a, b)| *a -= hij * b);
+                hj.push(hij);
+            }
+            let norm = dot(&w, &w).sqrt();
+            hj.push(norm);
+            for i in 0..j {
+                let (a, b) = (hj[i], hj[i + 1]);
+                hj[i] = cs[i] * a + sn[i] * b;
+                hj[i + 1] = -sn[i] * a + cs[i] * b;
+            }
+            let rho = hj[j].hypot(hj[j + 1]);
+            let (c, s) = if rho == 0.0 { (1.0, 0.0) } else { (hj[j] / rho, hj[j + 1] / rho) };
+            hj[j] = rho;
+            hj[j + 1] = 0.0;
+            cs.push(c);
+            sn.push(s);
+            g.push(-s * g[j]);
+            g[j] *= c;
+            h.push(hj);
             self.pressure_iterations += 1;
-            if norm(&res) <= INNER_TOLERANCE * n0 {
+            if g[j + 1].abs() <= INNER_TOLERANCE * beta || norm == 0.0 {
                 break;
             }
+            v.push(w.iter().map(|x| x / norm).collect());
         }
-        r.copy_from_slice(&dp);
-        Ok(())
+        // dp = Z y, with H y = g (upper triangular after the rotations).
+        let k = h.len();
+        let mut y = vec![0.0; k];
+        for i in (0..k).rev() {
+            let acc: f64 = (i + 1..k).map(|m| h[m][i] * y[m]).sum();
+            y[i] = (g[i] - acc) / h[i][i];
+        }
+        r.iter_mut().for_each(|x| *x = 0.0);
+        for (zi, yi) in z.iter().zip(&y) {
+            r.iter_mut().zip(zi).for_each(|(x, a)| *x += yi * a);
+        }
+        if r.iter().all(|x| x.is_finite()) { Ok(()) } else { Err(SparseError::NonFinite) }
     }
 
     /// The diagonal of `S` (every node is its own neighbour in the pattern), which must be
@@ -650,9 +694,8 @@ mod tests {
     use super::*;
     use pfem_core::D2;
 
-    #[test]
-    fn the_conjugate_gradient_path_builds_the_same_cholesky_factor_when_it_needs_one() {
-        // A 3 x 3 lattice of nodes (8 triangles), every velocity and pressure an unknown.
+    /// A 3 x 3 lattice of nodes (8 triangles), every velocity and pressure an unknown.
+    fn lattice() -> (Vec<[u32; 3]>, Dofs) {
         let at = |i: u32, j: u32| j * 3 + i;
         let mut elements = Vec::new();
         for j in 0..2 {
@@ -662,6 +705,12 @@ mod tests {
             }
         }
         let dofs = Dofs::new::<D2>(&elements, &[false; 9], &[0; 9]);
+        (elements, dofs)
+    }
+
+    #[test]
+    fn the_conjugate_gradient_path_builds_the_same_cholesky_factor_when_it_needs_one() {
+        let (elements, dofs) = lattice();
         let build = |cg: bool| {
             let mut fs = Fractional::new::<D2>(&elements, &dofs, Graph::new::<D2>(&elements, 9), None, cg).unwrap();
             // A symmetric, diagonally dominant S in its pattern (each node has at most 8 others).
@@ -685,6 +734,37 @@ mod tests {
         let mut sx = vec![0.0; 9];
         lazy.s_full.mul_t(&x, &mut sx);
         assert!(sx.iter().zip(&b).all(|(a, b)| (a - b).abs() < 1e-12), "{sx:?}");
+    }
+
+    #[test]
+    fn the_pressure_increment_reaches_its_tolerance_on_a_nonsymmetric_operator() {
+        // The lattice of the test above, with S nonsymmetric (a skew part as large as the
+        // symmetric coupling), by both preconditioners.
+        let (elements, dofs) = lattice();
+        for cg in [false, true] {
+            let mut fs = Fractional::new::<D2>(&elements, &dofs, Graph::new::<D2>(&elements, 9), None, cg).unwrap();
+            for pc in 0..fs.p_node.len() {
+                for k in fs.s_full.range(pc) {
+                    let row = fs.s_full.col[k] as usize;
+                    fs.s_full.val[k] = match row.cmp(&pc) {
+                        std::cmp::Ordering::Equal => 6.0 + pc as f64,
+                        std::cmp::Ordering::Less => -1.8,
+                        std::cmp::Ordering::Greater => -0.2,
+                    };
+                }
+            }
+            fs.symmetric_values();
+            let b: Vec<f64> = (0..9).map(|i| (1.0 + i as f64).sin()).collect();
+            let mut dp = b.clone();
+            fs.pressure(&mut dp).unwrap();
+            let mut sx = vec![0.0; 9];
+            fs.s_full.mul_t(&dp, &mut sx);
+            let norm = |v: &[f64]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
+            let res: Vec<f64> = b.iter().zip(&sx).map(|(a, c)| a - c).collect();
+            assert!(norm(&res) <= 1e-3 * norm(&b), "cg {cg}: residual {:e} of {:e}", norm(&res), norm(&b));
+            // The symmetric part alone is not the operator: more than one iteration.
+            assert!((2..=10).contains(&fs.pressure_iterations), "cg {cg}: {} iterations", fs.pressure_iterations);
+        }
     }
 
     #[test]
