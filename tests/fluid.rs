@@ -439,10 +439,10 @@ fn dam_break_volume(extra: &str) -> (f64, Vec<f64>) {
 #[test]
 fn the_pressure_by_conjugate_gradients_takes_the_cholesky_step() {
     // `pressure_solver = "cg"` solves with the pressure operator's symmetric part by conjugate
-    // gradients (to 1e-4) inside the same Richardson iterations (to 1e-3) that the Cholesky
-    // factor drives: the step is the same to those tolerances. Measured on the default dam break
-    // with `passes = 1` to 0.25 s: fronts equal to 6e-9, the same volume change; a hydrostatic
-    // tank at rest stays so.
+    // gradients (to 1e-4) inside the same GMRES iterations (to 1e-3) that the Cholesky factor
+    // preconditions: the step is the same to those tolerances. Measured on the default dam break
+    // with `passes = 1` to 0.25 s: fronts equal to 1.7e-8 (6e-9 with the Richardson iterations
+    // before GMRES), the same volume change; a hydrostatic tank at rest stays so.
     hydrostatic_tank("scheme = \"fractional-step\"\npressure_solver = \"cg\"");
     let (v_chol, f_chol) = dam_break_volume("scheme = \"fractional-step\"\npasses = 1");
     let (v_cg, f_cg) = dam_break_volume("scheme = \"fractional-step\"\npasses = 1\npressure_solver = \"cg\"");
