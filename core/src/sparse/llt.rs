@@ -1,10 +1,10 @@
 //! Supernodal Cholesky `L L^T`, numeric part, in faer's supernodal structure and value layout.
 //!
 //! faer's numeric supernodal Cholesky spends most of its time on the pressure matrices of a
-//! small 2D PFEM mesh (1,000-2,000 unknowns, 150-200 supernodes a few columns wide) in the
-//! fixed cost of its dense kernels, not in arithmetic: measured on the default dam break, about
-//! 3 µs per supernode against 0.13 ms per million multiply-adds, so halving the flops with a
-//! better ordering took only 10 % off. The left-looking loop here (as in
+//! small 2D PFEM mesh (850-1,450 unknowns, 110-200 supernodes a few columns wide) in the fixed
+//! cost of its dense kernels, not in arithmetic: measured on the default dam break (loaded
+//! machine), about 4.5 µs per supernode against 0.13 ms per million multiply-adds, so halving
+//! the flops with a better ordering took only 10 % off. The left-looking loop here (as in
 //! [`super::unpivoted`]) works on the panels with plain loops while a product is small, and
 //! calls faer's dense kernels only for the large ones near the root of the elimination tree.
 //! The values land where faer's would, so faer's triangular solves use the factor unchanged.
@@ -238,11 +238,11 @@ fn update(sn: &SymbolicSupernodalCholesky<usize>, d: usize, s: usize, local: &[u
             }
         }
         let col = &mut ls[(cj - s0) * rows_s..(cj - s0 + 1) * rows_s];
-        for (&ri, x) in pattern[a + jj..b.max(a + jj)].iter().zip(t.iter()) {
+        // Rows among `s`'s columns (`jj < mid`), then below them.
+        for (&ri, x) in pattern[a + jj..b].iter().zip(t.iter()) {
             col[ri - s0] -= x;
         }
-        let skip = (b - a).saturating_sub(jj);
-        for (&ri, x) in pattern[b..].iter().zip(&t[skip..]) {
+        for (&ri, x) in pattern[b..].iter().zip(&t[mid - jj..]) {
             col[local[ri] as usize] -= x;
         }
     }
