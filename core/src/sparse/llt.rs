@@ -22,39 +22,24 @@ use faer::{Accum, MatMut, MatRef, Par};
 /// never: 610-638 (faer's own numeric factorisation: 667-717).
 const DENSE_KERNEL_FLOPS: usize = 1024;
 
-/// Where each matrix value goes and which supernodes update which.
-pub(super) struct Structure {
+/// Which supernodes update which, for a left-looking loop over faer's supernodes (this
+/// module's and the LU without pivoting's).
+pub(super) struct Schedule {
     /// Per supernode `s`, `update[update_ptr[s]..update_ptr[s + 1]]`: the supernodes before it
     /// whose row pattern meets its columns, ascending.
     update_ptr: Vec<u32>,
     update: Vec<u32>,
-    /// Per entry of the permuted lower triangle, its offset among the factor's values.
-    l_at: Vec<u32>,
     /// Largest dense update (rows x columns), for the scratch buffer.
-    largest_update: usize,
+    pub(super) largest_update: usize,
+    /// The supernode of each column.
+    pub(super) of: Vec<u32>,
 }
 
-/// The supernodal part of a symbolic factorisation, if it is supernodal.
-pub(super) fn supernodal(cholesky: &SymbolicCholesky<usize>) -> Option<&SymbolicSupernodalCholesky<usize>> {
-    match cholesky.raw() {
-        SymbolicCholeskyRaw::Supernodal(s) => Some(s),
-        SymbolicCholeskyRaw::Simplicial(_) => None,
-    }
-}
-
-impl Structure {
-    /// The structure for the permuted lower triangle (`col_ptr`, `rows`: compressed columns,
-    /// rows in any order within a column) and faer's supernodal analysis of it.
-    pub(super) fn new(
-        sn: &SymbolicSupernodalCholesky<usize>,
-        col_ptr: &[usize],
-        rows: &[usize],
-    ) -> Result<Self, String> {
-        let n = sn.nrows();
-        let ns = sn.n_supernodes();
-        if sn.len_val() >= u32::MAX as usize {
-            return Err(format!("{} factor values: more than u32 offsets address", sn.len_val()));
-        }
+impl Schedule {
+    /// The schedule of faer's supernodal analysis, whose value layout is checked to be one
+    /// column-major panel (the diagonal block, then the pattern's rows) per supernode.
+    pub(super) fn new(sn: &SymbolicSupernodalCholesky<usize>) -> Result<Self, String> {
+        let (n, ns) = (sn.nrows(), sn.n_supernodes());
         let (begin, end) = (sn.supernode_begin(), sn.supernode_end());
         let mut of = vec![0u32; n];
         for s in 0..ns {
@@ -95,6 +80,44 @@ impl Structure {
                 next[s] += 1;
             });
         }
+        Ok(Self { update_ptr: count, update, largest_update, of })
+    }
+
+    /// The supernodes that update supernode `s`, ascending.
+    pub(super) fn updates(&self, s: usize) -> &[u32] {
+        &self.update[self.update_ptr[s] as usize..self.update_ptr[s + 1] as usize]
+    }
+}
+
+/// Where each matrix value goes and which supernodes update which.
+pub(super) struct Structure {
+    schedule: Schedule,
+    /// Per entry of the permuted lower triangle, its offset among the factor's values.
+    l_at: Vec<u32>,
+}
+
+/// The supernodal part of a symbolic factorisation, if it is supernodal.
+pub(super) fn supernodal(cholesky: &SymbolicCholesky<usize>) -> Option<&SymbolicSupernodalCholesky<usize>> {
+    match cholesky.raw() {
+        SymbolicCholeskyRaw::Supernodal(s) => Some(s),
+        SymbolicCholeskyRaw::Simplicial(_) => None,
+    }
+}
+
+impl Structure {
+    /// The structure for the permuted lower triangle (`col_ptr`, `rows`: compressed columns,
+    /// rows in any order within a column) and faer's supernodal analysis of it.
+    pub(super) fn new(
+        sn: &SymbolicSupernodalCholesky<usize>,
+        col_ptr: &[usize],
+        rows: &[usize],
+    ) -> Result<Self, String> {
+        let (n, ns) = (sn.nrows(), sn.n_supernodes());
+        if sn.len_val() >= u32::MAX as usize {
+            return Err(format!("{} factor values: more than u32 offsets address", sn.len_val()));
+        }
+        let schedule = Schedule::new(sn)?;
+        let (begin, end) = (sn.supernode_begin(), sn.supernode_end());
         let mut local = vec![u32::MAX; n];
         let mut l_at = vec![0u32; rows.len()];
         for s in 0..ns {
@@ -120,7 +143,7 @@ impl Structure {
                 local[r] = u32::MAX;
             }
         }
-        Ok(Self { update_ptr: count, update, l_at, largest_update })
+        Ok(Self { schedule, l_at })
     }
 }
 
@@ -136,7 +159,7 @@ pub(super) fn factorize(
     let n = sn.nrows();
     l.clear();
     l.resize(sn.len_val(), 0.0);
-    let mut work = vec![0.0; st.largest_update.max(1)];
+    let mut work = vec![0.0; st.schedule.largest_update.max(1)];
     for (&at, v) in st.l_at.iter().zip(values) {
         l[at as usize] += v;
     }
@@ -151,8 +174,7 @@ pub(super) fn factorize(
             local[r] = (w + k) as u32;
         }
         let at = sn.col_ptr_for_val()[s];
-        let updates = &st.update[st.update_ptr[s] as usize..st.update_ptr[s + 1] as usize];
-        for &d in updates {
+        for &d in st.schedule.updates(s) {
             update(sn, d as usize, s, &local, l, &mut work);
         }
         panel_cholesky(&mut l[at..at + rows * w], rows, w).map_err(|k| s0 + k)?;

@@ -12,6 +12,7 @@
 //! (as in faer's supernodal Cholesky, with a second panel for `U`) is written here. A pivot that
 //! vanishes or is not finite is reported, and the caller falls back to the pivoting LU.
 
+use super::llt::{Overlap, Schedule};
 use faer::linalg::matmul::matmul;
 use faer::linalg::triangular_solve::{solve_lower_triangular_in_place, solve_unit_lower_triangular_in_place};
 use faer::reborrow::{Reborrow, ReborrowMut};
@@ -30,8 +31,8 @@ const PIVOT_RATIO: f64 = 1e-12;
 pub(super) struct Structure {
     /// Supernodal Cholesky structure of `P A P^T` (identity order: the permutation is done).
     cholesky: SymbolicCholesky<usize>,
-    /// Per supernode, the supernodes before it whose row pattern meets its columns.
-    updates: Vec<Vec<u32>>,
+    /// Which supernodes update which.
+    schedule: Schedule,
     /// Per entry of the permuted lower triangle (in the order of `lower`), its supernode's
     /// value offset, for `L` (and for `U`, whose panels are laid out as `L`'s, transposed).
     l_at: Vec<u32>,
@@ -39,8 +40,6 @@ pub(super) struct Structure {
     u_at: Vec<u32>,
     /// Whether the `U` value of an entry lies in the diagonal block of `L`'s panel.
     u_in_l: Vec<bool>,
-    /// Largest dense update (rows x columns), for the scratch buffer.
-    largest_update: usize,
 }
 
 /// Where the lower-triangle entry `(i, j)` (`i >= j`, permuted) lands in the panels.
@@ -77,28 +76,8 @@ impl Structure {
         if sn.len_val() >= u32::MAX as usize {
             return Err(format!("{} factor values: more than u32 offsets address", sn.len_val()));
         }
-        let mut of = vec![0u32; n];
-        for s in 0..ns {
-            let (s0, s1) = (sn.supernode_begin()[s], sn.supernode_end()[s]);
-            let rows = s1 - s0 + sn.supernode(s).pattern().len();
-            if sn.col_ptr_for_val()[s + 1] - sn.col_ptr_for_val()[s] != rows * (s1 - s0) {
-                return Err(format!("supernode {s}: unexpected value layout"));
-            }
-            of[s0..s1].iter_mut().for_each(|o| *o = s as u32);
-        }
-        let mut updates: Vec<Vec<u32>> = vec![Vec::new(); ns];
-        let mut largest_update = 0;
-        for d in 0..ns {
-            let pattern = sn.supernode(d).pattern();
-            let mut k = 0;
-            while k < pattern.len() {
-                let s = of[pattern[k]] as usize;
-                updates[s].push(d as u32);
-                let mid = pattern[k..].partition_point(|&r| (of[r] as usize) == s);
-                largest_update = largest_update.max((pattern.len() - k) * mid);
-                k += mid;
-            }
-        }
+        let schedule = Schedule::new(sn)?;
+        let of = &schedule.of;
         // Local row of each pattern row within its supernode, filled per supernode.
         let mut local = vec![u32::MAX; n];
         let (mut l_at, mut u_at, mut u_in_l) = (vec![0; rows.len()], vec![0; rows.len()], vec![false; rows.len()]);
@@ -114,14 +93,14 @@ impl Structure {
                     if i < j || (i >= s1 && local[i] == u32::MAX) {
                         return Err(format!("entry ({i}, {j}) is outside the factor's structure"));
                     }
-                    (l_at[k], u_at[k], u_in_l[k]) = place(sn, &of, &local, i, j);
+                    (l_at[k], u_at[k], u_in_l[k]) = place(sn, of, &local, i, j);
                 }
             }
             for &r in sn.supernode(s).pattern() {
                 local[r] = u32::MAX;
             }
         }
-        Ok(Self { cholesky, updates, l_at, u_at, u_in_l, largest_update })
+        Ok(Self { cholesky, schedule, l_at, u_at, u_in_l })
     }
 
     /// The supernodes (checked to be supernodal when built).
@@ -157,7 +136,7 @@ pub(super) fn factorize(st: &Structure, lower: &[f64], upper: &[f64], num: &mut 
     num.u.resize(len, 0.0);
     num.scale.clear();
     num.scale.resize(n, 0.0);
-    num.work.resize(st.largest_update.max(1), 0.0);
+    num.work.resize(st.schedule.largest_update.max(1), 0.0);
     for k in 0..lower.len() {
         num.l[st.l_at[k] as usize] += lower[k];
         if st.u_at[k] != u32::MAX {
@@ -181,7 +160,7 @@ pub(super) fn factorize(st: &Structure, lower: &[f64], upper: &[f64], num: &mut 
             let col = &num.l[at + j * rows..at + (j + 1) * rows];
             num.scale[s0 + j] = col.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         }
-        for &d in &st.updates[s] {
+        for &d in st.schedule.updates(s) {
             update(sn, d as usize, s, &map, &mut num.l, &mut num.u, &mut num.work);
         }
         let panel = MatMut::from_column_major_slice_mut(&mut num.l[at..at + rows * w], rows, w);
@@ -211,7 +190,7 @@ fn update(
     u: &mut [f64],
     work: &mut [f64],
 ) {
-    let super::llt::Overlap { s0, s1: _, rows_s, at_s, wd, rows_d, at_d, a, b } = super::llt::Overlap::new(sn, d, s);
+    let Overlap { s0, s1: _, rows_s, at_s, wd, rows_d, at_d, a, b } = Overlap::new(sn, d, s);
     let pattern = sn.supernode(d).pattern();
     let (mid, all) = (b - a, pattern.len() - a);
     // `d` comes before `s`, and so do its values.

@@ -21,6 +21,7 @@
 //! Cholesky of a pressure-sized matrix instead of an LU three (four) times that size.
 
 use crate::monolithic::{Dofs, FIXED, Local};
+use pfem_core::coupling::qr::dot;
 use pfem_core::math::Dim;
 use pfem_core::node_graph::{Graph, order_by_rank};
 use pfem_core::sparse::{Factor, Pattern, SparseError};
@@ -443,7 +444,6 @@ impl Fractional {
         let mut factor = if self.pressure_cg { None } else { Some(self.cholesky()?) };
         let diag = if self.pressure_cg { self.s_diagonal()? } else { Vec::new() };
         let np = r.len();
-        let dot = |x: &[f64], y: &[f64]| x.iter().zip(y).map(|(a, b)| a * b).sum::<f64>();
         let beta = dot(r, r).sqrt();
         if beta == 0.0 {
             return Ok(());
@@ -640,7 +640,6 @@ pub(crate) fn pcg_with(
     max: usize,
 ) -> Option<usize> {
     let n = b.len();
-    let dot = |u: &[f64], w: &[f64]| u.iter().zip(w).map(|(a, b)| a * b).sum::<f64>();
     let bn = dot(b, b).sqrt();
     if bn == 0.0 {
         x.iter_mut().for_each(|v| *v = 0.0);
