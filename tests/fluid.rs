@@ -1162,8 +1162,8 @@ fn a_symmetry_plane_gives_the_half_of_a_symmetric_collapse() {
     // particles and a free facet through the third) and went, so that particle fell: 64 times
     // the full run's speed after one step, the front 11 % behind, and at 0.15 s the half runs
     // were -1.23 to +1.20 % off the full ones (one pair per step safety 0.44 ... 0.52; the
-    // explicit scheme's +0.06 to +2.23 %). Measured now: -0.56 to +0.23 % (monolithic), -0.17
-    // to +0.23 % (explicit); bound 0.75 % per pair. (The runs still differ a little: the
+    // explicit scheme's +0.06 to +2.23 %). Measured now: -0.56 to +0.23 % (monolithic), -0.06
+    // to +0.25 % (explicit); bound 0.75 % per pair. (The runs still differ a little: the
     // lattice's Delaunay ties are broken by insertion order, which the domain sets.)
     let safeties = [0.44, 0.46, 0.48, 0.5, 0.52];
     let mut half_mono = 0.0;

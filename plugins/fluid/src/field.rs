@@ -14,7 +14,7 @@ use pfem_core::field::{Access, Field, FieldError, StepCtx, StepInfo, position};
 use pfem_core::math::{Dim, Vector};
 use pfem_core::mesh::MirrorPlane;
 use pfem_core::node_graph::{Graph, OrderMemory};
-use pfem_core::particles::{Attr, Flags};
+use pfem_core::particles::{Attr, Flags, ParticleId, carry_over};
 use pfem_core::world::World;
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -145,6 +145,9 @@ pub struct Fluid<D: Dim> {
     /// The node graph the volume correction built this step, with its elements and node
     /// count: the solver takes it instead of building it again when its mesh is the same.
     volume_graph: Option<(Vec<D::Simplex>, Graph)>,
+    /// The volume correction's last potential per unit source, by particle id (its next first
+    /// guess).
+    volume_guess: (Vec<ParticleId>, Vec<f64>),
     /// The symmetry planes, as the remesher also has them (set up from `c.symmetry`).
     mirrors: Vec<MirrorPlane>,
     elements: Vec<D::Simplex>,
@@ -208,6 +211,7 @@ impl<D: Dim> Fluid<D> {
             system: None,
             spare: None,
             volume_graph: None,
+            volume_guess: (Vec::new(), Vec::new()),
             mirrors: Vec::new(),
             elements: Vec::new(),
             patterns: 0,
@@ -625,10 +629,18 @@ impl<D: Dim> Fluid<D> {
         });
         let free =
             |i: usize, c: usize| !flags[i].intersects(PRESCRIBED) && plane.as_ref().is_none_or(|p| p[i] & 1 << c == 0);
-        let mut graph = None;
+        let ids = world.particles.ids().to_vec();
+        let (old_ids, old_guess) = std::mem::take(&mut self.volume_guess);
+        let mut reuse = volume::Reuse { graph: None, guess: vec![0.0; ids.len()] };
+        for (g, j) in old_guess.iter().zip(carry_over(&old_ids, &ids)) {
+            if j != u32::MAX {
+                reuse.guess[j as usize] = *g;
+            }
+        }
         let made =
-            volume::give_back::<D>(&active, world.particles.positions_mut(), &flags, free, -debt, world.h, &mut graph);
-        self.volume_graph = graph.map(|g| (active, g));
+            volume::give_back::<D>(&active, world.particles.positions_mut(), &flags, free, -debt, world.h, &mut reuse);
+        self.volume_guess = (ids, reuse.guess);
+        self.volume_graph = reuse.graph.map(|g| (active, g));
         self.corrected_volume -= made;
         self.correction_seconds += t0.elapsed().as_secs_f64();
     }
@@ -1409,6 +1421,11 @@ impl<D: Dim> Field<D> for Fluid<D> {
         // The pressure's elimination order, which later factorisations start from: a resumed
         // run rounds as an uninterrupted one does.
         self.pressure_order.save(&mut s);
+        // And the volume correction's first guess, for the same reason.
+        let (ids, guess) = &self.volume_guess;
+        s.push(ids.len() as f64);
+        s.extend(ids.iter().map(|&i| i as f64));
+        s.extend(guess);
         s
     }
 
@@ -1424,8 +1441,12 @@ impl<D: Dim> Field<D> for Fluid<D> {
         self.solver_volume_change = *solver;
         self.dt_prev = *dt_prev;
         self.corrected_volume = *corrected;
-        let (order, _) = OrderMemory::load(rest).ok_or_else(bad)?;
+        let (order, rest) = OrderMemory::load(rest).ok_or_else(bad)?;
         self.pressure_order = order;
+        let (&n, rest) = rest.split_first().ok_or_else(bad)?;
+        let n = n as usize;
+        let (ids, guess) = rest.split_at_checked(n).filter(|(_, g)| g.len() == n).ok_or_else(bad)?;
+        self.volume_guess = (ids.iter().map(|&i| i as ParticleId).collect(), guess.to_vec());
         Ok(())
     }
 }
