@@ -184,8 +184,8 @@ fn poisson<D: Dim>(
 }
 
 /// `A x = b` for a symmetric positive definite `A` in the graph's layout (`val`, its diagonal
-/// `diag`, with 1 for an empty row, which stands for an identity row), by conjugate gradients preconditioned with
-/// symmetric Gauss-Seidel, `M = (D + L) D^-1 (D + L^T)`, in Eisenstat's form (Eisenstat 1981,
+/// `diag`, with 1 for an empty row, which stands for an identity row), by conjugate gradients
+/// preconditioned with symmetric Gauss-Seidel, `M = (D + L) D^-1 (D + L^T)`, in Eisenstat's form (Eisenstat 1981,
 /// "Efficient implementation of a class of preconditioned conjugate gradient methods"): with
 /// `A = D^1/2 (I + L~ + L~^T) D^1/2`, the iterations run on `(I + L~)^-1 (I + L~ + L~^T)
 /// (I + L~^T)^-1`, whose product is one backward and one forward sweep (`t + (I + L~)^-1 (p -
@@ -232,7 +232,8 @@ fn gauss_seidel_cg(
     let mut p = r.clone();
     let mut rr = dot(&r, &r);
     // The residual of `A x = b` is `D^1/2 (I + L~)` times the iterations' own; it is checked once
-    // theirs has fallen by `tol` (about when the true one has: 0.8-1.6e-2 of it then, measured).
+    // theirs has fallen by `tol` (the true one is then at 0.8-1.6e-2 of `|b|`, measured on the
+    // dam break, so a few iterations more follow).
     let b_norm = dot(b, b).sqrt();
     let true_norm = |r: &[f64]| {
         (0..n)
