@@ -18,8 +18,8 @@ use faer::{Accum, MatMut, MatRef, Par};
 /// Products with more multiply-adds than this go to faer's dense kernels (below it their
 /// fixed cost exceeds the work). Measured on 14 pressure matrices of the default dam break
 /// (written out every 40th factorisation; in the run's orders; best of 40 passes over the set,
-/// one thread, microseconds per factorisation): 256: 535-541; 1024: 510-528; 2048: 542-548; 8192: 566-590; 32768: 569-588;
-/// never: 610-638 (faer's own numeric factorisation: 667-717).
+/// one thread, microseconds per factorisation): 256: 535-541; 1024: 510-528; 2048: 542-548;
+/// 8192: 566-590; 32768: 569-588; never: 610-638 (faer's own numeric factorisation: 667-717).
 const DENSE_KERNEL_FLOPS: usize = 1024;
 
 /// Which supernodes update which, for a left-looking loop over faer's supernodes (this
@@ -96,6 +96,21 @@ pub(super) struct Structure {
     l_at: Vec<u32>,
 }
 
+/// Marks the rows of a supernode's pattern with their rows in its panel (`local[r]`, below the
+/// `w` rows of its diagonal block), for the loops over that supernode.
+pub(super) fn mark_local(local: &mut [u32], w: usize, pattern: &[usize]) {
+    for (k, &r) in pattern.iter().enumerate() {
+        local[r] = (w + k) as u32;
+    }
+}
+
+/// Unmarks what [`mark_local`] marked (`u32::MAX`: not in the supernode's structure).
+pub(super) fn clear_local(local: &mut [u32], pattern: &[usize]) {
+    for &r in pattern {
+        local[r] = u32::MAX;
+    }
+}
+
 /// The supernodal part of a symbolic factorisation, if it is supernodal.
 pub(super) fn supernodal(cholesky: &SymbolicCholesky<usize>) -> Option<&SymbolicSupernodalCholesky<usize>> {
     match cholesky.raw() {
@@ -124,9 +139,7 @@ impl Structure {
             let (s0, s1) = (begin[s], end[s]);
             let w = s1 - s0;
             let pattern = sn.supernode(s).pattern();
-            for (k, &r) in pattern.iter().enumerate() {
-                local[r] = (w + k) as u32;
-            }
+            mark_local(&mut local, w, pattern);
             let base = sn.col_ptr_for_val()[s];
             let height = w + pattern.len();
             for j in s0..s1 {
@@ -139,9 +152,7 @@ impl Structure {
                     l_at[k] = (base + (j - s0) * height + li) as u32;
                 }
             }
-            for &r in pattern {
-                local[r] = u32::MAX;
-            }
+            clear_local(&mut local, pattern);
         }
         Ok(Self { schedule, l_at })
     }
@@ -170,17 +181,13 @@ pub(super) fn factorize(
         let w = s1 - s0;
         let pattern = sn.supernode(s).pattern();
         let rows = w + pattern.len();
-        for (k, &r) in pattern.iter().enumerate() {
-            local[r] = (w + k) as u32;
-        }
+        mark_local(&mut local, w, pattern);
         let at = sn.col_ptr_for_val()[s];
         for &d in st.schedule.updates(s) {
             update(sn, d as usize, s, &local, l, &mut work);
         }
         panel_cholesky(&mut l[at..at + rows * w], rows, w).map_err(|k| s0 + k)?;
-        for &r in pattern {
-            local[r] = u32::MAX;
-        }
+        clear_local(&mut local, pattern);
     }
     Ok(())
 }

@@ -12,7 +12,7 @@
 //! (as in faer's supernodal Cholesky, with a second panel for `U`) is written here. A pivot that
 //! vanishes or is not finite is reported, and the caller falls back to the pivoting LU.
 
-use super::llt::{Overlap, Schedule};
+use super::llt::{Overlap, Schedule, clear_local, mark_local};
 use faer::linalg::matmul::matmul;
 use faer::linalg::triangular_solve::{solve_lower_triangular_in_place, solve_unit_lower_triangular_in_place};
 use faer::reborrow::{Reborrow, ReborrowMut};
@@ -84,9 +84,7 @@ impl Structure {
         for s in 0..ns {
             let (s0, s1) = (sn.supernode_begin()[s], sn.supernode_end()[s]);
             let w = s1 - s0;
-            for (k, &r) in sn.supernode(s).pattern().iter().enumerate() {
-                local[r] = (w + k) as u32;
-            }
+            mark_local(&mut local, w, sn.supernode(s).pattern());
             for j in s0..s1 {
                 for k in col_ptr[j]..col_ptr[j + 1] {
                     let i = rows[k];
@@ -96,9 +94,7 @@ impl Structure {
                     (l_at[k], u_at[k], u_in_l[k]) = place(sn, of, &local, i, j);
                 }
             }
-            for &r in sn.supernode(s).pattern() {
-                local[r] = u32::MAX;
-            }
+            clear_local(&mut local, sn.supernode(s).pattern());
         }
         Ok(Self { cholesky, schedule, l_at, u_at, u_in_l })
     }
@@ -150,9 +146,7 @@ pub(super) fn factorize(st: &Structure, lower: &[f64], upper: &[f64], num: &mut 
         let w = s1 - s0;
         let pattern = sn.supernode(s).pattern();
         let rows = w + pattern.len();
-        for (k, &r) in pattern.iter().enumerate() {
-            local[r] = (w + k) as u32;
-        }
+        mark_local(&mut local, w, pattern);
         let at = sn.col_ptr_for_val()[s];
         let map = |r: usize| if r < s1 { r - s0 } else { local[r] as usize };
         // The assembled column scales, before the updates.
@@ -172,9 +166,7 @@ pub(super) fn factorize(st: &Structure, lower: &[f64], upper: &[f64], num: &mut 
         let upanel = MatMut::from_column_major_slice_mut(&mut num.u[at..at + rows * w], rows, w);
         let (_, ubot) = upanel.split_at_row_mut(w);
         solve_unit_lower_triangular_in_place(top.rb(), ubot.transpose_mut(), Par::Seq);
-        for &r in pattern {
-            local[r] = u32::MAX;
-        }
+        clear_local(&mut local, pattern);
     }
     Ok(())
 }

@@ -185,8 +185,9 @@ fn poisson<D: Dim>(
 
 /// `A x = b` for a symmetric positive definite `A` in the graph's layout (`val`, its diagonal
 /// `diag`, with 1 for an empty row, which stands for an identity row), by conjugate gradients
-/// preconditioned with symmetric Gauss-Seidel, `M = (D + L) D^-1 (D + L^T)`, in Eisenstat's form (Eisenstat 1981,
-/// "Efficient implementation of a class of preconditioned conjugate gradient methods"): with
+/// preconditioned with symmetric Gauss-Seidel, `M = (D + L) D^-1 (D + L^T)`, in Eisenstat's
+/// form (Eisenstat 1981, "Efficient implementation of a class of preconditioned conjugate
+/// gradient methods"): with
 /// `A = D^1/2 (I + L~ + L~^T) D^1/2`, the iterations run on `(I + L~)^-1 (I + L~ + L~^T)
 /// (I + L~^T)^-1`, whose product is one backward and one forward sweep (`t + (I + L~)^-1 (p -
 /// t)`, `t = (I + L~^T)^-1 p`): a preconditioned iteration for about the cost of a plain
