@@ -395,36 +395,18 @@ impl Pattern {
             let (fwd, inv) = elimination_order(&self.ordering, &mut self.scratch, a.symbolic())?;
             let (permuted, symbolic) = symbolic_cholesky(a.symbolic(), fwd, &inv)?;
             let lower = permuted.lower.as_ref();
-            let structure = llt::supernodal(&symbolic)
-                .map(|sn| llt::Structure::new(sn, lower.col_ptr(), lower.row_idx()))
-                .transpose()
-                .map_err(SparseError::Factor)?;
+            // The analysis is forced supernodal (see `symbolic_cholesky`).
+            let sn = llt::supernodal(&symbolic)
+                .ok_or_else(|| SparseError::Factor("the symbolic analysis is not supernodal".into()))?;
+            let structure = llt::Structure::new(sn, lower.col_ptr(), lower.row_idx()).map_err(SparseError::Factor)?;
             self.llt = Some(Arc::new(LltSymbolic { symbolic, permuted, structure }));
         }
         let sym = self.llt.clone().expect("set");
+        let sn = llt::supernodal(&sym.symbolic).expect("checked supernodal when analysed");
         let val = a.val();
-        if let (Some(st), Some(sn)) = (&sym.structure, llt::supernodal(&sym.symbolic)) {
-            let mut l = std::mem::take(&mut self.llt_values);
-            llt::factorize(sn, st, sym.permuted.from.iter().map(|&k| val[k as usize]), &mut l)
-                .map_err(|k| SparseError::Factor(format!("not positive definite (pivot {k} of {})", self.n)))?;
-            return Ok(Factor::Llt(Box::new(LltFactor { symbolic: sym, values: l })));
-        }
-        let pa: Vec<f64> = sym.permuted.from.iter().map(|&k| val[k as usize]).collect();
-        let pa = SparseColMatRef::new(sym.permuted.lower.as_ref(), &pa);
         let mut l = std::mem::take(&mut self.llt_values);
-        l.resize(sym.symbolic.len_val(), 0.0);
-        let req = sym.symbolic.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default());
-        sym.symbolic
-            .factorize_numeric_llt(
-                &mut l,
-                pa,
-                Side::Lower,
-                Default::default(),
-                Par::Seq,
-                stack(&mut self.scratch, req)?,
-                Default::default(),
-            )
-            .map_err(|e| SparseError::Factor(format!("{e:?}")))?;
+        llt::factorize(sn, &sym.structure, sym.permuted.from.iter().map(|&k| val[k as usize]), &mut l)
+            .map_err(|k| SparseError::Factor(format!("not positive definite (pivot {k} of {})", self.n)))?;
         Ok(Factor::Llt(Box::new(LltFactor { symbolic: sym, values: l })))
     }
 
@@ -647,8 +629,8 @@ pub struct LuFactor {
 struct LltSymbolic {
     symbolic: SymbolicCholesky<usize>,
     permuted: Permuted,
-    /// Where the values go for [`llt::factorize`] (`None`: the analysis is not supernodal).
-    structure: Option<llt::Structure>,
+    /// Where the values go for [`llt::factorize`].
+    structure: llt::Structure,
 }
 
 /// A numeric Cholesky factorisation with its symbolic part.
