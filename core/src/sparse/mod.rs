@@ -889,6 +889,42 @@ mod tests {
     }
 
     #[test]
+    fn the_lu_without_pivoting_sums_repeated_entries_given_in_assembly_order() {
+        // The same matrix as (row, column) pairs: every entry given twice (a quarter, then
+        // three quarters of its value), in two different orders, as an element assembly does.
+        let (n, col_ptr, rows, vals) = block_grid(6, 3, 0.1, 5);
+        let (mut pairs, mut split) = (Vec::new(), Vec::new());
+        for j in (0..n).rev() {
+            for k in col_ptr[j]..col_ptr[j + 1] {
+                pairs.push((rows[k], j));
+                split.push(0.25 * vals[k]);
+            }
+        }
+        for j in 0..n {
+            for k in col_ptr[j]..col_ptr[j + 1] {
+                pairs.push((rows[k], j));
+                split.push(0.75 * vals[k]);
+            }
+        }
+        let mut assembled = Pattern::new(n, &pairs).unwrap();
+        let mut direct = Pattern::from_columns(n, col_ptr, rows).unwrap();
+        let x: Vec<f64> = (0..n).map(|i| (0.3 * i as f64).cos()).collect();
+        let mut b = vec![0.0; n];
+        direct.mul(&vals, &x, &mut b).unwrap();
+        let (mut y, mut z) = (b.clone(), b.clone());
+        direct.unpivoted_solve(&vals, &mut y).unwrap();
+        assembled.unpivoted_solve(&split, &mut z).unwrap();
+        let gap = |u: &[f64], v: &[f64]| u.iter().zip(v).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        // Measured: 0 from the direct solve (a quarter and three quarters sum back to each
+        // value here; another split could round) and 2.3e-13 from x (no pivoting's rounding).
+        assert!(gap(&z, &y) <= 1e-13 && gap(&z, &x) <= 1e-12, "{:e} {:e}", gap(&z, &y), gap(&z, &x));
+        // Its product sums the repeats too.
+        let mut c = vec![0.0; n];
+        assembled.mul(&split, &x, &mut c).unwrap();
+        assert!(gap(&c, &b) <= 1e-13, "{:e}", gap(&c, &b));
+    }
+
+    #[test]
     fn the_lu_without_pivoting_reports_a_vanishing_pivot_and_an_unsymmetric_pattern() {
         // [[0, 1], [1, 0]]: nonsingular, but its first pivot is 0.
         let mut p = Pattern::from_columns(2, vec![0, 2, 4], vec![0, 1, 0, 1]).unwrap();
