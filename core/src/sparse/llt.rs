@@ -111,11 +111,12 @@ pub(super) fn clear_local(local: &mut [u32], pattern: &[usize]) {
     }
 }
 
-/// The supernodal part of a symbolic factorisation, if it is supernodal.
-pub(super) fn supernodal(cholesky: &SymbolicCholesky<usize>) -> Option<&SymbolicSupernodalCholesky<usize>> {
+/// The supernodal part of a symbolic factorisation (this module's and the LU without
+/// pivoting's loops need one; the analyses here force it), or why there is none.
+pub(super) fn supernodal(cholesky: &SymbolicCholesky<usize>) -> Result<&SymbolicSupernodalCholesky<usize>, String> {
     match cholesky.raw() {
-        SymbolicCholeskyRaw::Supernodal(s) => Some(s),
-        SymbolicCholeskyRaw::Simplicial(_) => None,
+        SymbolicCholeskyRaw::Supernodal(s) => Ok(s),
+        SymbolicCholeskyRaw::Simplicial(_) => Err("the symbolic analysis is not supernodal".into()),
     }
 }
 

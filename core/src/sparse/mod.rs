@@ -395,9 +395,7 @@ impl Pattern {
             let (fwd, inv) = elimination_order(&self.ordering, &mut self.scratch, a.symbolic())?;
             let (permuted, symbolic) = symbolic_cholesky(a.symbolic(), fwd, &inv)?;
             let lower = permuted.lower.as_ref();
-            // The analysis is forced supernodal (see `symbolic_cholesky`).
-            let sn = llt::supernodal(&symbolic)
-                .ok_or_else(|| SparseError::Factor("the symbolic analysis is not supernodal".into()))?;
+            let sn = llt::supernodal(&symbolic).map_err(SparseError::Factor)?;
             let structure = llt::Structure::new(sn, lower.col_ptr(), lower.row_idx()).map_err(SparseError::Factor)?;
             self.llt = Some(Arc::new(LltSymbolic { symbolic, permuted, structure }));
         }
@@ -894,16 +892,13 @@ mod tests {
         // three quarters of its value), in two different orders, as an element assembly does.
         let (n, col_ptr, rows, vals) = block_grid(6, 3, 0.1, 5);
         let (mut pairs, mut split) = (Vec::new(), Vec::new());
-        for j in (0..n).rev() {
-            for k in col_ptr[j]..col_ptr[j + 1] {
-                pairs.push((rows[k], j));
-                split.push(0.25 * vals[k]);
-            }
-        }
-        for j in 0..n {
-            for k in col_ptr[j]..col_ptr[j + 1] {
-                pairs.push((rows[k], j));
-                split.push(0.75 * vals[k]);
+        let columns: [(Vec<usize>, f64); 2] = [((0..n).rev().collect(), 0.25), ((0..n).collect(), 0.75)];
+        for (order, share) in columns {
+            for j in order {
+                for k in col_ptr[j]..col_ptr[j + 1] {
+                    pairs.push((rows[k], j));
+                    split.push(share * vals[k]);
+                }
             }
         }
         let mut assembled = Pattern::new(n, &pairs).unwrap();

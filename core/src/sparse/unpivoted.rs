@@ -12,12 +12,12 @@
 //! (as in faer's supernodal Cholesky, with a second panel for `U`) is written here. A pivot that
 //! vanishes or is not finite is reported, and the caller falls back to the pivoting LU.
 
-use super::llt::{Overlap, Schedule, clear_local, mark_local};
+use super::llt::{Overlap, Schedule, clear_local, mark_local, supernodal};
 use faer::linalg::matmul::matmul;
 use faer::linalg::triangular_solve::{solve_lower_triangular_in_place, solve_unit_lower_triangular_in_place};
 use faer::reborrow::{Reborrow, ReborrowMut};
+use faer::sparse::linalg::cholesky::SymbolicCholesky;
 use faer::sparse::linalg::cholesky::supernodal::SymbolicSupernodalCholesky;
-use faer::sparse::linalg::cholesky::{SymbolicCholesky, SymbolicCholeskyRaw};
 use faer::{Accum, MatMut, MatRef, Par};
 
 /// A pivot this small against the largest assembled entry of its column (diagonal block and
@@ -67,9 +67,7 @@ impl Structure {
     /// The structure for the permuted lower triangle `lower` (compressed columns, rows in any
     /// order within a column) and faer's supernodal analysis of it.
     pub(super) fn new(cholesky: SymbolicCholesky<usize>, col_ptr: &[usize], rows: &[usize]) -> Result<Self, String> {
-        let SymbolicCholeskyRaw::Supernodal(sn) = cholesky.raw() else {
-            return Err("the symbolic analysis is not supernodal".into());
-        };
+        let sn = supernodal(&cholesky)?;
         let n = sn.nrows();
         let ns = sn.n_supernodes();
         // Value offsets are kept as u32 (`u32::MAX` marks the diagonal's missing transpose).
@@ -101,10 +99,7 @@ impl Structure {
 
     /// The supernodes (checked to be supernodal when built).
     pub(super) fn sn(&self) -> &SymbolicSupernodalCholesky<usize> {
-        match self.cholesky.raw() {
-            SymbolicCholeskyRaw::Supernodal(s) => s,
-            SymbolicCholeskyRaw::Simplicial(_) => unreachable!("checked in Structure::new"),
-        }
+        supernodal(&self.cholesky).expect("checked in Structure::new")
     }
 }
 
