@@ -187,10 +187,10 @@ fn poisson<D: Dim>(
 /// `diag`, with 1 for an empty row, which stands for an identity row), by conjugate gradients
 /// preconditioned with symmetric Gauss-Seidel, `M = (D + L) D^-1 (D + L^T)`, in Eisenstat's
 /// form (Eisenstat 1981, "Efficient implementation of a class of preconditioned conjugate
-/// gradient methods"): with
-/// `A = D^1/2 (I + L~ + L~^T) D^1/2`, the iterations run on `(I + L~)^-1 (I + L~ + L~^T)
-/// (I + L~^T)^-1`, whose product is one backward and one forward sweep (`t + (I + L~)^-1 (p -
-/// t)`, `t = (I + L~^T)^-1 p`): a preconditioned iteration for about the cost of a plain
+/// gradient methods"): with `A = D^1/2 (I + L~ + L~^T) D^1/2`, the iterations run on
+/// `(I + L~)^-1 (I + L~ + L~^T) (I + L~^T)^-1`, whose product is one backward and one forward
+/// sweep (`t + (I + L~)^-1 (p - t)`, `t = (I + L~^T)^-1 p`): a preconditioned iteration for
+/// about the cost of a plain
 /// product. `x` is the first guess and receives the solution; stops when the residual of
 /// `A x = b` has fallen by `tol` (as the Jacobi iterations' test); the iterations, or `None`
 /// on a breakdown or after `max`.
