@@ -252,24 +252,31 @@ impl<'s, 'a, D: Dim + FromAny<D>> Runner<'s, 'a, D> {
         Ok(RunResult { status, summary })
     }
 
-    /// Sends this step's diagnostics to the sinks, and the particles to those for which
-    /// `particles` (output time) or that asked for them. A sink that fails is reported once and
-    /// dropped: streaming never stops the run.
+    /// Sends this step's diagnostics to the sinks that are listening, and the particles to
+    /// those for which `particles` (output time) or that asked for them. A sink that fails is
+    /// reported once and dropped: streaming never stops the run.
     fn stream(&mut self, particles: bool, t0: Instant) {
         if self.opts.sinks.is_empty() {
             return;
         }
         let t = Instant::now();
         let wants: Vec<bool> = self.opts.sinks.iter_mut().map(|s| s.wants_particles() || particles).collect();
+        let listening: Vec<bool> = self.opts.sinks.iter().map(|s| s.listening()).collect();
+        if !wants.iter().chain(&listening).any(|&w| w) {
+            self.sim.times.output += t.elapsed().as_secs_f64();
+            return;
+        }
         let wall = self.out.wall_seconds + t0.elapsed().as_secs_f64();
         let header = Header::of(&self.sim, &self.opts.run_id, &self.scene.file.display().to_string(), wall);
         let full = wants.iter().any(|&w| w).then(|| Frame::particles(&self.sim, header.clone()));
         let diagnostics = Frame::diagnostics(header);
-        let mut wants = wants.into_iter();
+        let mut wants = wants.into_iter().zip(listening);
         self.opts.sinks.retain_mut(|s| {
-            let r = match (&full, wants.next() == Some(true)) {
+            let (wanted, listens) = wants.next().expect("one per sink");
+            let r = match (&full, wanted) {
                 (Some(f), true) => s.particles(f),
-                _ => s.diagnostics(&diagnostics),
+                _ if listens => s.diagnostics(&diagnostics),
+                _ => Ok(()),
             };
             r.map_err(|e| eprintln!("warning: stream stopped: {e}")).is_ok()
         });

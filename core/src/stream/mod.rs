@@ -19,6 +19,11 @@ pub trait FrameSink {
     fn wants_particles(&mut self) -> bool {
         false
     }
+    /// Whether anyone receives this sink's diagnostics now: when no sink's are, the run skips
+    /// building them (particle frames at output times are sent regardless).
+    fn listening(&self) -> bool {
+        true
+    }
     /// The run ended: flush and close.
     fn finish(&mut self) -> Result<(), String> {
         Ok(())
@@ -35,6 +40,13 @@ impl FrameSink for shm::Publisher {
     fn wants_particles(&mut self) -> bool {
         // A failing request channel only loses requests; the frames still go out.
         self.requested().unwrap_or(false)
+    }
+    /// Only while monitors are attached. One that attaches later receives the last particle
+    /// frame (history) and the diagnostics from its first step on; building them for no one
+    /// was 1 % of a fractional-step dam-break step (the kinetic energy's lumped masses, the
+    /// figure map).
+    fn listening(&self) -> bool {
+        self.subscribers() > 0
     }
     /// The run is over and its results written: when monitors are attached, the services stay
     /// up for a moment so that they receive the last frames (samples go with their publisher).
