@@ -62,19 +62,71 @@ pub struct AlphaParams<'a> {
     pub mirrors: &'a [MirrorPlane],
 }
 
-/// Last step's mesh as the bridging and wall-corner rules need it: the bridging threshold, the
-/// particles' ids and last step's simplices as sorted id tuples.
+/// Last step's mesh as the bridging and wall-corner rules need it: the bridging threshold and
+/// last step's simplices.
 #[derive(Debug, Clone, Copy)]
 pub struct LastMesh<'a> {
     /// Threshold for bridging simplices (infinite: no bridging rule).
     pub bridge_alpha: f64,
-    /// Particle ids.
-    pub ids: &'a [u64],
-    /// Last step's simplices (sorted ids, padded with `u64::MAX`).
-    pub previous: &'a rustc_hash::FxHashSet<[u64; 4]>,
-    /// Last step's simplices whose particles all remain, in today's particle numbering, `D + 1`
-    /// nodes each: the wall-corner coverage walks them by node without looking ids up.
-    pub nodes: &'a [u32],
+    /// Last step's simplices whose particles all remain.
+    pub simplices: &'a LastSimplices,
+}
+
+/// Last step's simplices whose particles all remain, in today's particle numbering, and the
+/// simplices through each node. The bridging rule asks whether a simplex was there last step,
+/// the wall-corner rule which of last step's simplices around a node hold a point: both walk a
+/// node's list (a hash set of last step's simplices as particle-id tuples, built at every
+/// remesh, was 1 % of a fractional-step dam-break step).
+#[derive(Debug, Clone, Default)]
+pub struct LastSimplices {
+    /// Nodes per simplex.
+    v: usize,
+    /// `v` nodes per simplex.
+    nodes: Vec<u32>,
+    /// The simplices through node `u`: `around[start[u]..start[u + 1]]`, ascending.
+    start: Vec<u32>,
+    around: Vec<u32>,
+}
+
+impl LastSimplices {
+    /// From the simplices' nodes (`D + 1` each) over `particles` particles (counting sort by
+    /// node, simplex order within a node).
+    pub fn new<D: Dim>(nodes: Vec<u32>, particles: usize) -> Self {
+        let mut start = vec![0u32; particles + 1];
+        for &u in &nodes {
+            start[u as usize + 1] += 1;
+        }
+        for u in 0..particles {
+            start[u + 1] += start[u];
+        }
+        let mut fill = start.clone();
+        let mut around = vec![0u32; nodes.len()];
+        for (k, s) in nodes.chunks_exact(D::V).enumerate() {
+            for &u in s {
+                around[fill[u as usize] as usize] = k as u32;
+                fill[u as usize] += 1;
+            }
+        }
+        Self { v: D::V, nodes, start, around }
+    }
+
+    /// The nodes of simplex `k`.
+    fn simplex(&self, k: u32) -> &[u32] {
+        &self.nodes[k as usize * self.v..(k as usize + 1) * self.v]
+    }
+
+    /// The simplices through node `u` (none for a particle that came after them).
+    fn through(&self, u: u32) -> &[u32] {
+        match (self.start.get(u as usize), self.start.get(u as usize + 1)) {
+            (Some(&a), Some(&b)) => &self.around[a as usize..b as usize],
+            _ => &[],
+        }
+    }
+
+    /// Whether last step had a simplex on the nodes `s` (distinct, in any order).
+    fn contains(&self, s: &[u32]) -> bool {
+        self.through(s[0]).iter().any(|&k| s.iter().all(|w| self.simplex(k).contains(w)))
+    }
 }
 
 /// The kept cells' simplices ordered by their lowest node (counting sort, cell order within a
@@ -112,16 +164,6 @@ fn by_lowest_node<D: Dim>(tess: &Delaunay<D>, keep: &[bool], nodes: usize) -> (V
 /// Whether every node of `ids` is a wall particle.
 fn all_wall(ids: &[u32], flags: &[Flags]) -> bool {
     ids.iter().all(|&v| flags[v as usize].contains(Flags::WALL))
-}
-
-/// The sorted id tuple of a simplex (padded with `u64::MAX`).
-pub fn id_key(ids: &[u64], s: &[u32]) -> [u64; 4] {
-    let mut k = [u64::MAX; 4];
-    for (a, &v) in s.iter().enumerate() {
-        k[a] = ids[v as usize];
-    }
-    k.sort_unstable();
-    k
 }
 
 /// Keeps the simplices that pass the alpha criterion and builds the mesh with its adjacency and
@@ -322,43 +364,11 @@ fn fill_wall_corners<D: Dim>(
             .collect();
     }
     let Some(last) = last.filter(|_| !candidates.is_empty()) else { return out };
-    let key = |s: &D::Simplex| id_key(last.ids, s.as_ref());
-    // Last step's simplices through the candidates' nodes, by node (compressed rows over the
-    // candidates' nodes only: no hashing of ids per simplex).
-    const NOT_ASKED: u32 = u32::MAX;
-    let mut row = vec![NOT_ASKED; pts.len()];
-    let mut rows = 0u32;
-    for &c in &candidates {
-        for &v in tess.cell(c as u32).as_ref() {
-            if row[v as usize] == NOT_ASKED {
-                row[v as usize] = rows;
-                rows += 1;
-            }
-        }
-    }
-    let mut start = vec![0u32; rows as usize + 1];
-    let simplices = last.nodes.chunks_exact(D::V);
-    for s in simplices.clone() {
-        for &v in s.iter().filter(|&&v| row[v as usize] != NOT_ASKED) {
-            start[row[v as usize] as usize + 1] += 1;
-        }
-    }
-    for r in 0..rows as usize {
-        start[r + 1] += start[r];
-    }
-    let mut fill = start.clone();
-    let mut around = vec![0u32; start[rows as usize] as usize];
-    for (k, s) in simplices.enumerate() {
-        for &v in s.iter().filter(|&&v| row[v as usize] != NOT_ASKED) {
-            let r = row[v as usize] as usize;
-            around[fill[r] as usize] = k as u32;
-            fill[r] += 1;
-        }
-    }
+    let last = last.simplices;
     let mut q: [&D::Point; 4] = [&pts[0]; 4];
     for c in candidates {
         let s = tess.cell(c as u32);
-        if last.previous.contains(&key(&s)) {
+        if last.contains(s.as_ref()) {
             out[c] = true;
             continue;
         }
@@ -366,9 +376,8 @@ fn fill_wall_corners<D: Dim>(
         let centre = centroid::<D>(&r[..D::V]);
         let ids = s.as_ref();
         let covered = ids.iter().enumerate().any(|(j, &v)| {
-            let r = row[v as usize] as usize;
-            around[start[r] as usize..start[r + 1] as usize].iter().any(|&k| {
-                let nodes = &last.nodes[k as usize * D::V..(k as usize + 1) * D::V];
+            last.through(v).iter().any(|&k| {
+                let nodes = last.simplex(k);
                 // A simplex through an earlier node of the candidate was tested in its row.
                 if ids[..j].iter().any(|w| nodes.contains(w)) {
                     return false;
@@ -477,7 +486,7 @@ fn keeps<D: Dim>(s: &D::Simplex, pts: &[D::Point], flags: &[Flags], p: &AlphaPar
         if b.bridge_alpha < alpha
             && ids.iter().all(|&v| flags[v as usize].intersects(Flags::BOUNDARY | Flags::WALL | Flags::ISOLATED))
             && ids.iter().filter(|&&v| !flags[v as usize].contains(Flags::WALL)).count() >= 2
-            && !b.previous.contains(&id_key(b.ids, ids))
+            && !b.simplices.contains(ids)
         {
             alpha = b.bridge_alpha;
         }
@@ -544,6 +553,20 @@ pub fn mean_shortest_edge<D: Dim>(tess: &Delaunay<D>, pts: &[D::Point]) -> f64 {
 mod tests {
     use super::*;
     use crate::math::{D2, D3};
+
+    #[test]
+    fn last_simplices_are_found_by_their_nodes_in_any_order() {
+        // Two triangles sharing the edge 1-2, over 5 particles (4 came later: none through it).
+        let last = LastSimplices::new::<D2>(vec![0, 1, 2, 2, 1, 3], 5);
+        assert_eq!(last.through(1), &[0, 1]);
+        assert_eq!(last.through(3), &[1]);
+        assert!(last.through(4).is_empty() && last.through(7).is_empty());
+        assert!(last.contains(&[2, 0, 1]) && last.contains(&[3, 2, 1]));
+        assert!(!last.contains(&[0, 1, 3]) && !last.contains(&[4, 1, 2]));
+        // A tetrahedron in 3D.
+        let last = LastSimplices::new::<D3>(vec![5, 2, 9, 4], 10);
+        assert!(last.contains(&[4, 9, 2, 5]) && !last.contains(&[4, 9, 2, 1]));
+    }
 
     fn shape<D: Dim>(pts: &[D::Point], alpha: f64, h: f64) -> Mesh<D> {
         let t = Delaunay::<D>::new(pts).unwrap();

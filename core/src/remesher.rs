@@ -3,7 +3,7 @@
 //! wall, recover the domain with the alpha shape, insert particles into elements that grew too
 //! large, mark boundary / free-surface / isolated particles, and report what changed.
 
-use crate::alpha_shape::{AlphaParams, LastMesh, Spacing, alpha_shape};
+use crate::alpha_shape::{AlphaParams, LastMesh, LastSimplices, Spacing, alpha_shape};
 use crate::delaunay::{Delaunay, DelaunayError, Options, RepairReport};
 
 /// Frame margin (in extents of the particle cloud): the hull never changes while particles
@@ -13,7 +13,6 @@ const FRAME_MARGIN: f64 = 2.0;
 use crate::math::{Dim, Vector, centroid, gather};
 use crate::mesh::{Mesh, total_measure};
 use crate::particles::{Flags, ParticleId, Particles, Renumbering};
-use rustc_hash::FxHashSet as HashSet;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
@@ -434,9 +433,8 @@ impl<D: Dim> Remesher<D> {
         }
         // 3. Alpha shape.
         let (hs, alphas) = self.local_fields(particles.positions());
-        let previous = self.previous_keys();
-        let nodes = self.previous_nodes(particles.ids());
-        let previous = previous.as_ref().map(|keys| (keys, &nodes[..]));
+        let previous = self.previous_simplices(particles.ids());
+        let previous = previous.as_ref();
         let mut mesh = self.shape(&tess, particles, hs.as_deref(), alphas.as_deref(), previous);
         // 4. Insert particles into large elements, then recover the shape again.
         if self.config.insert_size > 0.0 {
@@ -463,13 +461,13 @@ impl<D: Dim> Remesher<D> {
         Ok(Remeshed { mesh, report, change })
     }
 
-    /// Last step's simplices as id tuples, for the bridging and wall-corner tests (not on the
-    /// first remesh, which has no last step).
-    fn previous_keys(&self) -> Option<HashSet<[u64; 4]>> {
+    /// Last step's simplices whose particles all remain, in today's numbering (`ids`), for the
+    /// bridging and wall-corner tests (none on the first remesh, which has no last step).
+    fn previous_simplices(&self, ids: &[u64]) -> Option<LastSimplices> {
         if self.ids.is_empty() {
             return None;
         }
-        Some(self.previous.iter().map(|s| crate::alpha_shape::id_key(&self.ids, s.as_ref())).collect())
+        Some(LastSimplices::new::<D>(self.previous_nodes(ids), ids.len()))
     }
 
     /// Last step's simplices whose particles all remain, in today's numbering (`ids`, sorted as
@@ -497,7 +495,7 @@ impl<D: Dim> Remesher<D> {
         particles: &Particles<D>,
         hs: Option<&[f64]>,
         alphas: Option<&[f64]>,
-        previous: Option<(&HashSet<[u64; 4]>, &[u32])>,
+        previous: Option<&LastSimplices>,
     ) -> Mesh<D> {
         let spacing = match hs {
             Some(h) => Spacing::PerNode(h),
@@ -510,11 +508,9 @@ impl<D: Dim> Remesher<D> {
             alpha_per_node: alphas,
             spacing,
             // Without `alpha_bridge` the last step still serves the wall-corner rule.
-            last_mesh: previous.map(|(previous, nodes)| LastMesh {
+            last_mesh: previous.map(|simplices| LastMesh {
                 bridge_alpha: self.config.alpha_bridge.unwrap_or(f64::INFINITY),
-                ids: particles.ids(),
-                previous,
-                nodes,
+                simplices,
             }),
             up: self.up,
             mirrors: &self.mirrors,
