@@ -79,6 +79,10 @@ impl Graph {
         let mut mark = vec![u32::MAX; self.ptr.len() - 1];
         let (mut met_ptr, mut met) = (Vec::with_capacity(nodes.len() + 1), Vec::new());
         met_ptr.push(0);
+        // Reserved to a bound (each node's list is met once per neighbour, with its own size
+        // added), so that the lists do not copy themselves as they grow.
+        let len = |a: usize| (self.ptr[a + 1] - self.ptr[a]) as usize;
+        met.reserve((0..self.ptr.len() - 1).map(|a| len(a) * (1 + len(a))).sum());
         for &u in nodes {
             // Branch-free, as in `Graph::new`: each node is written, and kept only when new.
             let nb = self.neighbours(u as usize);

@@ -53,10 +53,15 @@ impl Csr {
 
     /// `y = A^T x` (sequential scatter).
     fn mul_t(&self, x: &[f64], y: &mut [f64]) {
+        self.mul_t_of(&self.val, x, y);
+    }
+
+    /// `y = B^T x` for the block `B` with this layout and the values `val`.
+    fn mul_t_of(&self, val: &[f64], x: &[f64], y: &mut [f64]) {
         y.iter_mut().for_each(|v| *v = 0.0);
         for i in 0..self.rows() {
             for k in self.range(i) {
-                y[self.col[k] as usize] += self.val[k] * x[i];
+                y[self.col[k] as usize] += val[k] * x[i];
             }
         }
     }
@@ -78,16 +83,31 @@ pub(crate) fn mul_rows(row_ptr: &[u32], col: &[u32], val: &[f64], x: &[f64], y: 
     }
 }
 
+/// `work[b] -= w_i row_i[m]` for each neighbour `b = nb[m]`, the components `i` in order (each
+/// value rounded as by one pass per component).
+#[inline(always)]
+fn subtract_terms<const N: usize>(work: &mut [f64], nb: &[u32], terms: [(f64, &[f64]); N]) {
+    let rows = terms.map(|(_, r)| &r[..nb.len()]);
+    for (m, &b) in nb.iter().enumerate() {
+        let mut x = work[b as usize];
+        for i in 0..N {
+            x -= terms[i].0 * rows[i][m];
+        }
+        work[b as usize] = x;
+    }
+}
+
 /// The splitting of one mesh and numbering.
 pub struct Fractional {
     /// Position of each unknown in its block (velocity or pressure).
     block: Vec<u32>,
     is_pressure: Vec<bool>,
-    /// `A` (velocity rows and columns), `G` (velocity rows, pressure columns), `D^T` (the same
-    /// layout as `G`) and `C` (pressure rows and columns).
+    /// `A` (velocity rows and columns), `G` (velocity rows, pressure columns), the values of
+    /// `D^T` (in `G`'s layout) and `C` (pressure rows and columns). The values are sized and
+    /// zeroed by [`Self::clear`], once per assembly.
     a: Csr,
     g: Csr,
-    dt: Csr,
+    dt: Vec<f64>,
     c: Csr,
     /// The element nodes, `V` per element: with the graph's slots they place every element
     /// entry (no list of positions: the mesh changes almost every step, so it would be built
@@ -182,7 +202,13 @@ impl Fractional {
         let has_vel = |u: u32| vel_of[u as usize] != u32::MAX;
         // Offsets of each neighbour's velocity unknowns within a row of `A`.
         let mut voff = vec![0u32; graph.nbr.len()];
-        let (mut a_ptr, mut a_col, mut g_ptr, mut g_col) = (vec![0u32], Vec::new(), vec![0u32], Vec::new());
+        // Reserved to their bounds (every graph entry with a velocity block): growing by pushes
+        // copied them over and over.
+        let entries = graph.nbr.len();
+        let (mut a_ptr, mut g_ptr) = (Vec::with_capacity(nv as usize + 1), Vec::with_capacity(nv as usize + 1));
+        let (mut a_col, mut g_col) = (Vec::with_capacity(n * n * entries), Vec::with_capacity(n * entries));
+        a_ptr.push(0);
+        g_ptr.push(0);
         let mut diag_at = vec![0u32; nv as usize];
         for u in 0..nodes {
             if vel_of[u] == u32::MAX {
@@ -211,7 +237,8 @@ impl Fractional {
             }
         }
         // `C` has the graph's layout: unmeshed nodes have no neighbours.
-        let (mut c_ptr, mut c_col) = (vec![0u32], Vec::new());
+        let (mut c_ptr, mut c_col) = (Vec::with_capacity(p_node.len() + 1), Vec::with_capacity(entries));
+        c_ptr.push(0);
         for &u in &p_node {
             c_col.extend(graph.neighbours(u as usize).iter().map(|&b| p_of[b as usize]));
             c_ptr.push(c_col.len() as u32);
@@ -223,16 +250,13 @@ impl Fractional {
         let s_order = rank.map(|rank| order_by_rank(&graph, &p_node, rank));
         let s_full =
             Csr { row_ptr: s_col_ptr.iter().map(|&k| k as u32).collect(), val: vec![0.0; s_rows.len()], col: s_rows };
-        let csr = |row_ptr: Vec<u32>, col: Vec<u32>| {
-            let val = vec![0.0; col.len()];
-            Csr { row_ptr, col, val }
-        };
+        let csr = |row_ptr: Vec<u32>, col: Vec<u32>| Csr { row_ptr, col, val: Vec::new() };
         let transpose = graph.transpose();
         let mut fs = Self {
             block,
             is_pressure,
             a: csr(a_ptr, a_col),
-            dt: csr(g_ptr.clone(), g_col.clone()),
+            dt: Vec::new(),
             g: csr(g_ptr, g_col),
             c: csr(c_ptr, c_col),
             nodes: elements.iter().flat_map(|e| e.as_ref().iter().copied()).collect(),
@@ -275,7 +299,11 @@ impl Fractional {
         let np = self.p_node.len();
         let (ptr, rows) = (&self.s_full.row_ptr, &self.s_full.col);
         let mut next: Vec<usize> = ptr[..np].iter().map(|&k| k as usize).collect();
-        let (mut l_col_ptr, mut l_rows, mut s_lower) = (vec![0usize], Vec::new(), Vec::new());
+        // The pattern is symmetric: the lower triangle holds half the entries off the diagonal.
+        let lower = (rows.len() + np) / 2;
+        let (mut l_col_ptr, mut l_rows, mut s_lower) =
+            (Vec::with_capacity(np + 1), Vec::with_capacity(lower), Vec::with_capacity(lower));
+        l_col_ptr.push(0);
         for pc in 0..np {
             for k in ptr[pc] as usize..ptr[pc + 1] as usize {
                 let pb = rows[k] as usize;
@@ -317,9 +345,12 @@ impl Fractional {
 
     /// Clears the blocks for [`Self::scatter`].
     pub fn clear(&mut self) {
-        for m in [&mut self.a, &mut self.g, &mut self.dt, &mut self.c] {
-            m.val.iter_mut().for_each(|x| *x = 0.0);
+        for m in [&mut self.a, &mut self.g, &mut self.c] {
+            m.val.clear();
+            m.val.resize(m.col.len(), 0.0);
         }
+        self.dt.clear();
+        self.dt.resize(self.g.col.len(), 0.0);
     }
 
     /// Adds the element matrices `k` of the elements from `first` on into the blocks.
@@ -355,7 +386,7 @@ impl Fractional {
                             let at = a.row_ptr[j] as usize + voff[sl] as usize;
                             a.val[at..at + n].iter_mut().zip(row).for_each(|(x, k)| *x += k);
                             g.val[g.row_ptr[j] as usize + sl - lo_a] += row[n];
-                            dt.val[g.row_ptr[vb as usize + ci] as usize + rel_b] += kab(n, ci);
+                            dt[g.row_ptr[vb as usize + ci] as usize + rel_b] += kab(n, ci);
                         }
                         c.val[c_row + sl - lo_a] += kab(n, n);
                         continue;
@@ -376,7 +407,7 @@ impl Fractional {
                         // D_(a),(b, cj) goes to D^T row (b, cj), column a.
                         let rel_b = slots[ib * v + ia] as usize - graph.ptr[ub] as usize;
                         for cj in (0..n).filter(|&cj| fb & 1 << cj != 0) {
-                            dt.val[g.row_ptr[vb as usize + cj] as usize + rel_b] += kab(n, cj);
+                            dt[g.row_ptr[vb as usize + cj] as usize + rel_b] += kab(n, cj);
                         }
                     }
                     c.val[c_row + sl - lo_a] += kab(n, n);
@@ -403,13 +434,17 @@ impl Fractional {
                 }
                 let nb_a = self.graph.neighbours(a as usize);
                 let tc = self.transpose[lo + t] as usize - self.graph.ptr[a as usize] as usize;
-                for i in 0..n {
+                // Component `i`'s row of `D^T` starts at `row[i]`; all of `a`'s rows have its
+                // neighbours' layout, so one pass over them subtracts every component's term (in
+                // component order, as separate passes would: the same rounding).
+                let term = |i: usize| {
                     let j = va as usize + i;
                     let gi = self.g.row_ptr[j] as usize;
-                    let w = self.g.val[gi + tc] / diag[j];
-                    for (&b, &db) in nb_a.iter().zip(&self.dt.val[gi..gi + nb_a.len()]) {
-                        work[b as usize] -= w * db;
-                    }
+                    (self.g.val[gi + tc] / diag[j], &self.dt[gi..gi + nb_a.len()])
+                };
+                match n {
+                    2 => subtract_terms(&mut work, nb_a, [term(0), term(1)]),
+                    _ => subtract_terms(&mut work, nb_a, [term(0), term(1), term(2)]),
                 }
             }
             for k in self.s_full.range(pc) {
@@ -578,7 +613,7 @@ impl Fractional {
         self.momentum(&f, &diag, &mut v, cg_tolerance)?;
         // 2. Pressure increment.
         let mut r = vec![0.0; np];
-        self.dt.mul_t(&v, &mut r);
+        self.g.mul_t_of(&self.dt, &v, &mut r);
         let mut cp = vec![0.0; np];
         self.c.mul(&p, &mut cp);
         for b in 0..np {
