@@ -434,9 +434,10 @@ impl Fractional {
                 }
                 let nb_a = self.graph.neighbours(a as usize);
                 let tc = self.transpose[lo + t] as usize - self.graph.ptr[a as usize] as usize;
-                // Component `i`'s row of `D^T` starts at `row[i]`; all of `a`'s rows have its
-                // neighbours' layout, so one pass over them subtracts every component's term (in
-                // component order, as separate passes would: the same rounding).
+                // `term(i)`: component `i`'s entry of `G` over its diagonal, and its row of
+                // `D^T`. All of `a`'s rows have its neighbours' layout, so one pass over them
+                // subtracts every component's term (in component order, as separate passes
+                // would: the same rounding).
                 let term = |i: usize| {
                     let j = va as usize + i;
                     let gi = self.g.row_ptr[j] as usize;
@@ -444,7 +445,8 @@ impl Fractional {
                 };
                 match n {
                     2 => subtract_terms(&mut work, nb_a, [term(0), term(1)]),
-                    _ => subtract_terms(&mut work, nb_a, [term(0), term(1), term(2)]),
+                    3 => subtract_terms(&mut work, nb_a, [term(0), term(1), term(2)]),
+                    _ => unreachable!("velocities have 2 or 3 components"),
                 }
             }
             for k in self.s_full.range(pc) {
