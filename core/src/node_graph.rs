@@ -79,15 +79,14 @@ impl Graph {
         let mut mark = vec![u32::MAX; self.ptr.len() - 1];
         let (mut met_ptr, mut met) = (Vec::with_capacity(nodes.len() + 1), Vec::new());
         met_ptr.push(0);
-        // Reserved to a bound (each node's list is met once per neighbour, with its own size
-        // added), so that the lists do not copy themselves as they grow.
+        // Reserved to a bound (each node's list is met at most once per neighbour), so that the
+        // lists do not copy themselves as they grow.
         let len = |a: usize| (self.ptr[a + 1] - self.ptr[a]) as usize;
-        met.reserve((0..self.ptr.len() - 1).map(|a| len(a) * (1 + len(a))).sum());
+        met.reserve((0..self.ptr.len() - 1).map(|a| len(a) * len(a)).sum());
         for &u in nodes {
             // Branch-free, as in `Graph::new`: each node is written, and kept only when new.
             let nb = self.neighbours(u as usize);
-            let bound: usize =
-                nb.iter().map(|&a| if through(a) { 1 + self.neighbours(a as usize).len() } else { 1 }).sum();
+            let bound: usize = nb.iter().map(|&a| if through(a) { self.neighbours(a as usize).len() } else { 1 }).sum();
             let mut len = met.len();
             met.resize(len + bound, 0);
             let mut add = |b: u32| {
@@ -95,10 +94,12 @@ impl Graph {
                 len += usize::from(mark[b as usize] != u);
                 mark[b as usize] = u;
             };
+            // A node is its own neighbour, so `a`'s list adds `a` too.
             for &a in nb {
-                add(a);
                 if through(a) {
                     self.neighbours(a as usize).iter().for_each(|&b| add(b));
+                } else {
+                    add(a);
                 }
             }
             met.truncate(len);
