@@ -222,17 +222,26 @@ impl Fractional {
                     o += n as u32;
                 }
             }
-            for i in 0..n {
-                for &b in nb {
-                    if has_vel(b) {
-                        if b as usize == u {
-                            diag_at[vel_of[u] as usize + i] = a_col.len() as u32 + i as u32;
-                        }
-                        a_col.extend((0..n as u32).map(|k| vel_of[b as usize] + k));
+            // Every component's row has the same columns: the first is built, the others copied.
+            let (a0, g0) = (a_col.len(), g_col.len());
+            let mut own = 0;
+            for &b in nb {
+                if has_vel(b) {
+                    if b as usize == u {
+                        own = a_col.len() - a0;
                     }
+                    a_col.extend((0..n as u32).map(|k| vel_of[b as usize] + k));
                 }
+            }
+            g_col.extend(nb.iter().map(|&b| p_of[b as usize]));
+            let (a_len, g_len) = (a_col.len() - a0, g_col.len() - g0);
+            for i in 0..n {
+                if i > 0 {
+                    a_col.extend_from_within(a0..a0 + a_len);
+                    g_col.extend_from_within(g0..g0 + g_len);
+                }
+                diag_at[vel_of[u] as usize + i] = (a0 + i * a_len + own + i) as u32;
                 a_ptr.push(a_col.len() as u32);
-                g_col.extend(nb.iter().map(|&b| p_of[b as usize]));
                 g_ptr.push(g_col.len() as u32);
             }
         }
