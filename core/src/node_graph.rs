@@ -81,8 +81,7 @@ impl Graph {
         met_ptr.push(0);
         // Reserved to a bound (each node's list is met at most once per neighbour), so that the
         // lists do not copy themselves as they grow.
-        let len = |a: usize| (self.ptr[a + 1] - self.ptr[a]) as usize;
-        met.reserve((0..self.ptr.len() - 1).map(|a| len(a) * len(a)).sum());
+        met.reserve((0..self.ptr.len() - 1).map(|a| self.neighbours(a).len().pow(2)).sum());
         for &u in nodes {
             // Branch-free, as in `Graph::new`: each node is written, and kept only when new.
             let nb = self.neighbours(u as usize);

@@ -234,11 +234,11 @@ impl Fractional {
                 }
             }
             g_col.extend(nb.iter().map(|&b| p_of[b as usize]));
-            let (a_len, g_len) = (a_col.len() - a0, g_col.len() - g0);
+            let a_len = a_col.len() - a0;
             for i in 0..n {
                 if i > 0 {
                     a_col.extend_from_within(a0..a0 + a_len);
-                    g_col.extend_from_within(g0..g0 + g_len);
+                    g_col.extend_from_within(g0..g0 + nb.len());
                 }
                 diag_at[vel_of[u] as usize + i] = (a0 + i * a_len + own + i) as u32;
                 a_ptr.push(a_col.len() as u32);

@@ -190,10 +190,9 @@ fn poisson<D: Dim>(
 /// gradient methods"): with `A = D^1/2 (I + L~ + L~^T) D^1/2`, the iterations run on
 /// `(I + L~)^-1 (I + L~ + L~^T) (I + L~^T)^-1`, whose product is one backward and one forward
 /// sweep (`t + (I + L~)^-1 (p - t)`, `t = (I + L~^T)^-1 p`): a preconditioned iteration for
-/// about the cost of a plain
-/// product. `x` is the first guess and receives the solution; stops when the residual of
-/// `A x = b` has fallen by `tol` (as the Jacobi iterations' test); the iterations, or `None`
-/// on a breakdown or after `max`.
+/// about the cost of a plain product. `x` is the first guess and receives the solution; stops
+/// when the residual of `A x = b` has fallen by `tol` (as the Jacobi iterations' test); the
+/// iterations, or `None` on a breakdown or after `max`.
 fn gauss_seidel_cg(
     graph: &Graph,
     val: &[f64],
