@@ -62,6 +62,49 @@ fn a_tank_at_rest_stays_hydrostatic_with_the_fractional_step() {
 }
 
 #[test]
+fn a_tank_moving_at_constant_velocity_carries_its_water_at_rest_relative_to_it() {
+    // Galilean invariance: walls moving at a prescribed U = 0.2 m/s with the water started at
+    // U, so that the water is at rest relative to the tank. The no-slip walls give the fluid
+    // their velocity (not zero): it must keep U and hydrostatic pressure while the tank moves
+    // 0.2 m (20 h, remeshed every step) over 1 s. The bounds are the hydrostatic tank's (issue
+    // 4: 1 % of rho g depth, 1e-3 m/s).
+    let (w, depth, h, u) = (0.2, 0.1, 0.01, 0.2);
+    let mut text = tank(w, depth, h, "")
+        .replace("end = 2.0", "end = 1.0")
+        .replace("kind = \"wall\"\n", &format!("kind = \"wall\"\nmotion = {{ velocity = [{u}, 0.0] }}\n"));
+    text += &format!("[[regions]]\nbox = {{ min = [-1.0, -1.0], max = [1.0, 1.0] }}\nvelocity = [{u}, 0.0]\n");
+    assert_eq!(text.matches("motion = ").count(), 3, "every wall moves: {text}");
+    let mut b = parse(&text).unwrap().build::<D2>(None).unwrap();
+    let x0 = left_wall_x(&b.sim);
+    let (mut worst_p, mut worst_v): (f64, f64) = (0.0, 0.0);
+    while !b.sim.finished() {
+        b.sim.step().unwrap();
+        worst_p = worst_p.max(off_hydrostatic(&b.sim, depth).0);
+        let p = &b.sim.world.particles;
+        let v = p.get(&Attr::<<D2 as Dim>::Point>::new("velocity")).unwrap();
+        for i in (0..p.len()).filter(|&i| p.flags()[i].contains(Flags::FLUID)) {
+            worst_v = worst_v.max(((v[i].x - u).powi(2) + v[i].y.powi(2)).sqrt());
+        }
+    }
+    let moved = left_wall_x(&b.sim) - x0;
+    println!(
+        "moving tank: moved {moved:.4} m, worst pressure error {worst_p:.3e} of rho g depth, worst speed relative to the tank {worst_v:.3e} m/s"
+    );
+    assert!((moved - u * 1.0).abs() < 1e-9, "the walls moved {moved} m");
+    assert!(worst_p < 0.01, "pressure error {worst_p}");
+    assert!(worst_v < 1e-3, "speed relative to the tank {worst_v}");
+}
+
+/// The smallest x of the wall particles.
+fn left_wall_x(sim: &pfem::core::simulation::Simulation<D2>) -> f64 {
+    let p = &sim.world.particles;
+    (0..p.len())
+        .filter(|&i| p.flags()[i].contains(Flags::WALL))
+        .map(|i| p.positions()[i].x)
+        .fold(f64::INFINITY, f64::min)
+}
+
+#[test]
 fn a_tank_with_free_slip_walls_stays_at_rest() {
     // Walls that only hold the normal velocity (the tangential one is an unknown of the wall
     // particles) must still hold the water at rest: x = 0, x = w and y = 0 (tank of 0.2 m).
@@ -301,6 +344,54 @@ type = "fluid"
     // The top wall row is at y = -0.005; contact stops the particle 0.5 h above it.
     assert!(lowest > -0.005, "the particle went through the floor: y = {lowest}");
     assert!(contacts > 0.0);
+}
+
+#[test]
+fn an_isolated_particle_falls_ballistically_and_rejoins_the_pool() {
+    // One fluid particle (too few to mesh) 0.2 m above a pool 0.05 m deep at dt = 5 ms. While
+    // isolated it flies ballistically: with v += dt g, x += dt v (the field's update) it is at
+    // y0 - g dt^2 k (k + 1) / 2 after k steps, to rounding. It reaches the surface after about
+    // 0.2 s (40 steps) and must then be meshed with the pool again (seed Fig. 5) and stay so,
+    // inside the pool, to the end at 0.25 s. Measured: isolated for 39 steps, on the ballistic
+    // path to 1e-16 m, meshed from step 40, at y = 0.037 m at the end (the pool's top particles are at 0.045 m). (Later the
+    // splash lifts it back to the surface, where at step 67 it is removed as too close to a
+    // neighbour, seed section 2.2.4: so the run stops before.)
+    let (dt, g, h) = (0.005, 9.81, 0.01);
+    let text = tank(0.2, 0.05, h, "").replace("end = 2.0", "end = 0.25").replace("dt = 0.01", &format!("dt = {dt}"))
+        + "[[bodies]]\nkind = \"fluid\"\nmaterial = \"water\"\nbox = { min = [0.1, 0.25], max = [0.1101, 0.2601] }\n";
+    let mut b = parse(&text).unwrap().build::<D2>(None).unwrap();
+    let drop = {
+        let p = &b.sim.world.particles;
+        let top = (0..p.len()).max_by(|&i, &j| p.positions()[i].y.total_cmp(&p.positions()[j].y)).unwrap();
+        p.ids()[top]
+    };
+    let state = |sim: &pfem::core::simulation::Simulation<D2>| {
+        let p = &sim.world.particles;
+        let i = p.ids().iter().position(|&id| id == drop).expect("the particle stays in the run");
+        (p.positions()[i].y, p.flags()[i].contains(Flags::ISOLATED))
+    };
+    let y0 = state(&b.sim).0;
+    let (mut flight, mut worst): (u64, f64) = (0, 0.0);
+    let mut rejoined = None;
+    while !b.sim.finished() {
+        b.sim.step().unwrap();
+        let (y, isolated) = state(&b.sim);
+        if isolated && rejoined.is_none() {
+            let k = b.sim.world.step as f64;
+            worst = worst.max((y - (y0 - g * dt * dt * k * (k + 1.0) / 2.0)).abs());
+            flight = b.sim.world.step;
+        } else if rejoined.is_none() {
+            rejoined = Some(b.sim.world.step);
+        }
+    }
+    let (y, isolated) = state(&b.sim);
+    println!(
+        "isolated for {flight} steps (off the ballistic path by {worst:.2e} m), meshed from step {rejoined:?}, y = {y:.4} m at the end"
+    );
+    assert!(flight >= 30, "isolated for only {flight} steps");
+    assert!(worst < 1e-12, "off the ballistic path by {worst} m");
+    assert!(rejoined.is_some_and(|k| k <= 60), "rejoined at step {rejoined:?}");
+    assert!(!isolated && y > 0.0 && y < 0.05 + h, "at the end: y = {y}, isolated {isolated}");
 }
 
 #[test]
@@ -956,12 +1047,14 @@ fn extreme_parameters_run_stably_or_stop_with_a_diagnostic_never_writing_nan() {
     // Issue 4: viscosity 1e-6 to 1e3 Pa s, dt from 1e-6 s to 10 x the CFL limit (here
     // h / sqrt(2 g H) = 7 ms, so 0.07 s), yield stress 0 to far above rho g H (1e6 Pa vs
     // 1e3 Pa), density 1 to 13600 kg/m^3, for each scheme; a water column 0.05 x 0.1 m.
-    // Measured: every case runs except three, which stop with a diagnostic that says why:
-    // dt = 10 x CFL for both implicit schemes (particles move 9 h per step and leave the
-    // mesh behind), tau0 = 1e6 Pa with the fractional step (viscous number 5e6) and with the
-    // explicit scheme (a viscous stability limit of 2e-11 s).
-    let column = |scheme: &str, material: &str, rheology: &str, dt: f64, steps: f64| {
-        let fluid = format!("scheme = \"{scheme}\"\nbulk_modulus = 1e6\nrheology = {{ {rheology} }}");
+    // The implicit schemes run incompressible (their default) and quasi-incompressible
+    // (bulk modulus 1e6 Pa, which the explicit scheme needs). Measured: every case runs except
+    // these, which stop with a diagnostic that says why: dt = 10 x CFL for both implicit
+    // schemes, either way (particles move 9 h per step and leave the mesh behind), tau0 = 1e6
+    // Pa with the fractional step, either way (viscous number 5e6), and with the explicit
+    // scheme (a viscous stability limit of 2e-11 s).
+    let column = |(scheme, bulk): (&str, &str), material: &str, rheology: &str, dt: f64, steps: f64| {
+        let fluid = format!("scheme = \"{scheme}\"\n{bulk}\nrheology = {{ {rheology} }}");
         column(&fluid, material, dt, dt * steps)
     };
     let water = "density = 998.2\nviscosity = 1.002e-3";
@@ -975,7 +1068,15 @@ fn extreme_parameters_run_stably_or_stop_with_a_diagnostic_never_writing_nan() {
         ("density = 1.0\nviscosity = 1.8e-5".into(), String::new(), 1e-3, 40.0),
         ("density = 13600.0\nviscosity = 1.5e-3".into(), String::new(), 1e-3, 40.0),
     ];
-    for scheme in ["monolithic", "fractional-step", "explicit"] {
+    let quasi = "bulk_modulus = 1e6";
+    let schemes = [
+        ("monolithic", ""),
+        ("monolithic", quasi),
+        ("fractional-step", ""),
+        ("fractional-step", quasi),
+        ("explicit", quasi),
+    ];
+    for scheme in schemes {
         for (material, rheology, dt, steps) in &cases {
             let text = column(scheme, material, rheology, *dt, *steps);
             let mut b = parse(&text).unwrap().build::<D2>(None).unwrap();
@@ -994,15 +1095,17 @@ fn extreme_parameters_run_stably_or_stop_with_a_diagnostic_never_writing_nan() {
                 && pr.iter().all(|q| q.is_finite());
             let vmax = v.iter().map(|q| q.norm()).fold(0.0, f64::max);
             println!(
-                "{scheme:16} {:40} dt {dt:.0e}: {} (t = {:.2e} s, |v| <= {vmax:.2e} m/s)",
+                "{:16} {:18} {:40} dt {dt:.0e}: {} (t = {:.2e} s, |v| <= {vmax:.2e} m/s)",
+                scheme.0,
+                scheme.1,
                 material.replace('\n', " "),
                 outcome,
                 b.sim.world.time
             );
-            assert!(finite, "{scheme}, {material}, dt {dt}: a non-finite value was written");
+            assert!(finite, "{scheme:?}, {material}, dt {dt}: a non-finite value was written");
             // A run that goes on must stay physical: nothing faster than free fall from the
             // tank's height allows (sqrt(2 g 0.2) = 2 m/s), with margin.
-            assert!(vmax < 10.0, "{scheme}, {material}, dt {dt}: |v| = {vmax}");
+            assert!(vmax < 10.0, "{scheme:?}, {material}, dt {dt}: |v| = {vmax}");
             if outcome != "completed" {
                 assert!(outcome.contains("fluid"), "the diagnostic names the field: {outcome}");
             }
