@@ -229,6 +229,8 @@ pub fn validate(out: &Path, long: bool) -> Result<(), String> {
         runs.push((n, r));
     }
     let mut json = serde_json::Map::new();
+    // The issue's bounds (issue 4): each figure outside one fails the command.
+    let mut misses: Vec<String> = Vec::new();
     println!("\n| T | Z (M&M) | Z, h = L/20 | ahead | Z, h = L/40 | ahead | L/20 vs L/40 |");
     println!("|---|---|---|---|---|---|---|");
     let mut worst_conv: f64 = 0.0;
@@ -256,6 +258,19 @@ pub fn validate(out: &Path, long: bool) -> Result<(), String> {
             100.0 * r.volume_change_until(0.25),
             r.seconds
         );
+        if max > 0.20 || min < -0.05 {
+            misses.push(format!(
+                "h = L/{n}: the front is {:+.1} % to {:+.1} % off the experiment (band: -5 % to +20 %)",
+                100.0 * min,
+                100.0 * max
+            ));
+        }
+        if *n == 20 && r.volume_change_until(0.25) > 0.01 {
+            misses.push(format!(
+                "h = L/20: the volume changed by {:.2} % to 0.25 s (bound 1 %)",
+                100.0 * r.volume_change_until(0.25)
+            ));
+        }
         json.insert(
             format!("L/{n}"),
             serde_json::json!({
@@ -267,6 +282,9 @@ pub fn validate(out: &Path, long: bool) -> Result<(), String> {
     }
     println!("largest front difference between L/20 and L/40: {:.1} %", 100.0 * worst_conv);
     json.insert("convergence_l20_l40".into(), serde_json::json!(worst_conv));
+    if worst_conv > 0.03 {
+        misses.push(format!("the front at L/20 and L/40 differs by {:.1} % (bound 3 %)", 100.0 * worst_conv));
+    }
     if long {
         // With the volume correction (the default) and without it: the share remeshing makes.
         for (key, extra) in [("volume_4s", ""), ("volume_4s_uncorrected", "volume_correction = false\n")] {
@@ -283,6 +301,13 @@ pub fn validate(out: &Path, long: bool) -> Result<(), String> {
                 r.steps,
                 r.seconds
             );
+            if extra.is_empty() && !(at(4.0) <= 0.03 && r.status == "completed") {
+                misses.push(format!(
+                    "h = L/20 to 4 s: {}, volume changed by {:.2} % (bound 3 %)",
+                    r.status,
+                    100.0 * at(4.0)
+                ));
+            }
             json.insert(
                 key.into(),
                 serde_json::json!({"to_0.25s": at(0.25), "to_1s": at(1.0), "to_2s": at(2.0), "to_4s": at(4.0), "steps": r.steps, "status": r.status}),
@@ -296,18 +321,30 @@ pub fn validate(out: &Path, long: bool) -> Result<(), String> {
     let text = serde_json::to_string_pretty(&json).map_err(|e| e.to_string())?;
     pfem::core::output::write_atomic(&path, text.as_bytes()).map_err(|e| format!("{}: {e}", path.display()))?;
     println!("wrote {} and {}", png.display(), path.display());
-    Ok(())
+    if misses.is_empty() {
+        println!("every figure within the issue's bounds");
+        Ok(())
+    } else {
+        Err(format!("outside the issue's bounds:\n  {}", misses.join("\n  ")))
+    }
 }
 
-/// `cargo xtask study dam_break`: schemes x h x dt.
-pub fn study(out: &Path, schemes: &[String], resolutions: &[u32], safeties: &[f64]) -> Result<(), String> {
+/// `cargo xtask study dam_break`: the dam break over `schemes` x `resolutions` x `safeties` (the explicit scheme only at the
+/// resolutions also in `explicit`): study.csv and study.png in `out`.
+pub fn study(
+    out: &Path,
+    schemes: &[String],
+    resolutions: &[u32],
+    explicit: &[u32],
+    safeties: &[f64],
+) -> Result<(), String> {
     std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
     let mm = martin_moyce()?;
     // T = 2.5 is t = 0.216 s.
     let end = 0.22;
     let mut rows: Vec<(String, u32, f64, Run)> = Vec::new();
     for scheme in schemes {
-        for &n in resolutions {
+        for &n in resolutions.iter().filter(|n| !scheme.starts_with("explicit") || explicit.contains(n)) {
             for &s in safeties {
                 println!("{scheme}, h = L/{n}, safety {s} ...");
                 let r = run_scene(&dam_break_scene(n, scheme, end, s))?;

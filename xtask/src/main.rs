@@ -102,8 +102,13 @@ enum Study {
         )]
         schemes: Vec<String>,
         /// Resolutions n in h = L / n.
-        #[arg(long, value_delimiter = ',', default_value = "10,20,40")]
+        #[arg(long, value_delimiter = ',', default_value = "10,20,40,80")]
         n: Vec<u32>,
+        /// The resolutions among `n` the explicit scheme runs at: its step is limited by the
+        /// sound speed, so at L/80 it would take about 140,000 and 280,000 steps (safety 0.5 and
+        /// 0.25) to T = 2.5, over an hour and a half here.
+        #[arg(long, value_delimiter = ',', default_value = "10,20,40")]
+        explicit_n: Vec<u32>,
         /// Safety factors of the adaptive step (dt = safety x its stability limit).
         #[arg(long, value_delimiter = ',', default_value = "0.5,0.25")]
         safety: Vec<f64>,
@@ -192,9 +197,9 @@ fn main() {
         Task::Validate { what: Validate::Fluid { out, long } } => {
             fluid::validate(&out.unwrap_or_else(fluid::default_out), long)
         }
-        Task::Study { what: Study::DamBreak { out, schemes, n, safety, replot } } => {
+        Task::Study { what: Study::DamBreak { out, schemes, n, explicit_n, safety, replot } } => {
             let out = out.unwrap_or_else(fluid::default_out);
-            if replot { fluid::replot(&out) } else { fluid::study(&out, &schemes, &n, &safety) }
+            if replot { fluid::replot(&out) } else { fluid::study(&out, &schemes, &n, &explicit_n, &safety) }
         }
         Task::SceneDocs => scene_docs(),
         Task::CoolpropTables { check } => coolprop_tables(check),
