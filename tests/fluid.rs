@@ -284,12 +284,13 @@ fn the_3d_dam_break_front_runs_ahead_of_martin_and_moyce_within_the_band() {
 
 #[test]
 fn the_dam_break_front_runs_ahead_of_martin_and_moyce_within_the_band() {
-    // Reference: ../shared/reference/01b_martin_moyce_n2_2_a2.25in.csv, (T, Z) = (0.832, 1.217)
-    // and (1.219, 1.474), T = t sqrt(2 g / L), Z = front / L. Band from issue 4: at most 20 %
-    // ahead, at most 5 % behind. Measured at h = L/20 (this scene): +14.4 % and +14.4 %.
-    let mut b = dam_break("", 0.11);
+    // Reference: ../shared/reference/01b_martin_moyce_n2_2_a2.25in.csv, (T, Z) = (0.832, 1.217),
+    // (1.219, 1.474) and (1.997, 2.292), T = t sqrt(2 g / L), Z = front / L. Band from issue 4:
+    // at most 20 % ahead, at most 5 % behind. Measured at h = L/20 (this scene, its default
+    // monolithic scheme): +14.8 %, +15.7 % and +12.5 %.
+    let mut b = dam_break("", 0.18);
     let v0 = b.sim.volume();
-    for ratio in front_against_martin_and_moyce(&mut b.sim, &[(0.832, 1.217), (1.219, 1.474)]) {
+    for ratio in front_against_martin_and_moyce(&mut b.sim, &[(0.832, 1.217), (1.219, 1.474), (1.997, 2.292)]) {
         assert!((0.95..=1.20).contains(&ratio), "front {ratio} x the experiment");
     }
     let dv = (b.sim.volume() - v0) / v0;

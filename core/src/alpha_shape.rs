@@ -77,7 +77,7 @@ pub struct LastMesh<'a> {
 /// the wall-corner rule which of last step's simplices around a node hold a point: both walk a
 /// node's list (a hash set of last step's simplices as particle-id tuples, built at every
 /// remesh, was 1 % of a fractional-step dam-break step).
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 pub struct LastSimplices {
     /// Nodes per simplex.
     v: usize,
