@@ -67,9 +67,21 @@ fn a_tank_moving_at_constant_velocity_carries_its_water_at_rest_relative_to_it()
     // U, so that the water is at rest relative to the tank. The no-slip walls give the fluid
     // their velocity (not zero): it must keep U and hydrostatic pressure while the tank moves
     // 0.2 m (20 h, remeshed every step) over 1 s. The bounds are the hydrostatic tank's (issue
-    // 4: 1 % of rho g depth, 1e-3 m/s).
+    // 4: 1 % of rho g depth, 1e-3 m/s). Measured: 4.8e-15 of rho g depth and 3.6e-15 m/s; the
+    // fractional step (below) 2.2e-4 and 4.9e-5 m/s, its inner tolerances being relative to the
+    // 0.2 m/s the water carries (at rest they give 2e-8).
+    moving_tank("");
+}
+
+#[test]
+fn a_tank_moving_at_constant_velocity_carries_its_water_with_the_fractional_step() {
+    moving_tank("scheme = \"fractional-step\"");
+}
+
+/// The moving tank of the two tests above, with `extra` in the fluid table.
+fn moving_tank(extra: &str) {
     let (w, depth, h, u) = (0.2, 0.1, 0.01, 0.2);
-    let mut text = tank(w, depth, h, "")
+    let mut text = tank(w, depth, h, extra)
         .replace("end = 2.0", "end = 1.0")
         .replace("kind = \"wall\"\n", &format!("kind = \"wall\"\nmotion = {{ velocity = [{u}, 0.0] }}\n"));
     text += &format!("[[regions]]\nbox = {{ min = [-1.0, -1.0], max = [1.0, 1.0] }}\nvelocity = [{u}, 0.0]\n");
@@ -80,15 +92,11 @@ fn a_tank_moving_at_constant_velocity_carries_its_water_at_rest_relative_to_it()
     while !b.sim.finished() {
         b.sim.step().unwrap();
         worst_p = worst_p.max(off_hydrostatic(&b.sim, depth).0);
-        let p = &b.sim.world.particles;
-        let v = p.get(&Attr::<<D2 as Dim>::Point>::new("velocity")).unwrap();
-        for i in (0..p.len()).filter(|&i| p.flags()[i].contains(Flags::FLUID)) {
-            worst_v = worst_v.max(((v[i].x - u).powi(2) + v[i].y.powi(2)).sqrt());
-        }
+        worst_v = fluid_velocities(&b.sim).0.iter().map(|v| (v[0] - u).hypot(v[1])).fold(worst_v, f64::max);
     }
     let moved = left_wall_x(&b.sim) - x0;
     println!(
-        "moving tank: moved {moved:.4} m, worst pressure error {worst_p:.3e} of rho g depth, worst speed relative to the tank {worst_v:.3e} m/s"
+        "moving tank ({extra}): moved {moved:.4} m, worst pressure error {worst_p:.3e} of rho g depth, worst speed relative to the tank {worst_v:.3e} m/s"
     );
     assert!((moved - u * 1.0).abs() < 1e-9, "the walls moved {moved} m");
     assert!(worst_p < 0.01, "pressure error {worst_p}");
@@ -351,12 +359,13 @@ type = "fluid"
 fn an_isolated_particle_falls_ballistically_and_rejoins_the_pool() {
     // One fluid particle (too few to mesh) 0.2 m above a pool 0.05 m deep at dt = 5 ms. While
     // isolated it flies ballistically: with v += dt g, x += dt v (the field's update) it is at
-    // y0 - g dt^2 k (k + 1) / 2 after k steps, to rounding. It reaches the surface after about
-    // 0.2 s (40 steps) and must then be meshed with the pool again (seed Fig. 5) and stay so,
-    // inside the pool, to the end at 0.25 s. Measured: isolated for 39 steps, on the ballistic
-    // path to 1e-16 m, meshed from step 40, at y = 0.037 m at the end (the pool's top particles are at 0.045 m). (Later the
-    // splash lifts it back to the surface, where at step 67 it is removed as too close to a
-    // neighbour, seed section 2.2.4: so the run stops before.)
+    // y0 - g dt^2 k (k + 1) / 2 after k steps, to rounding. Falling 0.2 m takes
+    // sqrt(2 0.2 / g) = 0.20 s, 40 steps, so it must be meshed with the pool again (seed Fig. 5)
+    // by then, and stay so, inside the pool, to the end at 0.25 s. Measured: isolated for 39
+    // steps, on the ballistic path to 1.1e-16 m, meshed from step 40, at y = 0.037 m at the end
+    // (the pool's top particles are at 0.045 m). Later the splash lifts it back to the surface,
+    // where at step 67 it is removed as too close to a neighbour (seed section 2.2.4): so the
+    // run stops before.
     let (dt, g, h) = (0.005, 9.81, 0.01);
     let text = tank(0.2, 0.05, h, "").replace("end = 2.0", "end = 0.25").replace("dt = 0.01", &format!("dt = {dt}"))
         + "[[bodies]]\nkind = \"fluid\"\nmaterial = \"water\"\nbox = { min = [0.1, 0.25], max = [0.1101, 0.2601] }\n";
@@ -373,26 +382,30 @@ fn an_isolated_particle_falls_ballistically_and_rejoins_the_pool() {
     };
     let y0 = state(&b.sim).0;
     let (mut flight, mut worst): (u64, f64) = (0, 0.0);
-    let mut rejoined = None;
+    let (mut rejoined, mut isolated_again) = (None, false);
     while !b.sim.finished() {
         b.sim.step().unwrap();
         let (y, isolated) = state(&b.sim);
-        if isolated && rejoined.is_none() {
-            let k = b.sim.world.step as f64;
-            worst = worst.max((y - (y0 - g * dt * dt * k * (k + 1.0) / 2.0)).abs());
-            flight = b.sim.world.step;
-        } else if rejoined.is_none() {
-            rejoined = Some(b.sim.world.step);
+        match (isolated, rejoined) {
+            (true, None) => {
+                let k = b.sim.world.step as f64;
+                worst = worst.max((y - (y0 - g * dt * dt * k * (k + 1.0) / 2.0)).abs());
+                flight = b.sim.world.step;
+            }
+            (false, None) => rejoined = Some(b.sim.world.step),
+            (true, Some(_)) => isolated_again = true,
+            (false, Some(_)) => {}
         }
     }
-    let (y, isolated) = state(&b.sim);
+    let (y, _) = state(&b.sim);
     println!(
         "isolated for {flight} steps (off the ballistic path by {worst:.2e} m), meshed from step {rejoined:?}, y = {y:.4} m at the end"
     );
-    assert!(flight >= 30, "isolated for only {flight} steps");
+    assert!((35..=41).contains(&flight), "isolated for {flight} steps");
     assert!(worst < 1e-12, "off the ballistic path by {worst} m");
-    assert!(rejoined.is_some_and(|k| k <= 60), "rejoined at step {rejoined:?}");
-    assert!(!isolated && y > 0.0 && y < 0.05 + h, "at the end: y = {y}, isolated {isolated}");
+    assert_eq!(rejoined, Some(flight + 1), "meshed again right after the flight");
+    assert!(!isolated_again, "isolated again after rejoining");
+    assert!(y > 0.0 && y < 0.05, "at the end: y = {y}, not inside the pool");
 }
 
 #[test]
@@ -1110,6 +1123,10 @@ fn extreme_parameters_run_stably_or_stop_with_a_diagnostic_never_writing_nan() {
             if outcome != "completed" {
                 assert!(outcome.contains("fluid"), "the diagnostic names the field: {outcome}");
             }
+            // Which cases stop (above), with or without the bulk modulus.
+            let expected_stop = (*dt == 0.07 && scheme.0 != "explicit")
+                || (material.contains("yield_stress = 1e6") && scheme.0 != "monolithic");
+            assert_eq!(outcome != "completed", expected_stop, "{scheme:?}, {material}, dt {dt}: {outcome}");
         }
     }
 }

@@ -247,10 +247,15 @@ pub fn validate(out: &Path, long: bool) -> Result<(), String> {
             );
         }
     }
+    // The experiment's times the runs must reach.
+    let times = mm.iter().filter(|(t, _)| (0.5..=2.5).contains(t)).count();
     for (n, r) in &runs {
         let d = deviations(r, &mm);
         let max = d.iter().map(|x| x.1).fold(f64::NEG_INFINITY, f64::max);
         let min = d.iter().map(|x| x.1).fold(f64::INFINITY, f64::min);
+        if r.status != "completed" || d.len() < times || d.iter().any(|x| !x.1.is_finite()) {
+            misses.push(format!("h = L/{n}: {}, {} of the {times} experimental times reached", r.status, d.len()));
+        }
         println!(
             "h = L/{n}: ahead of the experiment by {:+.1} % to {:+.1} %; volume change up to 0.25 s {:.2} %; {:.1} s wall",
             100.0 * min,
@@ -258,14 +263,14 @@ pub fn validate(out: &Path, long: bool) -> Result<(), String> {
             100.0 * r.volume_change_until(0.25),
             r.seconds
         );
-        if max > 0.20 || min < -0.05 {
+        if !(within(max, 0.20) && within(-min, 0.05)) {
             misses.push(format!(
                 "h = L/{n}: the front is {:+.1} % to {:+.1} % off the experiment (band: -5 % to +20 %)",
                 100.0 * min,
                 100.0 * max
             ));
         }
-        if *n == 20 && r.volume_change_until(0.25) > 0.01 {
+        if *n == 20 && !within(r.volume_change_until(0.25), 0.01) {
             misses.push(format!(
                 "h = L/20: the volume changed by {:.2} % to 0.25 s (bound 1 %)",
                 100.0 * r.volume_change_until(0.25)
@@ -282,7 +287,7 @@ pub fn validate(out: &Path, long: bool) -> Result<(), String> {
     }
     println!("largest front difference between L/20 and L/40: {:.1} %", 100.0 * worst_conv);
     json.insert("convergence_l20_l40".into(), serde_json::json!(worst_conv));
-    if worst_conv > 0.03 {
+    if !within(worst_conv, 0.03) {
         misses.push(format!("the front at L/20 and L/40 differs by {:.1} % (bound 3 %)", 100.0 * worst_conv));
     }
     if long {
@@ -301,7 +306,7 @@ pub fn validate(out: &Path, long: bool) -> Result<(), String> {
                 r.steps,
                 r.seconds
             );
-            if extra.is_empty() && !(at(4.0) <= 0.03 && r.status == "completed") {
+            if extra.is_empty() && !(within(at(4.0), 0.03) && r.status == "completed") {
                 misses.push(format!(
                     "h = L/20 to 4 s: {}, volume changed by {:.2} % (bound 3 %)",
                     r.status,
@@ -322,11 +327,19 @@ pub fn validate(out: &Path, long: bool) -> Result<(), String> {
     pfem::core::output::write_atomic(&path, text.as_bytes()).map_err(|e| format!("{}: {e}", path.display()))?;
     println!("wrote {} and {}", png.display(), path.display());
     if misses.is_empty() {
-        println!("every figure within the issue's bounds");
+        println!(
+            "every figure within the issue's bounds{}",
+            if long { "" } else { " (the 4 s volume not checked: --long)" }
+        );
         Ok(())
     } else {
         Err(format!("outside the issue's bounds:\n  {}", misses.join("\n  ")))
     }
+}
+
+/// Whether `x` is at most `bound` (false for a NaN, so that a NaN figure fails a check).
+fn within(x: f64, bound: f64) -> bool {
+    x <= bound
 }
 
 /// `cargo xtask study dam_break`: the dam break over `schemes` x `resolutions` x `safeties` (the explicit scheme only at the
@@ -344,7 +357,8 @@ pub fn study(
     let end = 0.22;
     let mut rows: Vec<(String, u32, f64, Run)> = Vec::new();
     for scheme in schemes {
-        for &n in resolutions.iter().filter(|n| !scheme.starts_with("explicit") || explicit.contains(n)) {
+        let is_explicit = scheme_keys(scheme).0 == "explicit";
+        for &n in resolutions.iter().filter(|n| !is_explicit || explicit.contains(n)) {
             for &s in safeties {
                 println!("{scheme}, h = L/{n}, safety {s} ...");
                 let r = run_scene(&dam_break_scene(n, scheme, end, s))?;

@@ -104,9 +104,9 @@ enum Study {
         /// Resolutions n in h = L / n.
         #[arg(long, value_delimiter = ',', default_value = "10,20,40,80")]
         n: Vec<u32>,
-        /// The resolutions among `n` the explicit scheme runs at: its step is limited by the
-        /// sound speed, so at L/80 it would take about 140,000 and 280,000 steps (safety 0.5 and
-        /// 0.25) to T = 2.5, over an hour and a half here.
+        /// The resolutions among `n` the explicit scheme runs at: its stability limit makes its
+        /// steps grow 2.5-fold per halving of h (measured L/20 to L/40), so at L/80 it would take
+        /// about 95,000 and 180,000 steps (safety 0.5 and 0.25) to T = 2.5, over an hour here.
         #[arg(long, value_delimiter = ',', default_value = "10,20,40")]
         explicit_n: Vec<u32>,
         /// Safety factors of the adaptive step (dt = safety x its stability limit).
