@@ -89,24 +89,9 @@ pub struct LastSimplices {
 }
 
 impl LastSimplices {
-    /// From the simplices' nodes (`D + 1` each) over `particles` particles (counting sort by
-    /// node, simplex order within a node).
+    /// From the simplices' nodes (`D + 1` each) over `particles` particles.
     pub fn new<D: Dim>(nodes: Vec<u32>, particles: usize) -> Self {
-        let mut start = vec![0u32; particles + 1];
-        for &u in &nodes {
-            start[u as usize + 1] += 1;
-        }
-        for u in 0..particles {
-            start[u + 1] += start[u];
-        }
-        let mut fill = start.clone();
-        let mut around = vec![0u32; nodes.len()];
-        for (k, s) in nodes.chunks_exact(D::V).enumerate() {
-            for &u in s {
-                around[fill[u as usize] as usize] = k as u32;
-                fill[u as usize] += 1;
-            }
-        }
+        let (start, around) = crate::mesh::incidence(nodes.chunks_exact(D::V), particles);
         Self { v: D::V, nodes, start, around }
     }
 

@@ -191,9 +191,15 @@ impl<D: Dim> Mesh<D> {
 
 /// Elements around each node of `elements` as compressed rows (see [`Mesh::node_elements`]).
 pub fn node_elements<D: Dim>(elements: &[D::Simplex], nodes: usize) -> (Vec<u32>, Vec<u32>) {
+    incidence(elements.iter().map(|s| s.as_ref()), nodes)
+}
+
+/// The simplices around each of `nodes` nodes, the simplices given by their node lists, as
+/// compressed rows `(offsets, simplices)` (a counting sort: ascending within a node).
+pub fn incidence<'a>(simplices: impl Iterator<Item = &'a [u32]> + Clone, nodes: usize) -> (Vec<u32>, Vec<u32>) {
     let mut count = vec![0u32; nodes + 1];
-    for s in elements {
-        for &v in s.as_ref() {
+    for s in simplices.clone() {
+        for &v in s {
             count[v as usize + 1] += 1;
         }
     }
@@ -202,8 +208,8 @@ pub fn node_elements<D: Dim>(elements: &[D::Simplex], nodes: usize) -> (Vec<u32>
     }
     let mut fill = count.clone();
     let mut list = vec![0u32; count[nodes] as usize];
-    for (e, s) in elements.iter().enumerate() {
-        for &v in s.as_ref() {
+    for (e, s) in simplices.enumerate() {
+        for &v in s {
             list[fill[v as usize] as usize] = e as u32;
             fill[v as usize] += 1;
         }
