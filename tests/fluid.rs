@@ -80,9 +80,9 @@ fn a_tank_moving_at_constant_velocity_carries_its_water_with_the_fractional_step
 
 /// The moving tank of the two tests above, with `extra` in the fluid table.
 fn moving_tank(extra: &str) {
-    let (w, depth, h, u) = (0.2, 0.1, 0.01, 0.2);
+    let (w, depth, h, u, end) = (0.2, 0.1, 0.01, 0.2, 1.0);
     let mut text = tank(w, depth, h, extra)
-        .replace("end = 2.0", "end = 1.0")
+        .replace("end = 2.0", &format!("end = {end}"))
         .replace("kind = \"wall\"\n", &format!("kind = \"wall\"\nmotion = {{ velocity = [{u}, 0.0] }}\n"));
     text += &format!("[[regions]]\nbox = {{ min = [-1.0, -1.0], max = [1.0, 1.0] }}\nvelocity = [{u}, 0.0]\n");
     assert_eq!(text.matches("motion = ").count(), 3, "every wall moves: {text}");
@@ -98,7 +98,7 @@ fn moving_tank(extra: &str) {
     println!(
         "moving tank ({extra}): moved {moved:.4} m, worst pressure error {worst_p:.3e} of rho g depth, worst speed relative to the tank {worst_v:.3e} m/s"
     );
-    assert!((moved - u * 1.0).abs() < 1e-9, "the walls moved {moved} m");
+    assert!((moved - u * end).abs() < 1e-9, "the walls moved {moved} m");
     assert!(worst_p < 0.01, "pressure error {worst_p}");
     assert!(worst_v < 1e-3, "speed relative to the tank {worst_v}");
 }

@@ -172,10 +172,12 @@ pub fn martin_moyce() -> Result<Vec<(f64, f64)>, String> {
 
 /// Signed deviations `Z_sim / Z_exp - 1` at the experimental times in `[0.5, 2.5]`.
 fn deviations(run: &Run, mm: &[(f64, f64)]) -> Vec<(f64, f64)> {
-    mm.iter()
-        .filter(|(t, _)| (0.5..=2.5).contains(t))
-        .filter_map(|&(t, z)| run.z_at(t).map(|zs| (t, zs / z - 1.0)))
-        .collect()
+    compared(mm).filter_map(|&(t, z)| run.z_at(t).map(|zs| (t, zs / z - 1.0))).collect()
+}
+
+/// The experiment's (T, Z) points the runs are compared at: T in [0.5, 2.5] (issue 4).
+fn compared(mm: &[(f64, f64)]) -> impl Iterator<Item = &(f64, f64)> {
+    mm.iter().filter(|(t, _)| (0.5..=2.5).contains(t))
 }
 
 /// Plots Z(T) of the runs against the experiment.
@@ -234,7 +236,7 @@ pub fn validate(out: &Path, long: bool) -> Result<(), String> {
     println!("\n| T | Z (M&M) | Z, h = L/20 | ahead | Z, h = L/40 | ahead | L/20 vs L/40 |");
     println!("|---|---|---|---|---|---|---|");
     let mut worst_conv: f64 = 0.0;
-    for &(t, z) in mm.iter().filter(|(t, _)| (0.5..=2.5).contains(t)) {
+    for &(t, z) in compared(&mm) {
         let (a, b) = (runs[0].1.z_at(t), runs[1].1.z_at(t));
         if let (Some(a), Some(b)) = (a, b) {
             let conv = (a - b).abs() / b;
@@ -248,11 +250,12 @@ pub fn validate(out: &Path, long: bool) -> Result<(), String> {
         }
     }
     // The experiment's times the runs must reach.
-    let times = mm.iter().filter(|(t, _)| (0.5..=2.5).contains(t)).count();
+    let times = compared(&mm).count();
     for (n, r) in &runs {
         let d = deviations(r, &mm);
         let max = d.iter().map(|x| x.1).fold(f64::NEG_INFINITY, f64::max);
         let min = d.iter().map(|x| x.1).fold(f64::INFINITY, f64::min);
+        let dv = r.volume_change_until(0.25);
         if r.status != "completed" || d.len() < times || d.iter().any(|x| !x.1.is_finite()) {
             misses.push(format!("h = L/{n}: {}, {} of the {times} experimental times reached", r.status, d.len()));
         }
@@ -260,7 +263,7 @@ pub fn validate(out: &Path, long: bool) -> Result<(), String> {
             "h = L/{n}: ahead of the experiment by {:+.1} % to {:+.1} %; volume change up to 0.25 s {:.2} %; {:.1} s wall",
             100.0 * min,
             100.0 * max,
-            100.0 * r.volume_change_until(0.25),
+            100.0 * dv,
             r.seconds
         );
         if !(within(max, 0.20) && within(-min, 0.05)) {
@@ -270,17 +273,14 @@ pub fn validate(out: &Path, long: bool) -> Result<(), String> {
                 100.0 * max
             ));
         }
-        if *n == 20 && !within(r.volume_change_until(0.25), 0.01) {
-            misses.push(format!(
-                "h = L/20: the volume changed by {:.2} % to 0.25 s (bound 1 %)",
-                100.0 * r.volume_change_until(0.25)
-            ));
+        if *n == 20 && !within(dv, 0.01) {
+            misses.push(format!("h = L/20: the volume changed by {:.2} % to 0.25 s (bound 1 %)", 100.0 * dv));
         }
         json.insert(
             format!("L/{n}"),
             serde_json::json!({
                 "deviations": d, "min_ahead": min, "max_ahead": max,
-                "volume_change_to_0.25s": r.volume_change_until(0.25),
+                "volume_change_to_0.25s": dv,
                 "steps": r.steps, "seconds": r.seconds, "particles": r.particles,
             }),
         );
@@ -342,8 +342,9 @@ fn within(x: f64, bound: f64) -> bool {
     x <= bound
 }
 
-/// `cargo xtask study dam_break`: the dam break over `schemes` x `resolutions` x `safeties` (the explicit scheme only at the
-/// resolutions also in `explicit`): study.csv and study.png in `out`.
+/// `cargo xtask study dam_break`: the dam break over `schemes` x `resolutions` x `safeties`
+/// (the explicit scheme only at the resolutions also in `explicit`): study.csv and study.png in
+/// `out`.
 pub fn study(
     out: &Path,
     schemes: &[String],
@@ -378,7 +379,7 @@ pub fn study(
         })
         .map(|(k, _)| k)
         .ok_or("no run completed")?;
-    let times: Vec<f64> = mm.iter().map(|m| m.0).filter(|t| (0.5..=2.5).contains(t)).collect();
+    let times: Vec<f64> = compared(&mm).map(|m| m.0).collect();
     let mut csv = String::from(
         "scheme,h,dt,particles,steps,wall_seconds,front_error_vs_experiment,front_error_vs_finest,volume_drift,status\n",
     );
