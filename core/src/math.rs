@@ -169,6 +169,18 @@ pub trait Dim: sealed::Sealed + Copy + Clone + Debug + Default + Send + Sync + '
     /// positive simplex `p`, zero when on it.
     fn insphere(p: &[&Self::Point], q: &Self::Point) -> f64;
 
+    /// The orientation determinant in plain floating point (the sign of [`Dim::orient`] when
+    /// its magnitude exceeds [`StaticBounds::orient`] for a box holding the points).
+    fn orient_float(p: &[&Self::Point]) -> f64;
+
+    /// The in-sphere determinant in plain floating point, positive inside (the sign of
+    /// [`Dim::insphere`] when its magnitude exceeds [`StaticBounds::insphere`]).
+    fn insphere_float(p: &[&Self::Point], q: &Self::Point) -> f64;
+
+    /// Rounding-error bounds of [`Dim::orient_float`] and [`Dim::insphere_float`] for points in
+    /// a box of extents `ext` (disabled when the extents are not within `1e-50..1e50`).
+    fn static_bounds(ext: &Self::Point) -> StaticBounds;
+
     /// The Delaunay conflict test of the tessellations: is `q` inside the circumsphere of the
     /// positive simplex `p`? A point exactly on the sphere is decided by a symbolic
     /// perturbation in 3D (below), and counts as outside in 2D.
@@ -250,6 +262,23 @@ impl Dim for D2 {
     #[inline(always)]
     fn orient(p: &[&Self::Point]) -> f64 {
         robust::orient2d(c2(p[0]), c2(p[1]), c2(p[2]))
+    }
+
+    #[inline(always)]
+    fn orient_float(p: &[&Self::Point]) -> f64 {
+        let (u, v) = (p[0] - p[2], p[1] - p[2]);
+        u.x * v.y - u.y * v.x
+    }
+
+    #[inline(always)]
+    fn insphere_float(p: &[&Self::Point], q: &Self::Point) -> f64 {
+        filters::incircle_det(&(p[0] - q), &(p[1] - q), &(p[2] - q))
+    }
+
+    fn static_bounds(ext: &Self::Point) -> StaticBounds {
+        let (x, y) = (ext.x, ext.y);
+        // robust's orient2d bound is 3.3e-16 (|u.x v.y| + |u.y v.x|) <= 6.7e-16 x y.
+        StaticBounds::checked(ext.min(), ext.max(), 1e-15 * x * y, 2e-14 * (x * x + y * y) * x * y)
     }
 
     #[inline(always)]
@@ -403,6 +432,21 @@ impl Dim for D3 {
     }
 
     #[inline(always)]
+    fn orient_float(p: &[&Self::Point]) -> f64 {
+        filters::orient3_det(&(p[1] - p[0]), &(p[2] - p[0]), &(p[3] - p[0]))
+    }
+
+    #[inline(always)]
+    fn insphere_float(p: &[&Self::Point], q: &Self::Point) -> f64 {
+        filters::insphere_det(&(p[0] - q), &(p[1] - q), &(p[2] - q), &(p[3] - q))
+    }
+
+    fn static_bounds(ext: &Self::Point) -> StaticBounds {
+        let (x, y, z) = (ext.x, ext.y, ext.z);
+        StaticBounds::checked(ext.min(), ext.max(), 1e-14 * x * y * z, 2e-13 * (x * x + y * y + z * z) * x * y * z)
+    }
+
+    #[inline(always)]
     fn insphere(p: &[&Self::Point], q: &Self::Point) -> f64 {
         let r = filters::insphere(p[0], p[1], p[2], p[3], q);
         if r != 0.0 {
@@ -524,6 +568,35 @@ impl Dim for D3 {
     }
 }
 
+/// Static filters: bounds on the rounding error of [`Dim::orient_float`] and
+/// [`Dim::insphere_float`] valid for every set of points inside one box, so that a
+/// tessellation built over known points can decide most tests without the per-test bound of the
+/// semi-static filters below (its absolute values and maxima were a third of an in-sphere
+/// test's work). The constants are those of the semi-static filters with the box's extents in
+/// place of the largest differences, which they bound. `Default` is disabled (infinite bounds:
+/// every test goes to the exact path).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StaticBounds {
+    /// Trust [`Dim::orient_float`] when its magnitude exceeds this.
+    pub orient: f64,
+    /// Trust [`Dim::insphere_float`] when its magnitude exceeds this.
+    pub insphere: f64,
+}
+
+impl Default for StaticBounds {
+    fn default() -> Self {
+        Self { orient: f64::INFINITY, insphere: f64::INFINITY }
+    }
+}
+
+impl StaticBounds {
+    /// The bounds, or disabled when the smallest extent is tiny (products could underflow) or
+    /// the largest huge (they could overflow).
+    fn checked(min_ext: f64, max_ext: f64, orient: f64, insphere: f64) -> Self {
+        if min_ext > 1e-50 && max_ext < 1e50 { Self { orient, insphere } } else { Self::default() }
+    }
+}
+
 /// Semi-static floating-point filters for the predicates: the determinant is evaluated in
 /// plain floating point on coordinate differences and trusted when it exceeds a static bound on
 /// its rounding error computed from the largest difference per axis (the approach of CGAL's
@@ -552,26 +625,37 @@ mod filters {
         let mx = u.x.abs().max(v.x.abs()).max(w.x.abs());
         let my = u.y.abs().max(v.y.abs()).max(w.y.abs());
         let mz = u.z.abs().max(v.z.abs()).max(w.z.abs());
-        let det = u.x * (v.y * w.z - v.z * w.y) - u.y * (v.x * w.z - v.z * w.x) + u.z * (v.x * w.y - v.y * w.x);
+        let det = orient3_det(&u, &v, &w);
         let eps = 1e-14 * mx * my * mz;
         if mx.min(my).min(mz) > TINY && det.abs() > eps { det } else { 0.0 }
+    }
+
+    /// The orientation determinant of the edge vectors `u, v, w` from one vertex.
+    #[inline(always)]
+    pub fn orient3_det(u: &Vector3<f64>, v: &Vector3<f64>, w: &Vector3<f64>) -> f64 {
+        u.x * (v.y * w.z - v.z * w.y) - u.y * (v.x * w.z - v.z * w.x) + u.z * (v.x * w.y - v.y * w.x)
     }
 
     /// Positive when `d` is strictly inside the circle of the counter-clockwise triangle abc,
     /// negative outside, 0 when uncertain.
     #[inline(always)]
     pub fn incircle(a: &Vector2<f64>, b: &Vector2<f64>, c: &Vector2<f64>, d: &Vector2<f64>) -> f64 {
-        let (adx, ady) = (a.x - d.x, a.y - d.y);
-        let (bdx, bdy) = (b.x - d.x, b.y - d.y);
-        let (cdx, cdy) = (c.x - d.x, c.y - d.y);
-        let mx = adx.abs().max(bdx.abs()).max(cdx.abs());
-        let my = ady.abs().max(bdy.abs()).max(cdy.abs());
+        let (ad, bd, cd) = (a - d, b - d, c - d);
+        let mx = ad.x.abs().max(bd.x.abs()).max(cd.x.abs());
+        let my = ad.y.abs().max(bd.y.abs()).max(cd.y.abs());
+        let det = incircle_det(&ad, &bd, &cd);
+        let eps = 2e-14 * (mx * mx + my * my) * mx * my;
+        if mx.min(my) > TINY && det.abs() > eps { det } else { 0.0 }
+    }
+
+    /// The in-circle determinant of the vertices relative to the query point.
+    #[inline(always)]
+    pub fn incircle_det(ad: &Vector2<f64>, bd: &Vector2<f64>, cd: &Vector2<f64>) -> f64 {
+        let (adx, ady, bdx, bdy, cdx, cdy) = (ad.x, ad.y, bd.x, bd.y, cd.x, cd.y);
         let alift = adx * adx + ady * ady;
         let blift = bdx * bdx + bdy * bdy;
         let clift = cdx * cdx + cdy * cdy;
-        let det = alift * (bdx * cdy - cdx * bdy) + blift * (cdx * ady - adx * cdy) + clift * (adx * bdy - bdx * ady);
-        let eps = 2e-14 * (mx * mx + my * my) * mx * my;
-        if mx.min(my) > TINY && det.abs() > eps { det } else { 0.0 }
+        alift * (bdx * cdy - cdx * bdy) + blift * (cdx * ady - adx * cdy) + clift * (adx * bdy - bdx * ady)
     }
 
     /// Positive when `e` is strictly inside the sphere of the positive (right-handed)
@@ -582,6 +666,14 @@ mod filters {
         let mx = p.x.abs().max(q.x.abs()).max(r.x.abs()).max(s.x.abs());
         let my = p.y.abs().max(q.y.abs()).max(r.y.abs()).max(s.y.abs());
         let mz = p.z.abs().max(q.z.abs()).max(r.z.abs()).max(s.z.abs());
+        let det = insphere_det(&p, &q, &r, &s);
+        let eps = 2e-13 * (mx * mx + my * my + mz * mz) * mx * my * mz;
+        if mx.min(my).min(mz) > TINY && det.abs() > eps { det } else { 0.0 }
+    }
+
+    /// The in-sphere determinant of the vertices relative to the query point, positive inside.
+    #[inline(always)]
+    pub fn insphere_det(p: &Vector3<f64>, q: &Vector3<f64>, r: &Vector3<f64>, s: &Vector3<f64>) -> f64 {
         let ab = p.x * q.y - q.x * p.y;
         let bc = q.x * r.y - r.x * q.y;
         let cd = r.x * s.y - s.x * r.y;
@@ -598,9 +690,7 @@ mod filters {
         let dlift = s.norm_squared();
         // Shewchuk's sign convention (positive inside for his positive orientation, which is
         // our negative one): negate.
-        let det = -((dlift * abc - clift * dab) + (blift * cda - alift * bcd));
-        let eps = 2e-13 * (mx * mx + my * my + mz * mz) * mx * my * mz;
-        if mx.min(my).min(mz) > TINY && det.abs() > eps { det } else { 0.0 }
+        -((dlift * abc - clift * dab) + (blift * cda - alift * bcd))
     }
 }
 
@@ -764,6 +854,66 @@ mod tests {
             let f = filters::incircle(&a, &b, &c, &d);
             assert!(f == 0.0 || f.signum() == exact.signum());
         }
+    }
+
+    /// The static filters on points of one box, per-axis extents unequal: random points (the
+    /// filters must decide nearly all) and points a few ulps off the corners of a cube inside
+    /// the box (co-spherical and coplanar within rounding: the hard cases), each decided sign
+    /// against `robust`'s.
+    #[test]
+    fn static_filters_agree_with_the_exact_predicates() {
+        let mut r = crate::point_sets::SplitMix::new(21);
+        let (lo, ext) = (Vector3::new(1e3, -2.0, 0.5), Vector3::new(1.0, 1e-3, 10.0));
+        let s3 = D3::static_bounds(&ext);
+        let s2 = D2::static_bounds(&ext.xy());
+        let (mut decided, mut near_decided) = (0, 0);
+        for k in 0..40000 {
+            let near = k % 2 == 1;
+            let pt = |r: &mut crate::point_sets::SplitMix| {
+                let mut p = Vector3::zeros();
+                for a in 0..3 {
+                    let u = if near { 0.25 + 0.5 * (r.uniform() < 0.5) as u8 as f64 } else { r.uniform() };
+                    let x = lo[a] + u * ext[a];
+                    let ulps = (r.uniform() * 9.0) as i64 - 4;
+                    p[a] = f64::from_bits((x.to_bits() as i64 + ulps) as u64);
+                }
+                p
+            };
+            let (a, b, c, d, e) = (pt(&mut r), pt(&mut r), pt(&mut r), pt(&mut r), pt(&mut r));
+            let exact_o = -robust::orient3d(c3(&a), c3(&b), c3(&c), c3(&d));
+            let fo = D3::orient_float(&[&a, &b, &c, &d]);
+            if fo.abs() > s3.orient {
+                assert_eq!(fo.signum(), exact_o.signum(), "orient3 case {k}");
+            }
+            let exact_s = -robust::insphere(c3(&a), c3(&b), c3(&c), c3(&d), c3(&e));
+            let fs = D3::insphere_float(&[&a, &b, &c, &d], &e);
+            let trusted = fs.abs() > s3.insphere;
+            if trusted {
+                assert_eq!(fs.signum(), exact_s.signum(), "insphere case {k}");
+            }
+            let (a2, b2, c2_, d2) = (a.xy(), b.xy(), c.xy(), d.xy());
+            let exact_o2 = robust::orient2d(c2(&a2), c2(&b2), c2(&c2_));
+            let fo2 = D2::orient_float(&[&a2, &b2, &c2_]);
+            if fo2.abs() > s2.orient {
+                assert_eq!(fo2.signum(), exact_o2.signum(), "orient2 case {k}");
+            }
+            let (a2, b2) = if exact_o2 > 0.0 { (a2, b2) } else { (b2, a2) };
+            let exact_c = robust::incircle(c2(&a2), c2(&b2), c2(&c2_), c2(&d2));
+            let fc = D2::insphere_float(&[&a2, &b2, &c2_], &d2);
+            if fc.abs() > s2.insphere && exact_o2 != 0.0 {
+                assert_eq!(fc.signum(), exact_c.signum(), "incircle case {k}");
+            }
+            if near {
+                near_decided += trusted as usize;
+            } else {
+                decided += trusted as usize;
+            }
+        }
+        assert!(decided > 19000, "random cases decided by the static filter: {decided} of 20000");
+        // The cube-corner cases are ties or rounding-level: the filter must leave them alone.
+        assert_eq!(near_decided, 0);
+        assert_eq!(D3::static_bounds(&Vector3::new(1.0, 1e-60, 1.0)), StaticBounds::default());
+        assert_eq!(D2::static_bounds(&Vector2::new(1e60, 1.0)), StaticBounds::default());
     }
 
     #[test]

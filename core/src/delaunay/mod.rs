@@ -19,7 +19,7 @@ mod topology;
 
 pub use repair::{RepairPolicy, RepairReport};
 
-use crate::math::{Dim, Vector, VertexArray};
+use crate::math::{Dim, StaticBounds, Vector, VertexArray};
 use crate::spatial_sort::brio_order;
 
 /// The vertex at infinity closing the convex hull.
@@ -148,6 +148,11 @@ pub struct Delaunay<D: Dim> {
     n_frame: u32,
     /// Box the caller's points must stay in for the frame to remain valid.
     frame_safe: Option<Aabb<D>>,
+    /// Static filter bounds for the points of a build from scratch (frame corners excepted);
+    /// disabled outside [`Delaunay::with_options`], where points may move or arrive outside
+    /// their box.
+    #[serde(skip)]
+    bounds: StaticBounds,
 }
 
 /// Build options.
@@ -307,6 +312,7 @@ impl<D: Dim> Delaunay<D> {
         t.to_user.extend(order);
         t.is_vtx = vec![false; t.pos.len()];
         let pos = std::mem::take(&mut t.pos);
+        t.bounds = static_bounds::<D>(&pos[k as usize..]);
         let chosen = t.start(&pos)?;
         for l in 0..pos.len() as u32 {
             if !chosen.contains(&l) {
@@ -314,6 +320,7 @@ impl<D: Dim> Delaunay<D> {
             }
         }
         t.pos = pos;
+        t.bounds = StaticBounds::default();
         // The vertex -> cell map is made when first needed (stars, removal, repair).
         t.vertex_cells_valid = false;
         Ok(t)
@@ -341,6 +348,7 @@ impl<D: Dim> Delaunay<D> {
             options: Options::default(),
             n_frame: 0,
             frame_safe: None,
+            bounds: StaticBounds::default(),
         }
     }
 
@@ -515,6 +523,27 @@ impl<D: Dim> Delaunay<D> {
         conflicts::<D>(pos, &self.cells[c as usize].v, p)
     }
 
+    /// [`orient_replace`] through the static filter when it applies (no frame corner among
+    /// the points).
+    #[inline(always)]
+    fn orient_replace_filtered(&self, pos: &[D::Point], s: &D::Simplex, i: usize, q: &D::Point) -> f64 {
+        let mut r: [&D::Point; 4] = [q; 4];
+        let mut lowest = u32::MAX;
+        for k in 0..D::V {
+            if k != i {
+                r[k] = &pos[s[k] as usize];
+                lowest = lowest.min(s[k]);
+            }
+        }
+        if lowest >= self.n_frame {
+            let det = D::orient_float(&r[..D::V]);
+            if det.abs() > self.bounds.orient {
+                return det;
+            }
+        }
+        D::orient(&r[..D::V])
+    }
+
     /// Visibility walk from the hint towards `p`.
     fn locate(&mut self, pos: &[D::Point], p: &D::Point) -> Location {
         let mut s = self.hint;
@@ -542,7 +571,7 @@ impl<D: Dim> Delaunay<D> {
                 if n == prev {
                     continue;
                 }
-                if orient_replace::<D>(pos, &vs, i, p) < 0.0 {
+                if self.orient_replace_filtered(pos, &vs, i, p) < 0.0 {
                     if self.is_ghost(n) {
                         self.counters.walk_steps += steps;
                         return Location::Hull(n);
@@ -603,6 +632,7 @@ impl<D: Dim> Delaunay<D> {
         self.bump_epoch();
         let (inside, outside) = (self.epoch, self.epoch + 1);
         // Disjoint borrows: the scratch space and the cells.
+        let (bounds, n_frame) = (self.bounds, self.n_frame);
         let sc = &mut self.scratch;
         let cells = &mut self.cells;
         sc.cavity.clear();
@@ -620,7 +650,7 @@ impl<D: Dim> Delaunay<D> {
                     continue;
                 }
                 if m != outside {
-                    if conflicts::<D>(pos, &cells[n as usize].v, p) {
+                    if conflicts_filtered::<D>(pos, &cells[n as usize].v, p, &bounds, n_frame) {
                         if D::N == 3 {
                             // Its neighbours are read next; a 3D cavity has about 20 cells, and
                             // waiting for each neighbour's line was half of this search's time
@@ -895,6 +925,48 @@ fn conflicts<D: Dim>(pos: &[D::Point], s: &D::Simplex, p: &D::Point) -> bool {
         }
     }
 }
+
+/// [`conflicts`] deciding a finite cell by the static filter when it can (no frame corner
+/// among its vertices).
+#[inline(always)]
+fn conflicts_filtered<D: Dim>(pos: &[D::Point], s: &D::Simplex, p: &D::Point, b: &StaticBounds, n_frame: u32) -> bool {
+    // INF is the largest id, so the lowest vertex is finite unless every one is INF.
+    let lowest = s.as_ref().iter().copied().min().unwrap_or(0);
+    if lowest >= n_frame && !s.contains(INF) {
+        let mut r: [&D::Point; 4] = [p; 4];
+        for k in 0..D::V {
+            r[k] = &pos[s[k] as usize];
+        }
+        let det = D::insphere_float(&r[..D::V], p);
+        if det.abs() > b.insphere {
+            return det > 0.0;
+        }
+    }
+    conflicts::<D>(pos, s, p)
+}
+
+/// Static filter bounds for points `pts`, disabled when too many tests would fail them: the
+/// bounds scale with the box's extent to the power `N + 2`, a typical test with the spacing's,
+/// so a fine cloud in a large box (here, over about 1e3 cells per box extent in 2D and 1e2
+/// in 3D) would pay for the filter and then the exact path.
+fn static_bounds<D: Dim>(pts: &[D::Point]) -> StaticBounds {
+    if pts.is_empty() {
+        return StaticBounds::default();
+    }
+    let (lo, hi) = crate::spatial_sort::bounding_box::<D>(pts);
+    let ext = hi - lo;
+    let mut volume = 1.0;
+    for k in 0..D::N {
+        volume *= ext[k];
+    }
+    let h = (volume / pts.len() as f64).powf(1.0 / D::N as f64);
+    let bounds = D::static_bounds(&ext);
+    if h.powi(D::N as i32 + 2) > STATIC_FILTER_MARGIN * bounds.insphere { bounds } else { StaticBounds::default() }
+}
+
+/// How much larger than the static in-sphere bound a typical test's determinant (the
+/// spacing to the power `N + 2`) must be for the static filter to be used.
+const STATIC_FILTER_MARGIN: f64 = 4.0;
 
 /// Hints the processor to load `x`'s cache line (reads a search or a sweep will make soon).
 #[inline(always)]
