@@ -676,12 +676,12 @@ impl<D: Dim> Delaunay<D> {
     /// cell ids are reused first.
     fn fill_cavity(&mut self, v: u32) {
         let sc = &mut self.scratch;
+        // The boundary cells' vertices, before the cavity's ids are reused; each new cell is
+        // its boundary cell with `v` in the boundary facet's slot. (Patching one slot of a
+        // copy and reading the copy whole made the processor wait for the patch: 4 % of a
+        // 3D build.)
         sc.new_verts.clear();
-        for b in &sc.boundary {
-            let mut s = self.cells[b.cell as usize].v;
-            s[b.slot as usize] = v;
-            sc.new_verts.push(s);
-        }
+        sc.new_verts.extend(sc.boundary.iter().map(|b| self.cells[b.cell as usize].v));
         let nb = sc.boundary.len();
         sc.new_cells.clear();
         sc.new_cells.extend(sc.cavity.iter().take(nb));
@@ -707,6 +707,7 @@ impl<D: Dim> Delaunay<D> {
             let iv = b.slot as usize;
             let s = sc.new_verts[k];
             cells[c as usize].v = s;
+            cells[c as usize].v[iv] = v;
             cells[c as usize].n[iv] = b.outer;
             cells[cell_of(b.outer) as usize].n[slot_of(b.outer)] = enc(c, iv);
             for j in 0..D::V {
