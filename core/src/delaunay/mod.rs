@@ -286,6 +286,17 @@ impl<D: Dim> Delaunay<D> {
 
     /// Tessellates all points with the given options.
     pub fn with_options(pts: &[D::Point], options: Options) -> Result<Self, DelaunayError> {
+        let frame = options.frame.map(|margin| frame_corners::<D>(pts, margin));
+        Self::with_frame(pts, options, frame)
+    }
+
+    /// [`Delaunay::with_options`] with the frame's corners and safe box given (`frame`, when
+    /// `options.frame` is set): a rebuild keeps the frame it had.
+    pub(super) fn with_frame(
+        pts: &[D::Point],
+        options: Options,
+        frame: Option<(Vec<D::Point>, Aabb<D>)>,
+    ) -> Result<Self, DelaunayError> {
         check_points::<D>(pts)?;
         if pts.len() < D::V {
             return Err(DelaunayError::TooFewPoints { dim: D::NAME, needed: D::V, got: pts.len() });
@@ -297,8 +308,7 @@ impl<D: Dim> Delaunay<D> {
         let mut t = Self::empty(pts.len(), options.duplicates);
         t.options = options;
         // Frame corners first (local ids 0..): their box is the hull for good.
-        if let Some(margin) = options.frame {
-            let (corners, safe) = frame_corners::<D>(pts, margin);
+        if let Some((corners, safe)) = frame {
             t.n_frame = corners.len() as u32;
             t.frame_safe = Some(safe);
             t.pos = corners;

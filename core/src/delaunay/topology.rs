@@ -2,7 +2,7 @@
 //! same region (used by flips, local rebuilds and vertex removal), and rebuilding a region from a
 //! small fresh tessellation of its vertices.
 
-use super::{DEAD, Delaunay, DelaunayError, Duplicates, INF, NONE, cell_of, enc};
+use super::{DEAD, Delaunay, DelaunayError, Duplicates, INF, NONE, Options, cell_of, enc};
 use crate::math::Dim;
 
 /// Sorted vertex set of the facet opposite slot `i` of `s`, and the orientation this cell induces
@@ -301,17 +301,37 @@ impl<D: Dim> Delaunay<D> {
 
     /// Rebuilds the whole tessellation from scratch over the current vertices (at `pos`).
     pub(super) fn rebuild_all(&mut self, pos: &[D::Point]) -> Result<(), DelaunayError> {
-        let ids: Vec<u32> = (0..pos.len() as u32).filter(|&l| self.is_vtx[l as usize]).collect();
+        let vertices = |from: u32| (from..pos.len() as u32).filter(|&l| self.is_vtx[l as usize]).collect::<Vec<u32>>();
+        // With a frame, its corners (local ids 0..k) go in as the fresh build's own frame,
+        // first, as in a build from scratch. The build then keeps its static filters: the
+        // corners among the points made their box five times as large, and a rebuild 20 %
+        // slower than a scratch build of the same points.
+        if let Some(safe) = self.frame_safe {
+            let (k, ids) = (self.n_frame, vertices(self.n_frame));
+            if ids.len() >= D::V {
+                let pts: Vec<D::Point> = ids.iter().map(|&l| pos[l as usize]).collect();
+                let options = Options { duplicates: self.policy, ..self.options };
+                let sub = Delaunay::<D>::with_frame(&pts, options, Some((pos[..k as usize].to_vec(), safe)))?;
+                self.adopt(sub, &ids, k);
+                return Ok(());
+            }
+        }
+        let ids = vertices(0);
         let pts: Vec<D::Point> = ids.iter().map(|&l| pos[l as usize]).collect();
-        let sub = Delaunay::<D>::with_policy(&pts, self.policy)?;
-        // Adopt the fresh cells; keep our local ids (the sub's user ids index `ids`).
+        self.adopt(Delaunay::<D>::with_policy(&pts, self.policy)?, &ids, 0);
+        Ok(())
+    }
+
+    /// Takes the cells of `sub`, a fresh build over the points of local vertices `ids` (its
+    /// user indices index `ids`) after `frame` corners (local ids `0..frame` in both).
+    fn adopt(&mut self, sub: Delaunay<D>, ids: &[u32], frame: u32) {
         let mut cells = sub.cells;
         for s in cells.iter_mut().map(|c| &mut c.v) {
             if s[0] == DEAD {
                 continue;
             }
             for k in 0..D::V {
-                if s[k] != INF {
+                if s[k] != INF && s[k] >= frame {
                     s[k] = ids[sub.to_user[s[k] as usize] as usize];
                 }
             }
@@ -327,7 +347,6 @@ impl<D: Dim> Delaunay<D> {
         self.epoch = 2;
         self.vertex_cells_valid = false;
         self.hint = self.any_finite_cell();
-        Ok(())
     }
 
     /// Rebuilds from scratch over the caller's points that are vertices, with a new frame fitted
