@@ -872,7 +872,9 @@ mod tests {
             let pt = |r: &mut crate::point_sets::SplitMix| {
                 let mut p = Vector3::zeros();
                 for a in 0..3 {
-                    let u = if near { 0.25 + 0.5 * (r.uniform() < 0.5) as u8 as f64 } else { r.uniform() };
+                    // Near: a corner of the box, so the differences are the extents (the
+                    // bound at its tightest).
+                    let u = if near { (r.uniform() < 0.5) as u8 as f64 } else { r.uniform() };
                     let x = lo[a] + u * ext[a];
                     let ulps = (r.uniform() * 9.0) as i64 - 4;
                     p[a] = f64::from_bits((x.to_bits() as i64 + ulps) as u64);
@@ -883,35 +885,41 @@ mod tests {
             let exact_o = -robust::orient3d(c3(&a), c3(&b), c3(&c), c3(&d));
             let fo = D3::orient_float(&[&a, &b, &c, &d]);
             if fo.abs() > s3.orient {
-                assert_eq!(fo.signum(), exact_o.signum(), "orient3 case {k}");
+                assert!(exact_o != 0.0 && fo.signum() == exact_o.signum(), "orient3 case {k}");
             }
             let exact_s = -robust::insphere(c3(&a), c3(&b), c3(&c), c3(&d), c3(&e));
             let fs = D3::insphere_float(&[&a, &b, &c, &d], &e);
             let trusted = fs.abs() > s3.insphere;
             if trusted {
-                assert_eq!(fs.signum(), exact_s.signum(), "insphere case {k}");
+                assert!(exact_s != 0.0 && fs.signum() == exact_s.signum(), "insphere case {k}");
+                // The static bound is at least the semi-static one, which then decides too.
+                assert_ne!(filters::insphere(&a, &b, &c, &d, &e), 0.0, "insphere case {k}");
             }
             let (a2, b2, c2_, d2) = (a.xy(), b.xy(), c.xy(), d.xy());
             let exact_o2 = robust::orient2d(c2(&a2), c2(&b2), c2(&c2_));
             let fo2 = D2::orient_float(&[&a2, &b2, &c2_]);
             if fo2.abs() > s2.orient {
-                assert_eq!(fo2.signum(), exact_o2.signum(), "orient2 case {k}");
+                assert!(exact_o2 != 0.0 && fo2.signum() == exact_o2.signum(), "orient2 case {k}");
             }
             let (a2, b2) = if exact_o2 > 0.0 { (a2, b2) } else { (b2, a2) };
             let exact_c = robust::incircle(c2(&a2), c2(&b2), c2(&c2_), c2(&d2));
             let fc = D2::insphere_float(&[&a2, &b2, &c2_], &d2);
-            if fc.abs() > s2.insphere && exact_o2 != 0.0 {
-                assert_eq!(fc.signum(), exact_c.signum(), "incircle case {k}");
+            let trusted2 = fc.abs() > s2.insphere && exact_o2 != 0.0;
+            if trusted2 {
+                assert!(exact_c != 0.0 && fc.signum() == exact_c.signum(), "incircle case {k}");
+                assert_ne!(filters::incircle(&a2, &b2, &c2_, &d2), 0.0, "incircle case {k}");
             }
             if near {
-                near_decided += trusted as usize;
+                near_decided += trusted as usize + trusted2 as usize;
             } else {
                 decided += trusted as usize;
             }
         }
         assert!(decided > 19000, "random cases decided by the static filter: {decided} of 20000");
-        // The cube-corner cases are ties or rounding-level: the filter must leave them alone.
-        assert_eq!(near_decided, 0);
+        // The box-corner cases are near ties (co-spherical, co-circular, coplanar, collinear
+        // within a few ulps): a sign the filters decide there is right (checked above) only if
+        // the bound covers the rounding; most are left to the exact path.
+        assert!(near_decided < 20000, "near ties decided: {near_decided} of 40000");
         assert_eq!(D3::static_bounds(&Vector3::new(1.0, 1e-60, 1.0)), StaticBounds::default());
         assert_eq!(D2::static_bounds(&Vector2::new(1e60, 1.0)), StaticBounds::default());
     }

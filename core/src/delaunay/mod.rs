@@ -87,6 +87,12 @@ pub enum DelaunayError {
     /// More simplices than the 30-bit cell addressing allows.
     #[error("the tessellation would need more than {MAX_CELLS} simplices")]
     TooLarge,
+    /// [`Options::frame`] is not a positive finite margin.
+    #[error("the frame margin must be positive and finite, got {margin}")]
+    BadFrame {
+        /// The margin given.
+        margin: f64,
+    },
 }
 
 /// What to do with points that coincide exactly with an earlier point.
@@ -148,9 +154,9 @@ pub struct Delaunay<D: Dim> {
     n_frame: u32,
     /// Box the caller's points must stay in for the frame to remain valid.
     frame_safe: Option<Aabb<D>>,
-    /// Static filter bounds for the points of a build from scratch (frame corners excepted);
-    /// disabled outside [`Delaunay::with_options`], where points may move or arrive outside
-    /// their box.
+    /// Static filter bounds for the points of a build from scratch (frame corners excepted),
+    /// set once the corners are in; disabled outside [`Delaunay::with_frame`], where points may
+    /// move or arrive outside their box.
     #[serde(skip)]
     bounds: StaticBounds,
 }
@@ -166,7 +172,8 @@ pub struct Options {
     /// touching the frame are not reported by [`Delaunay::simplices`]; their circumradius is
     /// at least about `margin` times the extent, so no alpha shape keeps them and the PFEM mesh
     /// is the same as without the frame. Points leaving the box grown by `margin / 2` make
-    /// [`Delaunay::repair`] rebuild with a new frame.
+    /// [`Delaunay::repair`] rebuild with a new frame. Must be positive (at 0 a point could sit
+    /// on a corner) and finite.
     pub frame: Option<f64>,
 }
 
@@ -286,6 +293,9 @@ impl<D: Dim> Delaunay<D> {
 
     /// Tessellates all points with the given options.
     pub fn with_options(pts: &[D::Point], options: Options) -> Result<Self, DelaunayError> {
+        if let Some(margin) = options.frame.filter(|m| !(m.is_finite() && *m > 0.0)) {
+            return Err(DelaunayError::BadFrame { margin });
+        }
         let frame = options.frame.map(|margin| frame_corners::<D>(pts, margin));
         Self::with_frame(pts, options, frame)
     }
@@ -297,6 +307,7 @@ impl<D: Dim> Delaunay<D> {
         options: Options,
         frame: Option<(Vec<D::Point>, Aabb<D>)>,
     ) -> Result<Self, DelaunayError> {
+        debug_assert_eq!(options.frame.is_some(), frame.is_some(), "a frame's corners come with its margin");
         check_points::<D>(pts)?;
         if pts.len() < D::V {
             return Err(DelaunayError::TooFewPoints { dim: D::NAME, needed: D::V, got: pts.len() });
@@ -322,9 +333,12 @@ impl<D: Dim> Delaunay<D> {
         t.to_user.extend(order);
         t.is_vtx = vec![false; t.pos.len()];
         let pos = std::mem::take(&mut t.pos);
-        t.bounds = static_bounds::<D>(&pos[k as usize..]);
         let chosen = t.start(&pos)?;
         for l in 0..pos.len() as u32 {
+            if l == k {
+                // Past the frame's corners, every point tested is in the box of the others.
+                t.bounds = static_bounds::<D>(&pos[k as usize..]);
+            }
             if !chosen.contains(&l) {
                 t.insert_local(&pos, l)?;
             }
@@ -533,8 +547,8 @@ impl<D: Dim> Delaunay<D> {
         conflicts::<D>(pos, &self.cells[c as usize].v, p)
     }
 
-    /// [`orient_replace`] through the static filter when it applies (no frame corner among
-    /// the points).
+    /// [`orient_replace`] through the static filter when it applies (the filter set, no frame
+    /// corner among the points; the query is never a corner once it is set).
     #[inline(always)]
     fn orient_replace_filtered(&self, pos: &[D::Point], s: &D::Simplex, i: usize, q: &D::Point) -> f64 {
         let mut r: [&D::Point; 4] = [q; 4];
@@ -545,7 +559,7 @@ impl<D: Dim> Delaunay<D> {
                 lowest = lowest.min(s[k]);
             }
         }
-        if lowest >= self.n_frame {
+        if self.bounds.orient < f64::INFINITY && lowest >= self.n_frame {
             let det = D::orient_float(&r[..D::V]);
             if det.abs() > self.bounds.orient {
                 return det;
@@ -937,13 +951,12 @@ fn conflicts<D: Dim>(pos: &[D::Point], s: &D::Simplex, p: &D::Point) -> bool {
     }
 }
 
-/// [`conflicts`] deciding a finite cell by the static filter when it can (no frame corner
-/// among its vertices).
+/// [`conflicts`] deciding a finite cell by the static filter when it can (the filter set, no
+/// frame corner among its vertices; the query `p` is never a corner once it is set).
 #[inline(always)]
 fn conflicts_filtered<D: Dim>(pos: &[D::Point], s: &D::Simplex, p: &D::Point, b: &StaticBounds, n_frame: u32) -> bool {
-    // INF is the largest id, so the lowest vertex is finite unless every one is INF.
-    let lowest = s.as_ref().iter().copied().min().unwrap_or(0);
-    if lowest >= n_frame && !s.contains(INF) {
+    let lowest = s.as_ref().iter().copied().min().expect("a simplex has vertices");
+    if b.insphere < f64::INFINITY && lowest >= n_frame && !s.contains(INF) {
         let mut r: [&D::Point; 4] = [p; 4];
         for k in 0..D::V {
             r[k] = &pos[s[k] as usize];
@@ -961,6 +974,10 @@ fn conflicts_filtered<D: Dim>(pos: &[D::Point], s: &D::Simplex, p: &D::Point, b:
 /// so a fine cloud in a large box (here, over about 1e3 cells per box extent in 2D and 1e2
 /// in 3D) would pay for the filter and then the exact path.
 fn static_bounds<D: Dim>(pts: &[D::Point]) -> StaticBounds {
+    #[cfg(test)]
+    if tests::STATIC_FILTERS_OFF.with(|off| off.get()) {
+        return StaticBounds::default();
+    }
     if pts.is_empty() {
         return StaticBounds::default();
     }

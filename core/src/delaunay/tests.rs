@@ -1,6 +1,72 @@
 use super::*;
 use crate::math::{D2, D3};
 use crate::point_sets::{SplitMix, lattice, pfem_step, spacing, uniform};
+use nalgebra::{Vector2, Vector3};
+
+thread_local! {
+    /// Builds on this thread skip the static filters (to compare with them on).
+    pub(super) static STATIC_FILTERS_OFF: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// A build with the static filters, and one without: the same cells, in the same slots, and
+/// the same counters, on sets whose tests are hard for filters (exact lattices and lattices a
+/// few ulps off, co-circular and co-spherical points) and on a box of unequal extents far from
+/// the origin, without and with a frame.
+#[test]
+fn static_filters_change_no_tessellation() {
+    fn compare<D: Dim>(pts: &[D::Point], what: &str) {
+        assert!(static_bounds::<D>(pts).insphere.is_finite(), "{what}: the filters apply");
+        for frame in [None, Some(2.0)] {
+            let options = Options { frame, ..Options::default() };
+            let on = Delaunay::<D>::with_options(pts, options).unwrap();
+            STATIC_FILTERS_OFF.with(|off| off.set(true));
+            let off = Delaunay::<D>::with_options(pts, options);
+            STATIC_FILTERS_OFF.with(|off| off.set(false));
+            let off = off.unwrap();
+            let first_difference = (0..on.cells.len().max(off.cells.len()))
+                .find(|&c| on.cells.get(c).map(|x| (x.v, x.n)) != off.cells.get(c).map(|x| (x.v, x.n)));
+            assert_eq!(first_difference, None, "{what} {frame:?}: cells differ from this slot on");
+            assert_eq!((on.counters(), on.duplicates()), (off.counters(), off.duplicates()), "{what} {frame:?}");
+        }
+    }
+    let mut r = SplitMix::new(5);
+    // Up to 4 units in the last place either way (0 stays 0).
+    let mut ulps = |x: f64| x * (1.0 + ((r.uniform() * 9.0).floor() - 4.0) * f64::EPSILON);
+    for d in [2, 3] {
+        let n = if d == 2 { 4000 } else { 1500 };
+        let sets: Vec<(&str, f64, f64)> =
+            vec![("random", -1.0, 0.0), ("exact lattice", 0.0, 0.0), ("lattice few ulps off", 0.0, 1.0)];
+        for (what, jitter, off) in sets {
+            if d == 2 {
+                let mut p = if jitter < 0.0 { uniform::<D2>(n, 3) } else { lattice::<D2>(n, jitter, 3) };
+                if off > 0.0 {
+                    p.iter_mut().for_each(|q| (q.x, q.y) = (ulps(q.x), ulps(q.y)));
+                }
+                compare::<D2>(&p, what);
+                // Unequal extents, far from the origin.
+                let far: Vec<_> = p.iter().map(|q| Vector2::new(1e4 + 30.0 * q.x, -7.0 + 0.01 * q.y)).collect();
+                compare::<D2>(&far, what);
+            } else {
+                let mut p = if jitter < 0.0 { uniform::<D3>(n, 3) } else { lattice::<D3>(n, jitter, 3) };
+                if off > 0.0 {
+                    p.iter_mut().for_each(|q| (q.x, q.y, q.z) = (ulps(q.x), ulps(q.y), ulps(q.z)));
+                }
+                compare::<D3>(&p, what);
+                let far: Vec<_> = p.iter().map(|q| Vector3::new(1e4 + 30.0 * q.x, -7.0 + 0.01 * q.y, q.z)).collect();
+                compare::<D3>(&far, what);
+            }
+        }
+    }
+}
+
+#[test]
+fn a_frame_margin_must_be_positive_and_finite() {
+    let p = uniform::<D2>(50, 1);
+    for margin in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+        let e = Delaunay::<D2>::with_options(&p, Options { frame: Some(margin), ..Options::default() });
+        assert!(matches!(e, Err(DelaunayError::BadFrame { .. })), "{margin}");
+    }
+}
 
 fn certify<D: Dim>(pts: &[D::Point], t: &Delaunay<D>) {
     t.validate(pts).unwrap();

@@ -337,9 +337,13 @@ impl<D: Dim> Delaunay<D> {
             }
         }
         for &(a, b) in &sub.duplicates {
-            let (la, lb) = (ids[a as usize], ids[b as usize]);
+            let la = ids[a as usize];
             self.is_vtx[la as usize] = false;
-            self.duplicates.push((self.to_user[la as usize], self.to_user[lb as usize]));
+            // A point on a frame corner (no caller index: `b` is NONE) is left out unlisted;
+            // the frame's margin keeps points away from its corners, so it does not happen.
+            if b != NONE {
+                self.duplicates.push((self.to_user[la as usize], self.to_user[ids[b as usize] as usize]));
+            }
         }
         cells.iter_mut().for_each(|c| c.m = 0);
         self.cells = cells;
