@@ -246,6 +246,23 @@ fn a_fluid_material_without_viscosity_is_named() {
 /// the front over the experiment's there, `Z_sim / Z`, the front interpolated linearly between
 /// the two steps around `T = t sqrt(2 g / L)`. The issue's front: the largest x of fluid in the
 /// bulk (the largest meshed component), as the scenes' `front` probe reports it.
+/// Martin and Moyce's (T, Z) points with T in [0.5, `until`]: the issue's comparison starts at
+/// T = 0.5. From tests/data/01b_martin_moyce_n2_2_a2.25in.csv, a copy of
+/// ../shared/reference/01b_martin_moyce_n2_2_a2.25in.csv (Martin & Moyce 1952, n^2 = 2,
+/// a = 2.25 in; a fresh clone has no ../shared), which `cargo xtask validate fluid` reads too.
+fn martin_moyce(until: f64) -> Vec<(f64, f64)> {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/01b_martin_moyce_n2_2_a2.25in.csv");
+    let text = std::fs::read_to_string(&path).unwrap();
+    text.lines()
+        .filter(|l| !l.trim().is_empty() && !l.starts_with('#') && !l.starts_with('T'))
+        .map(|l| {
+            let (t, z) = l.split_once(',').unwrap();
+            (t.trim().parse::<f64>().unwrap(), z.trim().parse::<f64>().unwrap())
+        })
+        .filter(|&(t, _)| (0.5..=until).contains(&t))
+        .collect()
+}
+
 fn front_against_martin_and_moyce<D: Dim>(
     sim: &mut pfem::core::simulation::Simulation<D>,
     checks: &[(f64, f64)],
@@ -272,9 +289,9 @@ fn front_against_martin_and_moyce<D: Dim>(
 #[test]
 fn the_3d_dam_break_front_runs_ahead_of_martin_and_moyce_within_the_band() {
     // scenarios/dam_break_3d.toml: the column in a slice 0.5 L deep (wall to wall) between no-slip side walls,
-    // h = L/10, tetrahedra, remeshed every step. Reference and band as in 2D (above):
-    // ../shared/reference/01b_martin_moyce_n2_2_a2.25in.csv, (T, Z) = (0.832, 1.217) and
-    // (1.219, 1.474); at most 20 % ahead, at most 5 % behind. Measured (2026-12-15, after the
+    // h = L/10, tetrahedra, remeshed every step. Reference and band as in 2D (below): Martin
+    // and Moyce's points to T = 1.3, (T, Z) = (0.832, 1.217) and (1.219, 1.474); at most 20 %
+    // ahead, at most 5 % behind. Measured (2026-12-15, after the
     // 3D perturbation and collapse threshold): +15.7 % and +19.6 %, the largest volume change
     // 0.66 % to T = 1.22 (the issue's 1 % for the 2D case at L/20). The step sequence moves the
     // T = 1.22 front by about 2 % (docs/validation.md), so this runs close to the band's edge.
@@ -282,7 +299,9 @@ fn the_3d_dam_break_front_runs_ahead_of_martin_and_moyce_within_the_band() {
     let text = std::fs::read_to_string(&path).unwrap();
     pfem::link_plugins();
     let mut b = Scene::parse(&path, &text).unwrap().build::<D3>(None).unwrap();
-    for ratio in front_against_martin_and_moyce(&mut b.sim, &[(0.832, 1.217), (1.219, 1.474)]) {
+    let checks = martin_moyce(1.3);
+    assert_eq!(checks, [(0.832, 1.217), (1.219, 1.474)], "the reference's first points");
+    for ratio in front_against_martin_and_moyce(&mut b.sim, &checks) {
         println!("3D front {ratio:.4} x the experiment");
         assert!((0.95..=1.20).contains(&ratio), "3D front {ratio} x the experiment");
     }
@@ -292,13 +311,15 @@ fn the_3d_dam_break_front_runs_ahead_of_martin_and_moyce_within_the_band() {
 
 #[test]
 fn the_dam_break_front_runs_ahead_of_martin_and_moyce_within_the_band() {
-    // Reference: ../shared/reference/01b_martin_moyce_n2_2_a2.25in.csv, (T, Z) = (0.832, 1.217),
+    // Reference: Martin and Moyce's points to T = 2.0 (`martin_moyce`), (T, Z) = (0.832, 1.217),
     // (1.219, 1.474) and (1.997, 2.292), T = t sqrt(2 g / L), Z = front / L. Band from issue 4:
     // at most 20 % ahead, at most 5 % behind. Measured at h = L/20 (this scene, its default
     // monolithic scheme): +14.8 %, +15.7 % and +12.5 %.
     let mut b = dam_break("", 0.18);
     let v0 = b.sim.volume();
-    for ratio in front_against_martin_and_moyce(&mut b.sim, &[(0.832, 1.217), (1.219, 1.474), (1.997, 2.292)]) {
+    let checks = martin_moyce(2.0);
+    assert_eq!(checks.len(), 3, "the reference's points to T = 2: {checks:?}");
+    for ratio in front_against_martin_and_moyce(&mut b.sim, &checks) {
         assert!((0.95..=1.20).contains(&ratio), "front {ratio} x the experiment");
     }
     let dv = (b.sim.volume() - v0) / v0;

@@ -1,7 +1,7 @@
 //! `cargo xtask validate fluid` and `cargo xtask study dam_break`: the dam break of
 //! scenarios/dam_break.toml at any resolution and scheme, compared with Martin and Moyce
-//! (../shared/reference/01b_martin_moyce_n2_2_a2.25in.csv, a = 2.25 in, the same column
-//! aspect ratio), with the figures written as JSON, CSV and PNG.
+//! (../shared/reference/01b_martin_moyce_n2_2_a2.25in.csv, read from its copy in tests/data/;
+//! a = 2.25 in, the same column aspect ratio), with the figures written as JSON, CSV and PNG.
 
 use pfem::core::D2;
 use pfem::core::scene::Scene;
@@ -158,7 +158,9 @@ pub fn run_scene(text: &str) -> Result<Run, String> {
 
 /// Martin and Moyce's (T, Z) points.
 pub fn martin_moyce() -> Result<Vec<(f64, f64)>, String> {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/reference/01b_martin_moyce_n2_2_a2.25in.csv");
+    // The repository's copy of ../shared/reference/01b_martin_moyce_n2_2_a2.25in.csv (the
+    // tests read it too; a fresh clone has no ../shared).
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/data/01b_martin_moyce_n2_2_a2.25in.csv");
     let text = std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
     Ok(text
         .lines()
