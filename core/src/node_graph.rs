@@ -79,13 +79,18 @@ impl Graph {
         let mut mark = vec![u32::MAX; self.ptr.len() - 1];
         let (mut met_ptr, mut met) = (Vec::with_capacity(nodes.len() + 1), Vec::new());
         met_ptr.push(0);
-        // Reserved to a bound (each node's list is met at most once per neighbour), so that the
-        // lists do not copy themselves as they grow.
-        met.reserve((0..self.ptr.len() - 1).map(|a| self.neighbours(a).len().pow(2)).sum());
+        // A bound on the length of a node's list (before duplicates are dropped).
+        let bound_of = |u: u32| -> usize {
+            let nb = self.neighbours(u as usize);
+            nb.iter().map(|&a| if through(a) { self.neighbours(a as usize).len() } else { 1 }).sum()
+        };
+        // Reserved to the sum of the bounds over `nodes`, so that the lists do not copy
+        // themselves as they grow.
+        met.reserve(nodes.iter().map(|&u| bound_of(u)).sum());
         for &u in nodes {
             // Branch-free, as in `Graph::new`: each node is written, and kept only when new.
             let nb = self.neighbours(u as usize);
-            let bound: usize = nb.iter().map(|&a| if through(a) { self.neighbours(a as usize).len() } else { 1 }).sum();
+            let bound = bound_of(u);
             let mut len = met.len();
             met.resize(len + bound, 0);
             let mut add = |b: u32| {
