@@ -86,11 +86,11 @@ impl Graph {
         };
         // Reserved to the sum of the bounds over `nodes`, so that the lists do not copy
         // themselves as they grow.
-        met.reserve(nodes.iter().map(|&u| bound_of(u)).sum());
-        for &u in nodes {
+        let bounds: Vec<usize> = nodes.iter().map(|&u| bound_of(u)).collect();
+        met.reserve(bounds.iter().sum());
+        for (&u, &bound) in nodes.iter().zip(&bounds) {
             // Branch-free, as in `Graph::new`: each node is written, and kept only when new.
             let nb = self.neighbours(u as usize);
-            let bound = bound_of(u);
             let mut len = met.len();
             met.resize(len + bound, 0);
             let mut add = |b: u32| {

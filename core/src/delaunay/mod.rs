@@ -551,15 +551,8 @@ impl<D: Dim> Delaunay<D> {
     /// corner among the points; the query is never a corner once it is set).
     #[inline(always)]
     fn orient_replace_filtered(&self, pos: &[D::Point], s: &D::Simplex, i: usize, q: &D::Point) -> f64 {
-        let mut r: [&D::Point; 4] = [q; 4];
-        let mut lowest = u32::MAX;
-        for k in 0..D::V {
-            if k != i {
-                r[k] = &pos[s[k] as usize];
-                lowest = lowest.min(s[k]);
-            }
-        }
-        if self.bounds.orient < f64::INFINITY && lowest >= self.n_frame {
+        let r = points::<D>(pos, s, i, q);
+        if self.bounds.orient < f64::INFINITY && (0..D::V).all(|k| k == i || s[k] >= self.n_frame) {
             let det = D::orient_float(&r[..D::V]);
             if det.abs() > self.bounds.orient {
                 return det;
@@ -903,36 +896,33 @@ impl<D: Dim> Delaunay<D> {
 /// Exact orientation of a finite cell's vertex array.
 #[inline(always)]
 fn orient_cell<D: Dim>(pos: &[D::Point], s: &D::Simplex) -> f64 {
-    let mut r: [&D::Point; 4] = [&pos[s[0] as usize]; 4];
-    for k in 1..D::V {
-        r[k] = &pos[s[k] as usize];
-    }
-    D::orient(&r[..D::V])
+    D::orient(&points::<D>(pos, s, D::V, &pos[s[0] as usize])[..D::V])
 }
 
-/// Exact orientation of `s` with its vertex `i` replaced by `q` (all other vertices finite).
+/// The points of the vertices of `s`, the one in slot `i` replaced by `q` (none when `i` is
+/// `D::V`; `q` also fills the unused fourth entry in 2D).
 #[inline(always)]
-fn orient_replace<D: Dim>(pos: &[D::Point], s: &D::Simplex, i: usize, q: &D::Point) -> f64 {
+fn points<'a, D: Dim>(pos: &'a [D::Point], s: &D::Simplex, i: usize, q: &'a D::Point) -> [&'a D::Point; 4] {
     let mut r: [&D::Point; 4] = [q; 4];
     for k in 0..D::V {
         if k != i {
             r[k] = &pos[s[k] as usize];
         }
     }
-    D::orient(&r[..D::V])
+    r
+}
+
+/// Exact orientation of `s` with its vertex `i` replaced by `q` (all other vertices finite).
+#[inline(always)]
+fn orient_replace<D: Dim>(pos: &[D::Point], s: &D::Simplex, i: usize, q: &D::Point) -> f64 {
+    D::orient(&points::<D>(pos, s, i, q)[..D::V])
 }
 
 /// Conflict of point `p` with the cell `s` (see [`Delaunay::conflicts`]).
 #[inline]
 fn conflicts<D: Dim>(pos: &[D::Point], s: &D::Simplex, p: &D::Point) -> bool {
     match s.position(INF) {
-        None => {
-            let mut r: [&D::Point; 4] = [p; 4];
-            for k in 0..D::V {
-                r[k] = &pos[s[k] as usize];
-            }
-            D::conflicts_with(&r[..D::V], p)
-        }
+        None => D::conflicts_with(&points::<D>(pos, s, D::V, p)[..D::V], p),
         Some(k) => {
             let o = orient_replace::<D>(pos, s, k, p);
             if o != 0.0 {
@@ -957,11 +947,7 @@ fn conflicts<D: Dim>(pos: &[D::Point], s: &D::Simplex, p: &D::Point) -> bool {
 fn conflicts_filtered<D: Dim>(pos: &[D::Point], s: &D::Simplex, p: &D::Point, b: &StaticBounds, n_frame: u32) -> bool {
     let lowest = s.as_ref().iter().copied().min().expect("a simplex has vertices");
     if b.insphere < f64::INFINITY && lowest >= n_frame && !s.contains(INF) {
-        let mut r: [&D::Point; 4] = [p; 4];
-        for k in 0..D::V {
-            r[k] = &pos[s[k] as usize];
-        }
-        let det = D::insphere_float(&r[..D::V], p);
+        let det = D::insphere_float(&points::<D>(pos, s, D::V, p)[..D::V], p);
         if det.abs() > b.insphere {
             return det > 0.0;
         }

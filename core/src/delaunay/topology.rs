@@ -305,20 +305,22 @@ impl<D: Dim> Delaunay<D> {
         // With a frame, its corners (local ids 0..k) go in as the fresh build's own frame,
         // first, as in a build from scratch. The build then keeps its static filters: the
         // corners among the points made their box five times as large, and a rebuild 20 %
-        // slower than a scratch build of the same points.
-        if let Some(safe) = self.frame_safe {
-            let (k, ids) = (self.n_frame, vertices(self.n_frame));
-            if ids.len() >= D::V {
-                let pts: Vec<D::Point> = ids.iter().map(|&l| pos[l as usize]).collect();
-                let options = Options { duplicates: self.policy, ..self.options };
-                let sub = Delaunay::<D>::with_frame(&pts, options, Some((pos[..k as usize].to_vec(), safe)))?;
-                self.adopt(sub, &ids, k);
-                return Ok(());
-            }
+        // slower than a scratch build of the same points. (Too few other vertices for a build
+        // of their own: the corners go in as points.)
+        let mut frame = self.frame_safe.map(|safe| (self.n_frame, safe));
+        let mut ids = vertices(frame.map_or(0, |f| f.0));
+        if frame.is_some() && ids.len() < D::V {
+            (frame, ids) = (None, vertices(0));
         }
-        let ids = vertices(0);
         let pts: Vec<D::Point> = ids.iter().map(|&l| pos[l as usize]).collect();
-        self.adopt(Delaunay::<D>::with_policy(&pts, self.policy)?, &ids, 0);
+        let sub = match frame {
+            Some((k, safe)) => {
+                let options = Options { duplicates: self.policy, ..self.options };
+                Delaunay::<D>::with_frame(&pts, options, Some((pos[..k as usize].to_vec(), safe)))?
+            }
+            None => Delaunay::<D>::with_policy(&pts, self.policy)?,
+        };
+        self.adopt(sub, &ids, frame.map_or(0, |f| f.0));
         Ok(())
     }
 
