@@ -7,6 +7,8 @@ use pfem::core::scene::registry::FromAny;
 use pfem::core::{D2, D3};
 use std::path::Path;
 mod common;
+#[path = "common/martin_moyce.rs"]
+mod martin_moyce;
 
 fn parse(text: &str) -> Result<Scene, String> {
     pfem::link_plugins();
@@ -242,27 +244,17 @@ fn a_fluid_material_without_viscosity_is_named() {
     assert!(e.contains("water") && e.contains("viscosity"), "{e}");
 }
 
+/// Martin and Moyce's (T, Z) points with T in [0.5, `until`]: the comparison starts at
+/// T = 0.5 (the reference and its reader: tests/common/martin_moyce.rs).
+fn martin_moyce(until: f64) -> Vec<(f64, f64)> {
+    let all = martin_moyce::martin_moyce(Path::new(env!("CARGO_MANIFEST_DIR"))).unwrap();
+    all.into_iter().filter(|&(t, _)| (0.5..=until).contains(&t)).collect()
+}
+
 /// Steps a dam break of column width L = 0.146 m to each reference `(T, Z)` in turn and returns
 /// the front over the experiment's there, `Z_sim / Z`, the front interpolated linearly between
 /// the two steps around `T = t sqrt(2 g / L)`. The front: the largest x of fluid in the
 /// bulk (the largest meshed component), as the scenes' `front` probe reports it.
-/// Martin and Moyce's (T, Z) points with T in [0.5, `until`]: the comparison starts at
-/// T = 0.5. From tests/data/01b_martin_moyce_n2_2_a2.25in.csv, a copy of
-/// ../shared/reference/01b_martin_moyce_n2_2_a2.25in.csv (Martin & Moyce 1952, n^2 = 2,
-/// a = 2.25 in; a fresh clone has no ../shared), which `cargo xtask validate fluid` reads too.
-fn martin_moyce(until: f64) -> Vec<(f64, f64)> {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/01b_martin_moyce_n2_2_a2.25in.csv");
-    let text = std::fs::read_to_string(&path).unwrap();
-    text.lines()
-        .filter(|l| !l.trim().is_empty() && !l.starts_with('#') && !l.starts_with('T'))
-        .map(|l| {
-            let (t, z) = l.split_once(',').unwrap();
-            (t.trim().parse::<f64>().unwrap(), z.trim().parse::<f64>().unwrap())
-        })
-        .filter(|&(t, _)| (0.5..=until).contains(&t))
-        .collect()
-}
-
 fn front_against_martin_and_moyce<D: Dim>(
     sim: &mut pfem::core::simulation::Simulation<D>,
     checks: &[(f64, f64)],

@@ -156,20 +156,12 @@ pub fn run_scene(text: &str) -> Result<Run, String> {
     })
 }
 
-/// Martin and Moyce's (T, Z) points.
+#[path = "../../tests/common/martin_moyce.rs"]
+mod reference;
+
+/// Martin and Moyce's (T, Z) points (the tests' reader and copy of the reference file).
 pub fn martin_moyce() -> Result<Vec<(f64, f64)>, String> {
-    // The repository's copy of ../shared/reference/01b_martin_moyce_n2_2_a2.25in.csv (the
-    // tests read it too; a fresh clone has no ../shared).
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/data/01b_martin_moyce_n2_2_a2.25in.csv");
-    let text = std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
-    Ok(text
-        .lines()
-        .filter(|l| !l.starts_with('#') && !l.starts_with('T'))
-        .filter_map(|l| {
-            let mut it = l.split(',').map(|x| x.trim().parse::<f64>());
-            Some((it.next()?.ok()?, it.next()?.ok()?))
-        })
-        .collect())
+    reference::martin_moyce(&Path::new(env!("CARGO_MANIFEST_DIR")).join(".."))
 }
 
 /// Signed deviations `Z_sim / Z_exp - 1` at the experimental times in `[0.5, 2.5]`.
