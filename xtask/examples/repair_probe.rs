@@ -15,6 +15,8 @@ fn main() {
             let p0 = if kind == "random" { uniform::<$D>(n, 1) } else { lattice::<$D>(n, 0.25, 1) };
             let p1 = pfem_step::<$D>(&p0, spacing::<$D>(p0.len()), jitter, shear, 7);
             let mut t = Delaunay::<$D>::with_options(&p0, opts).unwrap();
+            // A run's tessellation has been repaired before (its buffers are there).
+            t.repair(&p0).unwrap();
             let t0 = Instant::now();
             let r = t.repair(&p1).unwrap();
             let repair = t0.elapsed().as_secs_f64();

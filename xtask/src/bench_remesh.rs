@@ -102,6 +102,10 @@ fn repair_case<D: Dim>(kind: &str, n: usize, jitter: f64, shear: f64, repeat: us
     let mut t_rep = f64::INFINITY;
     for _ in 0..repeat.max(1) {
         let mut t = base.clone();
+        // As at every step of a run but the first, the tessellation has been repaired before,
+        // so the repair reuses its position buffer (a repair to the same positions, which
+        // returns at once).
+        t.repair(&p0).unwrap();
         let t0 = Instant::now();
         let r = t.repair(&p1).unwrap();
         t_rep = t_rep.min(t0.elapsed().as_secs_f64());

@@ -61,6 +61,19 @@ impl<D: Dim> Delaunay<D> {
         if let Some(l) = (0..pos.len()).find(|&l| self.is_vtx[l] && !seen[l]) {
             return Err(format!("point {} is marked a vertex but no cell uses it", self.to_user[l]));
         }
+        // The vertex -> cell map, when it claims to be valid, names a live cell of each vertex
+        // (stars, removals and the repair's pull-back start from it).
+        if self.vertex_cells_valid {
+            for l in (0..pos.len()).filter(|&l| self.is_vtx[l]) {
+                let c = self.vertex_cell.get(l).copied().unwrap_or(NONE);
+                if c == NONE || !self.is_alive(c) || !self.cells[c as usize].v.contains(l as u32) {
+                    return Err(format!(
+                        "point {}: the vertex map names cell {c}, not one of its own",
+                        self.to_user[l]
+                    ));
+                }
+            }
+        }
         for &(a, b) in &self.duplicates {
             if self.is_vertex(a) || pts[a as usize] != pts[b as usize] {
                 return Err(format!("duplicate record ({a}, {b}) is inconsistent"));

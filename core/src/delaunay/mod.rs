@@ -159,6 +159,11 @@ pub struct Delaunay<D: Dim> {
     /// move or arrive outside their box.
     #[serde(skip)]
     bounds: StaticBounds,
+    /// The previous positions' buffer, kept for the next repair's moved positions: a fresh
+    /// allocation of that size costs a page fault per 4 KiB (a tenth of a 2D repair at 1e6
+    /// points).
+    #[serde(skip)]
+    spare_pos: Vec<D::Point>,
 }
 
 /// Build options.
@@ -373,6 +378,7 @@ impl<D: Dim> Delaunay<D> {
             n_frame: 0,
             frame_safe: None,
             bounds: StaticBounds::default(),
+            spare_pos: Vec::new(),
         }
     }
 

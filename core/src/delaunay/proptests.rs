@@ -67,6 +67,10 @@ proptest! {
             let r = t.repair_with(&moved, RepairPolicy::local_only()).map_err(|e| TestCaseError::fail(format!("{e}")))?;
             check(&t, &moved)?;
             prop_assert!(r.inverted == 0 || r.relocated > 0 || r.full_rebuild);
+            // A second step starts from what the first left (its position buffers, its vertex map).
+            let again = jitter::<D2>(&moved, amp, seed + 1);
+            t.repair_with(&again, RepairPolicy::local_only()).map_err(|e| TestCaseError::fail(format!("{e}")))?;
+            check(&t, &again)?;
         }
         let mut uniq3 = p3.clone();
         uniq3.sort_by(|a, b| a.x.total_cmp(&b.x).then(a.y.total_cmp(&b.y)).then(a.z.total_cmp(&b.z)));
@@ -75,6 +79,9 @@ proptest! {
             let moved = jitter::<D3>(&uniq3, amp, seed);
             t.repair_with(&moved, RepairPolicy::local_only()).map_err(|e| TestCaseError::fail(format!("{e}")))?;
             check(&t, &moved)?;
+            let again = jitter::<D3>(&moved, amp, seed + 1);
+            t.repair_with(&again, RepairPolicy::local_only()).map_err(|e| TestCaseError::fail(format!("{e}")))?;
+            check(&t, &again)?;
         }
     }
 

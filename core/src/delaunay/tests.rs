@@ -186,6 +186,29 @@ fn repair_after_typical_step_2d_and_3d() {
     assert!(!r3.full_rebuild, "{r3:?}");
 }
 
+/// A repair to the positions the tessellation already has returns at once, unchanged; the
+/// step after it (which reuses its buffers) is exact.
+fn unmoved_then_moved<D: Dim>(n: usize) {
+    let p0 = lattice::<D>(n, 0.3, 5);
+    let mut t = Delaunay::<D>::with_options(&p0, Options { frame: Some(2.0), ..Options::default() }).unwrap();
+    let before: Vec<_> = t.simplices().collect();
+    assert_eq!(t.repair(&p0).unwrap(), RepairReport::default());
+    assert_eq!(t.simplices().collect::<Vec<_>>(), before);
+    let p1 = pfem_step::<D>(&p0, spacing::<D>(p0.len()), 0.1, 0.3, 6);
+    let r = t.repair_with(&p1, RepairPolicy::local_only()).unwrap();
+    assert!(r.relocated > 0 && !r.full_rebuild, "{r:?}");
+    certify(&p1, &t);
+    // And back: every point moved again, to where it started.
+    t.repair(&p0).unwrap();
+    certify(&p0, &t);
+}
+
+#[test]
+fn a_repair_without_motion_changes_nothing() {
+    unmoved_then_moved::<D2>(3000);
+    unmoved_then_moved::<D3>(2000);
+}
+
 #[test]
 fn a_sheared_3d_lattice_moves_one_vertex_per_inverted_sliver_part_way_back() {
     // Half a spacing of smooth shear inverts a few slivers of a jittered 3D lattice.
