@@ -25,7 +25,8 @@ use crate::math::{Dim, Vector, VertexArray, sphere_test};
 /// What a repair did.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct RepairReport {
-    /// Finite simplices found inverted or flat after the motion.
+    /// Finite simplices found inverted or flat after the motion (in 3D, estimated from every
+    /// eighth cell when those alone made the repair give up).
     pub inverted: usize,
     /// Vertices pulled back and relocated by removal and re-insertion.
     pub relocated: usize,
@@ -71,6 +72,14 @@ impl RepairPolicy {
         Self { max_relocated_share: f64::INFINITY, max_inverted_share_3d: f64::INFINITY }
     }
 }
+
+/// The 3D repair's first look at the orientations takes every `SAMPLE_STRIDE`-th cell, and
+/// gives up at once when it finds at least `MIN_SAMPLED_INVERTED` inverted cells (a relative
+/// error of the estimate of about a tenth) estimating more than `SAMPLE_MARGIN` times the
+/// policy's share. A wrong estimate costs time only: a rebuild is always exact.
+const SAMPLE_STRIDE: usize = 8;
+const MIN_SAMPLED_INVERTED: usize = 100;
+const SAMPLE_MARGIN: f64 = 1.25;
 
 /// How many cells ahead the repair's sweeps ask for what they will read (32 measured the same).
 const PREFETCH_AHEAD: usize = 16;
@@ -118,7 +127,8 @@ impl<D: Dim> Delaunay<D> {
         if let Some((lo, hi)) = self.frame_safe {
             let outside = np[self.n_frame as usize..].iter().any(|p| (0..D::N).any(|k| p[k] < lo[k] || p[k] > hi[k]));
             if outside {
-                self.rebuild_with_new_frame(pts)?;
+                self.rebuild_from_caller(pts, true)?;
+                self.spare_pos = np;
                 report.full_rebuild = true;
                 return Ok(report);
             }
@@ -130,32 +140,40 @@ impl<D: Dim> Delaunay<D> {
             self.spare_pos = std::mem::replace(&mut self.pos, np);
             return Ok(report);
         }
-        for c in 0..self.cells.len() as u32 {
-            self.prefetch_vertices_ahead(&np, &still, c);
-            if !self.is_alive(c) {
-                continue;
-            }
-            if self.is_ghost(c) {
-                if self.hull_reflex(&np, c) {
-                    invalid.push(c);
+        let vertices = self.is_vtx.iter().filter(|&&v| v).count();
+        let max_inverted_3d = policy.max_inverted_share_3d * vertices as f64;
+        // In 3D, every eighth cell first: when those alone clearly exceed the policy's share, the
+        // full sweep (0.1 s before a 3.2 s rebuild of 1e6 points) is not needed to know it.
+        let sampled = if D::N == 3 { self.inverted_in_sample(&np, &still) } else { 0 };
+        let give_up_early =
+            sampled >= MIN_SAMPLED_INVERTED && (sampled * SAMPLE_STRIDE) as f64 > SAMPLE_MARGIN * max_inverted_3d;
+        if give_up_early {
+            report.inverted = sampled * SAMPLE_STRIDE;
+        } else {
+            for c in 0..self.cells.len() as u32 {
+                self.prefetch_vertices_ahead(&np, &still, c);
+                if !self.is_alive(c) {
+                    continue;
                 }
-            } else if !self.cells[c as usize].v.as_ref().iter().all(|&w| still[w as usize])
-                && orient_cell::<D>(&np, &self.cells[c as usize].v) <= 0.0
-            {
-                invalid.push(c);
-                report.inverted += 1;
+                if self.is_ghost(c) {
+                    if self.hull_reflex(&np, c) {
+                        invalid.push(c);
+                    }
+                } else if self.inverted_at(&np, &still, c) {
+                    invalid.push(c);
+                    report.inverted += 1;
+                }
             }
         }
         // Relocating a vertex costs tens of insertions: past a share of the vertices, building
         // from scratch is cheaper (measured with `cargo xtask bench remesh`), so the pull-back
         // gives up as soon as it exceeds that budget.
-        let vertices = self.is_vtx.iter().filter(|&&v| v).count();
         let budget = (policy.max_relocated_share * vertices as f64).min(usize::MAX as f64) as usize;
-        let moved_back = if invalid.is_empty() {
+        let moved_back = if give_up_early {
+            None
+        } else if invalid.is_empty() {
             Some(Vec::new())
-        } else if invalid.len() > budget
-            || (D::N == 3 && report.inverted as f64 > policy.max_inverted_share_3d * vertices as f64)
-        {
+        } else if invalid.len() > budget || (D::N == 3 && report.inverted as f64 > max_inverted_3d) {
             None
         } else {
             self.pull_back(&mut np, &invalid, budget)
@@ -175,12 +193,35 @@ impl<D: Dim> Delaunay<D> {
         if !ok {
             self.is_vtx = was_vertex;
             self.duplicates.truncate(duplicates);
+            report.full_rebuild = true;
+            let vertices = (0..pts.len() as u32).filter(|&u| self.is_vertex(u)).count();
+            if vertices >= D::V {
+                self.rebuild_from_caller(pts, false)?;
+                self.spare_pos = np;
+                return Ok(report);
+            }
+            // Too few for a build of their own: `rebuild_all` takes the frame's corners as points.
             self.scatter_user_points(pts, &mut np);
             self.rebuild_all(&np)?;
-            report.full_rebuild = true;
         }
         self.spare_pos = std::mem::replace(&mut self.pos, np);
         Ok(report)
+    }
+
+    /// Whether finite cell `c`, some of whose vertices moved, is inverted or flat at `np`.
+    fn inverted_at(&self, np: &[D::Point], still: &[bool], c: u32) -> bool {
+        let s = &self.cells[c as usize].v;
+        !s.as_ref().iter().all(|&w| still[w as usize]) && orient_cell::<D>(np, s) <= 0.0
+    }
+
+    /// Inverted or flat finite cells among every `SAMPLE_STRIDE`-th cell slot. The slots follow
+    /// no spatial order (insertion rounds and reused slots scatter them), so this is close to a
+    /// uniform sample.
+    fn inverted_in_sample(&self, np: &[D::Point], still: &[bool]) -> usize {
+        (0..self.cells.len() as u32)
+            .step_by(SAMPLE_STRIDE)
+            .filter(|&c| self.is_alive(c) && !self.is_ghost(c) && self.inverted_at(np, still, c))
+            .count()
     }
 
     /// Writes the caller's points into `np` at their local ids, in the caller's order: the

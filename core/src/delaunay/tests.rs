@@ -274,6 +274,31 @@ fn default_policy_rebuilds_when_relocation_would_cost_more() {
 }
 
 #[test]
+fn a_3d_repair_gives_up_on_a_sample_of_its_cells_and_rebuilds_within_its_frame() {
+    let p0 = lattice::<D3>(20_000, 0.25, 3);
+    let mut t = Delaunay::<D3>::with_options(&p0, Options { frame: Some(2.0), ..Options::default() }).unwrap();
+    let p1 = pfem_step::<D3>(&p0, spacing::<D3>(p0.len()), 0.3, 0.3, 4);
+    // Counted over every cell: a policy under which the sample never gives up (and nothing
+    // may be relocated, so the full count is followed by a rebuild at once).
+    let count_all = RepairPolicy { max_relocated_share: 0.0, max_inverted_share_3d: 1.0 };
+    let inverted = t.clone().repair_with(&p1, count_all).unwrap().inverted;
+    let allowed = RepairPolicy::default().max_inverted_share_3d * p0.len() as f64;
+    assert!(inverted as f64 > 2.0 * allowed, "the step must clearly exceed the policy: {inverted}");
+    let r = t.repair(&p1).unwrap();
+    assert!(r.full_rebuild && r.relocated == 0, "{r:?}");
+    // Estimated from every eighth cell (not the exact count), and close to it.
+    assert!(r.inverted % 8 == 0 && r.inverted != inverted, "no estimate: {} against {inverted}", r.inverted);
+    let err = (r.inverted as f64 - inverted as f64).abs() / inverted as f64;
+    assert!(err < 0.15, "estimated {} inverted, counted {inverted}", r.inverted);
+    assert!(t.has_frame());
+    certify(&p1, &t);
+    // The rebuilt tessellation (ids of its own) repairs the next step.
+    let p2 = pfem_step::<D3>(&p1, spacing::<D3>(p0.len()), 0.0, 0.2, 5);
+    t.repair(&p2).unwrap();
+    certify(&p2, &t);
+}
+
+#[test]
 fn repair_survives_large_motion() {
     // Motion of a whole spacing: many inversions; still exactly Delaunay.
     for seed in 0..3 {

@@ -355,12 +355,21 @@ impl<D: Dim> Delaunay<D> {
         self.hint = self.any_finite_cell();
     }
 
-    /// Rebuilds from scratch over the caller's points that are vertices, with a new frame fitted
-    /// to their current positions.
-    pub(super) fn rebuild_with_new_frame(&mut self, pts: &[D::Point]) -> Result<(), DelaunayError> {
+    /// Rebuilds from scratch over the caller's points that are vertices, at their positions in
+    /// `pts`, with a new frame fitted to them (`new_frame`, when they left the old one's safe
+    /// box) or the frame kept. The local ids are those of the fresh build: nothing is mapped
+    /// back (mapping every cell's vertices to the old ids took 0.12 s of a 3.4 s rebuild of 1e6
+    /// points in 3D). Fails with `TooFewPoints` when fewer than `D::V` vertices are left.
+    pub(super) fn rebuild_from_caller(&mut self, pts: &[D::Point], new_frame: bool) -> Result<(), DelaunayError> {
         let ids: Vec<u32> = (0..self.to_local.len() as u32).filter(|&u| self.is_vertex(u)).collect();
         let subset: Vec<D::Point> = ids.iter().map(|&u| pts[u as usize]).collect();
-        let mut sub = Delaunay::<D>::with_options(&subset, self.options)?;
+        let mut sub = match self.frame_safe {
+            Some(safe) if !new_frame => {
+                let corners = self.pos[..self.n_frame as usize].to_vec();
+                Delaunay::<D>::with_frame(&subset, self.options, Some((corners, safe)))?
+            }
+            _ => Delaunay::<D>::with_options(&subset, self.options)?,
+        };
         for u in sub.to_user.iter_mut() {
             if *u != NONE {
                 *u = ids[*u as usize];
@@ -374,7 +383,8 @@ impl<D: Dim> Delaunay<D> {
         }
         sub.to_local = to_local;
         let mut dups = std::mem::take(&mut self.duplicates);
-        dups.extend(sub.duplicates.iter().map(|&(a, b)| (ids[a as usize], ids[b as usize])));
+        // (A point on a frame corner, `b` NONE, is left out unlisted, as in `adopt`.)
+        dups.extend(sub.duplicates.iter().filter(|d| d.1 != NONE).map(|&(a, b)| (ids[a as usize], ids[b as usize])));
         sub.duplicates = dups;
         sub.counters = self.counters;
         *self = sub;
