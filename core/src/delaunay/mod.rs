@@ -137,7 +137,8 @@ pub struct Delaunay<D: Dim> {
     /// Per local vertex: whether it is a vertex of the tessellation now.
     is_vtx: Vec<bool>,
     /// Per local vertex: one live cell having it as a vertex, or NONE when it is not a vertex.
-    /// Maintained lazily: insertion does not update it (see `vertex_cells_valid`).
+    /// Made lazily (a build does not make it, see `vertex_cells_valid`); once made, flips,
+    /// local rebuilds, removals and insertions of known points keep it.
     vertex_cell: Vec<u32>,
     vertex_cells_valid: bool,
     /// Exact duplicates as caller indices: (skipped point, vertex it coincides with).
@@ -492,10 +493,11 @@ impl<D: Dim> Delaunay<D> {
                 l
             }
         };
+        // (The vertex map may not cover a new local id: it is made again when next needed.)
+        self.vertex_cells_valid = false;
         let pos = std::mem::take(&mut self.pos);
         let r = self.insert_local(&pos, l);
         self.pos = pos;
-        self.vertex_cells_valid = false;
         r
     }
 
@@ -749,6 +751,17 @@ impl<D: Dim> Delaunay<D> {
                 }
             }
         }
+        // Every vertex of a cavity cell is a vertex of a new cell, so a valid vertex map stays
+        // valid (a build's is not made: this costs it one test per insertion).
+        if self.vertex_cells_valid {
+            for &c in &sc.new_cells {
+                for &w in cells[c as usize].v.as_ref() {
+                    if w != INF {
+                        self.vertex_cell[w as usize] = c;
+                    }
+                }
+            }
+        }
         // A new cell as the next walk's start (a finite one when there is one).
         let first = sc.new_cells[0];
         self.hint = sc.new_cells.iter().copied().find(|&c| !cells[c as usize].v.contains(INF)).unwrap_or(first);
@@ -756,8 +769,9 @@ impl<D: Dim> Delaunay<D> {
 
     /// Recomputes the vertex -> cell map in one pass over the cells.
     fn refresh_vertex_cells(&mut self) {
+        // Sized by the local ids, not by `pos`, which a removal takes out while it works.
         self.vertex_cell.clear();
-        self.vertex_cell.resize(self.pos.len(), NONE);
+        self.vertex_cell.resize(self.is_vtx.len(), NONE);
         for (c, s) in self.cells.iter().map(|c| &c.v).enumerate() {
             if s[0] == DEAD {
                 continue;

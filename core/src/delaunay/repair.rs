@@ -25,9 +25,12 @@ use crate::math::{Dim, Vector, VertexArray, sphere_test};
 /// What a repair did.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct RepairReport {
-    /// Finite simplices found inverted or flat after the motion (in 3D, estimated from every
-    /// eighth cell when those alone made the repair give up).
+    /// Finite simplices found inverted or flat after the motion (see `estimated`).
     pub inverted: usize,
+    /// Whether `inverted` is an estimate: a 3D repair that gave up on a sample of its cells
+    /// (every 64th), which alone showed too many inverted ones.
+    #[serde(default)]
+    pub estimated: bool,
     /// Vertices pulled back and relocated by removal and re-insertion.
     pub relocated: usize,
     /// Bistellar flips performed (not counting those of 2D vertex removals, see
@@ -52,7 +55,8 @@ pub struct RepairPolicy {
     /// by flips, at about half that cost: the 2D threshold is not measured again.)
     pub max_relocated_share: f64,
     /// In 3D, the largest share of the vertices that the count of inverted simplices may reach
-    /// before the repair gives up at once, default 1/32. Vertices go back only part way, so
+    /// before the repair gives up at once, default 1/32 (it also gives up on an estimate from
+    /// every 64th cell that exceeds 1.25 times this share). Vertices go back only part way, so
     /// about one per inverted simplex is relocated: a jittered 3D lattice of 1e6 points after a
     /// step of 0.1 h of jitter and 0.3 h of shear (52,289 inverted) stayed within 1/16 (58,511
     /// vertices), and its flips at the pulled-back positions alone took 3.4 s, against 4.4 s for
@@ -73,11 +77,13 @@ impl RepairPolicy {
     }
 }
 
-/// The 3D repair's first look at the orientations takes every `SAMPLE_STRIDE`-th cell, and
-/// gives up at once when it finds at least `MIN_SAMPLED_INVERTED` inverted cells (a relative
-/// error of the estimate of about a tenth) estimating more than `SAMPLE_MARGIN` times the
-/// policy's share. A wrong estimate costs time only: a rebuild is always exact.
-const SAMPLE_STRIDE: usize = 8;
+/// A 3D repair first tests the orientation of every `SAMPLE_STRIDE`-th cell slot, and gives up at once when it finds at least `MIN_SAMPLED_INVERTED`
+/// inverted cells (a relative error of the estimate of about a tenth) estimating more than
+/// `SAMPLE_MARGIN` times the policy's share. The slots follow no spatial order (the insertion
+/// rounds and the reuse of freed slots scatter them), so this is close to a uniform sample (the
+/// first eighth of the slots instead estimated 12 % low); a wrong estimate costs time only,
+/// since a rebuild is always exact.
+const SAMPLE_STRIDE: usize = 64;
 const MIN_SAMPLED_INVERTED: usize = 100;
 const SAMPLE_MARGIN: f64 = 1.25;
 
@@ -142,13 +148,13 @@ impl<D: Dim> Delaunay<D> {
         }
         let vertices = self.is_vtx.iter().filter(|&&v| v).count();
         let max_inverted_3d = policy.max_inverted_share_3d * vertices as f64;
-        // In 3D, every eighth cell first: when those alone clearly exceed the policy's share, the
+        // In 3D, every 64th cell first: when those alone clearly exceed the policy's share, the
         // full sweep (0.1 s before a 3.2 s rebuild of 1e6 points) is not needed to know it.
-        let sampled = if D::N == 3 { self.inverted_in_sample(&np, &still) } else { 0 };
+        let sampled = if D::N == 3 && max_inverted_3d.is_finite() { self.inverted_in_sample(&np, &still) } else { 0 };
         let give_up_early =
             sampled >= MIN_SAMPLED_INVERTED && (sampled * SAMPLE_STRIDE) as f64 > SAMPLE_MARGIN * max_inverted_3d;
         if give_up_early {
-            report.inverted = sampled * SAMPLE_STRIDE;
+            (report.inverted, report.estimated) = (sampled * SAMPLE_STRIDE, true);
         } else {
             for c in 0..self.cells.len() as u32 {
                 self.prefetch_vertices_ahead(&np, &still, c);
@@ -209,14 +215,13 @@ impl<D: Dim> Delaunay<D> {
     }
 
     /// Whether finite cell `c`, some of whose vertices moved, is inverted or flat at `np`.
+    #[inline(always)]
     fn inverted_at(&self, np: &[D::Point], still: &[bool], c: u32) -> bool {
         let s = &self.cells[c as usize].v;
         !s.as_ref().iter().all(|&w| still[w as usize]) && orient_cell::<D>(np, s) <= 0.0
     }
 
-    /// Inverted or flat finite cells among every `SAMPLE_STRIDE`-th cell slot. The slots follow
-    /// no spatial order (insertion rounds and reused slots scatter them), so this is close to a
-    /// uniform sample.
+    /// Inverted or flat finite cells among every `SAMPLE_STRIDE`-th cell slot.
     fn inverted_in_sample(&self, np: &[D::Point], still: &[bool]) -> usize {
         (0..self.cells.len() as u32)
             .step_by(SAMPLE_STRIDE)
@@ -447,8 +452,6 @@ impl<D: Dim> Delaunay<D> {
         for &l in back {
             np[l as usize] = pts[self.to_user[l as usize] as usize];
         }
-        // Insertion does not maintain the vertex map (also when it fails half way).
-        self.vertex_cells_valid = false;
         // Along a Hilbert curve, so that each walk starts next to the last insertion (in the
         // pull-back's order, 2D walks took 66 steps: a third of the repair's time).
         let mut order = back.to_vec();

@@ -275,7 +275,7 @@ fn default_policy_rebuilds_when_relocation_would_cost_more() {
 
 #[test]
 fn a_3d_repair_gives_up_on_a_sample_of_its_cells_and_rebuilds_within_its_frame() {
-    let p0 = lattice::<D3>(20_000, 0.25, 3);
+    let p0 = lattice::<D3>(40_000, 0.25, 3);
     let mut t = Delaunay::<D3>::with_options(&p0, Options { frame: Some(2.0), ..Options::default() }).unwrap();
     let p1 = pfem_step::<D3>(&p0, spacing::<D3>(p0.len()), 0.3, 0.3, 4);
     // Counted over every cell: a policy under which the sample never gives up (and nothing
@@ -286,8 +286,8 @@ fn a_3d_repair_gives_up_on_a_sample_of_its_cells_and_rebuilds_within_its_frame()
     assert!(inverted as f64 > 2.0 * allowed, "the step must clearly exceed the policy: {inverted}");
     let r = t.repair(&p1).unwrap();
     assert!(r.full_rebuild && r.relocated == 0, "{r:?}");
-    // Estimated from every eighth cell (not the exact count), and close to it.
-    assert!(r.inverted % 8 == 0 && r.inverted != inverted, "no estimate: {} against {inverted}", r.inverted);
+    // Estimated from every 64th cell, and close to the count.
+    assert!(r.estimated, "{r:?}");
     let err = (r.inverted as f64 - inverted as f64).abs() / inverted as f64;
     assert!(err < 0.15, "estimated {} inverted, counted {inverted}", r.inverted);
     assert!(t.has_frame());

@@ -359,7 +359,8 @@ impl<D: Dim> Delaunay<D> {
     /// `pts`, with a new frame fitted to them (`new_frame`, when they left the old one's safe
     /// box) or the frame kept. The local ids are those of the fresh build: nothing is mapped
     /// back (mapping every cell's vertices to the old ids took 0.12 s of a 3.4 s rebuild of 1e6
-    /// points in 3D). Fails with `TooFewPoints` when fewer than `D::V` vertices are left.
+    /// points in 3D). Fails as a build does (fewer than `D::V` vertices, duplicates refused by
+    /// the policy, degenerate points without a frame, too many cells), leaving `self` as it was.
     pub(super) fn rebuild_from_caller(&mut self, pts: &[D::Point], new_frame: bool) -> Result<(), DelaunayError> {
         let ids: Vec<u32> = (0..self.to_local.len() as u32).filter(|&u| self.is_vertex(u)).collect();
         let subset: Vec<D::Point> = ids.iter().map(|&u| pts[u as usize]).collect();
