@@ -77,9 +77,10 @@ impl RepairPolicy {
     }
 }
 
-/// A 3D repair first tests the orientation of every `SAMPLE_STRIDE`-th cell slot, and gives up at once when it finds at least `MIN_SAMPLED_INVERTED`
-/// inverted cells (a relative error of the estimate of about a tenth) estimating more than
-/// `SAMPLE_MARGIN` times the policy's share. The slots follow no spatial order (the insertion
+/// A 3D repair first tests the orientation of every `SAMPLE_STRIDE`-th cell slot, and gives up
+/// at once when it finds at least `MIN_SAMPLED_INVERTED` inverted cells (a relative error of
+/// the estimate of about a tenth) estimating more than `SAMPLE_MARGIN` times the policy's
+/// share. The slots follow no spatial order (the insertion
 /// rounds and the reuse of freed slots scatter them), so this is close to a uniform sample (the
 /// first eighth of the slots instead estimated 12 % low); a wrong estimate costs time only,
 /// since a rebuild is always exact.
