@@ -1,8 +1,8 @@
 //! `cargo xtask bench remesh`: the tessellation and remeshing benchmark of docs/performance.md.
 //!
-//! Every case runs its implementations one after the other in this process on the same points,
-//! single-threaded, and reports the fastest of `repeat` runs: these machines are shared, so
-//! only ratios measured side by side mean much.
+//! Every case runs its implementations in this process on the same points, single-threaded,
+//! alternated within each of `repeat` rounds, and reports each one's fastest run: these machines
+//! are shared and their load drifts, so only ratios measured side by side mean much.
 
 use pfem_core::alpha_shape::{AlphaParams, Spacing, alpha_shape};
 use pfem_core::delaunay::{Delaunay, Options};
@@ -42,6 +42,21 @@ fn best<T>(repeat: usize, mut f: impl FnMut() -> T) -> (f64, T) {
     (t_best, out.unwrap())
 }
 
+/// Fastest time of each of `runs` over `repeat` rounds, the runs alternated within each round
+/// (the machine's load drifts: runs of one implementation after another's would compare
+/// different loads), with each run's last result.
+fn best_alternated(repeat: usize, runs: &mut [&mut dyn FnMut() -> usize]) -> Vec<(f64, usize)> {
+    let mut out = vec![(f64::INFINITY, 0); runs.len()];
+    for _ in 0..repeat.max(1) {
+        for (run, o) in runs.iter_mut().zip(out.iter_mut()) {
+            let t0 = Instant::now();
+            let r = run();
+            *o = (o.0.min(t0.elapsed().as_secs_f64()), r);
+        }
+    }
+    out
+}
+
 /// The point sets: random, a lattice jittered by a quarter spacing, and an exact lattice (the
 /// particle fill of the scenes: co-circular or co-spherical everywhere).
 fn cloud<D: Dim>(kind: &str, n: usize) -> Vec<D::Point> {
@@ -55,17 +70,23 @@ fn cloud<D: Dim>(kind: &str, n: usize) -> Vec<D::Point> {
 fn scratch_2d(kind: &str, n: usize, repeat: usize) -> Case {
     let pts = cloud::<D2>(kind, n);
     let mut seconds = BTreeMap::new();
-    let (t, tri) = best(repeat, || Delaunay::<D2>::new(&pts).unwrap().simplex_count());
-    seconds.insert("pfem".to_string(), t);
     let dp: Vec<delaunator::Point> = pts.iter().map(|p| delaunator::Point { x: p.x, y: p.y }).collect();
-    let (t, dtri) = best(repeat, || delaunator::triangulate(&dp).len());
-    seconds.insert("delaunator".to_string(), t);
     let sp: Vec<spade::Point2<f64>> = pts.iter().map(|p| spade::Point2::new(p.x, p.y)).collect();
-    let (t, stri) = best(repeat, || {
-        use spade::Triangulation;
-        spade::DelaunayTriangulation::<spade::Point2<f64>>::bulk_load(sp.clone()).unwrap().num_inner_faces()
-    });
-    seconds.insert("spade".to_string(), t);
+    let times = best_alternated(
+        repeat,
+        &mut [
+            &mut || Delaunay::<D2>::new(&pts).unwrap().simplex_count(),
+            &mut || delaunator::triangulate(&dp).len(),
+            &mut || {
+                use spade::Triangulation;
+                spade::DelaunayTriangulation::<spade::Point2<f64>>::bulk_load(sp.clone()).unwrap().num_inner_faces()
+            },
+        ],
+    );
+    let [(t_pfem, tri), (t_del, dtri), (t_spade, stri)] = times[..] else { unreachable!("three runs") };
+    seconds.insert("pfem".to_string(), t_pfem);
+    seconds.insert("delaunator".to_string(), t_del);
+    seconds.insert("spade".to_string(), t_spade);
     let mut ratios = BTreeMap::new();
     ratios.insert("pfem/delaunator".into(), seconds["pfem"] / seconds["delaunator"]);
     ratios.insert("pfem/spade".into(), seconds["pfem"] / seconds["spade"]);
@@ -98,20 +119,23 @@ fn repair_case<D: Dim>(kind: &str, n: usize, jitter: f64, shear: f64, repeat: us
     // The remesher's configuration: a fixed frame around the cloud (the hull never changes).
     let opts = Options { frame: Some(2.0), ..Options::default() };
     let base = Delaunay::<D>::with_options(&p0, opts).unwrap();
-    let mut report = None;
-    let mut t_rep = f64::INFINITY;
-    for _ in 0..repeat.max(1) {
+    let (mut report, mut repair_time) = (None, f64::INFINITY);
+    let mut repair = || {
         let mut t = base.clone();
         // As at every step of a run but the first, the tessellation has been repaired before,
         // so the repair reuses its position buffer (a repair to the same positions, which
-        // returns at once).
+        // returns at once). Only the repair of the step is timed.
         t.repair(&p0).unwrap();
         let t0 = Instant::now();
-        let r = t.repair(&p1).unwrap();
-        t_rep = t_rep.min(t0.elapsed().as_secs_f64());
-        report = Some(r);
-    }
-    let (t_new, _) = best(repeat, || Delaunay::<D>::with_options(&p1, opts).unwrap().simplex_count());
+        report = Some(t.repair(&p1).unwrap());
+        repair_time = repair_time.min(t0.elapsed().as_secs_f64());
+        0
+    };
+    let times = best_alternated(
+        repeat,
+        &mut [&mut repair, &mut || Delaunay::<D>::with_options(&p1, opts).unwrap().simplex_count()],
+    );
+    let (t_rep, t_new) = (repair_time, times[1].0);
     let mut seconds = BTreeMap::new();
     seconds.insert("pfem_repair".to_string(), t_rep);
     seconds.insert("pfem_scratch".to_string(), t_new);
@@ -163,7 +187,7 @@ fn print(c: &Case) {
 pub fn run(json: Option<&Path>, quick: bool, repeat: usize) -> Result<(), String> {
     let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().map_err(|e| e.to_string())?;
     let sizes: &[usize] = if quick { &[10_000, 100_000] } else { &[100_000, 1_000_000] };
-    println!("pfem remesh benchmark: one thread, fastest of {repeat} runs (at most 2 at 1e6 points)");
+    println!("pfem remesh benchmark: one thread, fastest of {repeat} alternated runs (at most 2 at 1e6 points)");
     let cases = pool.install(|| {
         let mut cases = Vec::new();
         for &n in sizes {
