@@ -80,10 +80,9 @@ impl RepairPolicy {
 /// A 3D repair first tests the orientation of every `SAMPLE_STRIDE`-th cell slot, and gives up
 /// at once when it finds at least `MIN_SAMPLED_INVERTED` inverted cells (a relative error of
 /// the estimate of about a tenth) estimating more than `SAMPLE_MARGIN` times the policy's
-/// share. The slots follow no spatial order (the insertion
-/// rounds and the reuse of freed slots scatter them), so this is close to a uniform sample (the
-/// first eighth of the slots instead estimated 12 % low); a wrong estimate costs time only,
-/// since a rebuild is always exact.
+/// share. The slots follow no spatial order (the insertion rounds and the reuse of freed slots
+/// scatter them), so this is close to a uniform sample (the first eighth of the slots instead
+/// estimated 12 % low); a wrong estimate costs time only, since a rebuild is always exact.
 const SAMPLE_STRIDE: usize = 64;
 const MIN_SAMPLED_INVERTED: usize = 100;
 const SAMPLE_MARGIN: f64 = 1.25;
@@ -201,15 +200,19 @@ impl<D: Dim> Delaunay<D> {
             self.is_vtx = was_vertex;
             self.duplicates.truncate(duplicates);
             report.full_rebuild = true;
-            let vertices = (0..pts.len() as u32).filter(|&u| self.is_vertex(u)).count();
-            if vertices >= D::V {
-                self.rebuild_from_caller(pts, false)?;
-                self.spare_pos = np;
-                return Ok(report);
+            match self.rebuild_from_caller(pts, false) {
+                // Too few for a build of their own (`self` untouched): `rebuild_all` takes the
+                // frame's corners as points.
+                Err(DelaunayError::TooFewPoints { .. }) => {
+                    self.scatter_user_points(pts, &mut np);
+                    self.rebuild_all(&np)?;
+                }
+                rebuilt => {
+                    rebuilt?;
+                    self.spare_pos = np;
+                    return Ok(report);
+                }
             }
-            // Too few for a build of their own: `rebuild_all` takes the frame's corners as points.
-            self.scatter_user_points(pts, &mut np);
-            self.rebuild_all(&np)?;
         }
         self.spare_pos = std::mem::replace(&mut self.pos, np);
         Ok(report)

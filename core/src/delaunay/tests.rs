@@ -299,6 +299,24 @@ fn a_3d_repair_gives_up_on_a_sample_of_its_cells_and_rebuilds_within_its_frame()
 }
 
 #[test]
+fn a_framed_repair_that_gives_up_with_fewer_than_a_simplex_of_points_keeps_them() {
+    // Two of four points removed: the two left cannot be tessellated on their own, so the
+    // rebuild takes the frame's corners as points.
+    let p0 = vec![D2::point(&[0.0, 0.0]), D2::point(&[1.0, 0.0]), D2::point(&[0.0, 1.0]), D2::point(&[1.0, 1.0])];
+    let mut t = Delaunay::<D2>::with_options(&p0, Options { frame: Some(2.0), ..Options::default() }).unwrap();
+    t.remove_vertex(2).unwrap();
+    t.remove_vertex(3).unwrap();
+    // The two points swap places: every cell between them and the frame inverts.
+    let mut p1 = p0.clone();
+    p1.swap(0, 1);
+    let no_relocation = RepairPolicy { max_relocated_share: 0.0, ..RepairPolicy::default() };
+    let r = t.repair_with(&p1, no_relocation).unwrap();
+    assert!(r.full_rebuild && r.inverted > 0, "{r:?}");
+    assert!(t.is_vertex(0) && t.is_vertex(1) && !t.is_vertex(2) && !t.is_vertex(3));
+    t.validate(&p1).unwrap();
+}
+
+#[test]
 fn repair_survives_large_motion() {
     // Motion of a whole spacing: many inversions; still exactly Delaunay.
     for seed in 0..3 {
