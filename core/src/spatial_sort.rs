@@ -207,8 +207,8 @@ pub fn brio_order<D: Dim>(pts: &[D::Point]) -> Vec<u32> {
         return (0..n as u32).collect();
     }
     let (lo, hi) = bounding_box::<D>(pts);
-    // Level of point i: geometric distribution with p = 1/2; higher levels go first.
-    let level: Vec<u8> = (0..n).map(|i| (mix64(i as u64).trailing_ones() as usize).min(MAX_LEVEL) as u8).collect();
+    // Level of point i: geometric (see `brio_level`); higher levels go first.
+    let level: Vec<u8> = (0..n).map(|i| brio_level::<D>(i).min(MAX_LEVEL) as u8).collect();
     let mut counts = [0usize; MAX_LEVEL + 1];
     for &l in &level {
         counts[l as usize] += 1;
@@ -249,6 +249,24 @@ pub fn brio_order<D: Dim>(pts: &[D::Point]) -> Vec<u32> {
         sort_packed(&mut packed[w[0]..w[1]], &mut tmp);
     }
     packed.into_iter().map(|k| k as u32).collect()
+}
+
+/// The BRIO level of point `i` in `D` dimensions: in 3D two trailing one bits of its hash per
+/// level, so that the last round holds three quarters of the points, the one before it three
+/// quarters of the rest, and so on; in 2D one bit, halving rounds. (Amenta, Choi and Rote's
+/// rounds halve; any constant ratio keeps their bound.) A quarter makes fewer rounds, so the
+/// cells and points of earlier rounds, which each round revisits along its curve, are fewer
+/// streams through memory: a 3D build of 1e6 points had 17 % fewer last-level and 20 % fewer
+/// first-level cache misses (cachegrind) for 0.5 % more instructions, and took 5-8 % less
+/// time; an eighth was no faster. 2D builds gained about 14 % too, but there the insertion
+/// order breaks the lattice fills' Delaunay ties (a point on a circle counts as outside), and
+/// that changed the scenes' meshes enough to move the 2D symmetric collapse's half run 1.4 %
+/// off its full run at one step size, where the test allows 0.75 % (docs/performance.md,
+/// 2026-12-24). The 3D tessellation does not depend on the order (its ties are broken by a
+/// symbolic perturbation).
+fn brio_level<D: Dim>(i: usize) -> usize {
+    let bits = if D::N == 3 { 2 } else { 1 };
+    (mix64(i as u64).trailing_ones() / bits) as usize
 }
 
 /// The Hilbert key of a point in the cube over the box `lo`..`hi` (a cube keeps the curve
@@ -416,7 +434,7 @@ mod tests {
             return (0..n as u32).collect();
         }
         let (lo, hi) = bounding_box::<D>(pts);
-        let level = |i: usize| (mix64(i as u64).trailing_ones() as usize).min(24);
+        let level = |i: usize| brio_level::<D>(i).min(24);
         let mut counts = [0usize; 25];
         for i in 0..n {
             counts[level(i)] += 1;
@@ -450,6 +468,31 @@ mod tests {
             // Every point at one place: all keys equal, the order is by round then index.
             let same = vec![D2::point(&[0.5, 0.5]); n];
             assert_eq!(brio_order::<D2>(&same), brio_order_reference::<D2>(&same), "coincident, {n} points");
+        }
+    }
+
+    #[test]
+    fn each_brio_round_holds_three_quarters_of_the_points_left_in_3d_and_half_in_2d() {
+        fn shares<D: Dim>() -> Vec<f64> {
+            let n = 400_000;
+            let mut counts = [0usize; 4];
+            for i in 0..n {
+                counts[brio_level::<D>(i).min(3)] += 1;
+            }
+            let mut left = n;
+            counts[..3]
+                .iter()
+                .map(|&c| {
+                    let share = c as f64 / left as f64;
+                    left -= c;
+                    share
+                })
+                .collect()
+        }
+        for (share, expected) in
+            shares::<D3>().into_iter().map(|s| (s, 0.75)).chain(shares::<D2>().into_iter().map(|s| (s, 0.5)))
+        {
+            assert!((share - expected).abs() < 0.01, "{share} against {expected}");
         }
     }
 
