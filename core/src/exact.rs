@@ -228,6 +228,126 @@ pub fn incircle(a: &Vector2<f64>, b: &Vector2<f64>, c: &Vector2<f64>, d: &Vector
     Some(det.signum())
 }
 
+/// Whether Shewchuk's adaptive predicates (the `robust` crate) are exact for these
+/// coordinates: they are when no operation under- or overflows, and with every non-zero
+/// |coordinate| within 2^-140..2^140 (about 7e-43 to 1e42) none does. Each coordinate is then
+/// a multiple of 2^-192, so every product of up to five differences (the in-sphere
+/// determinant's degree) and every term of its expansions is a multiple of 2^-960, which a
+/// double holds to the last bit (subnormals included), and all stay below 2^720. Outside that
+/// range the callers use [`big`].
+#[inline(always)]
+pub fn adaptive_is_exact(x: &[f64]) -> bool {
+    x.iter().all(|&v| {
+        let biased = ((v.to_bits() >> 52) & 0x7ff) as i32;
+        v == 0.0 || (1023 - 140..=1023 + 140).contains(&biased)
+    })
+}
+
+/// The same signs for any finite coordinates, in big integers: the points' coordinates scaled
+/// together by their lowest power of two, as in [`scaled`], but without a width limit (a
+/// double's binary orders span at most 2^-1074..2^1024). Slow (allocating), and needed only
+/// for clouds at scales no physical scene has, or mixing magnitudes some 40 decimal orders
+/// apart within one test; there they keep the tessellation exact where `robust` would
+/// round to zero or overflow.
+pub mod big {
+    use nalgebra::{Vector2, Vector3};
+    use num_bigint::{BigInt, Sign};
+
+    /// `v = m 2^e` with an integer `m` (`None` for zero).
+    fn parts(v: f64) -> Option<(i64, i32)> {
+        if v == 0.0 {
+            return None;
+        }
+        let bits = v.to_bits();
+        let biased = ((bits >> 52) & 0x7ff) as i32;
+        let frac = (bits & ((1u64 << 52) - 1)) as i64;
+        let (m, e) = if biased == 0 { (frac, -1074) } else { (frac | 1 << 52, biased - 1075) };
+        Some((if v < 0.0 { -m } else { m }, e))
+    }
+
+    /// The coordinates as integers `n` with `x = n 2^E` for the lowest `E` among them.
+    fn integers<const K: usize>(x: [f64; K]) -> [BigInt; K] {
+        let p = x.map(parts);
+        let lowest = p.iter().flatten().map(|&(_, e)| e).min().unwrap_or(0);
+        p.map(|q| q.map_or_else(BigInt::default, |(m, e)| BigInt::from(m) << (e - lowest) as usize))
+    }
+
+    fn sign(x: &BigInt) -> f64 {
+        match x.sign() {
+            Sign::Minus => -1.0,
+            Sign::NoSign => 0.0,
+            Sign::Plus => 1.0,
+        }
+    }
+
+    /// `a b' - b a'`.
+    fn cross2(a: &BigInt, b2: &BigInt, b: &BigInt, a2: &BigInt) -> BigInt {
+        a * b2 - b * a2
+    }
+
+    /// Sign of the orientation of the triangle abc, positive counter-clockwise (as `robust`'s
+    /// `orient2d`).
+    pub fn orient2(a: &Vector2<f64>, b: &Vector2<f64>, c: &Vector2<f64>) -> f64 {
+        let [ax, ay, bx, by, cx, cy] = integers([a.x, a.y, b.x, b.y, c.x, c.y]);
+        sign(&cross2(&(&ax - &cx), &(&by - &cy), &(&bx - &cx), &(&ay - &cy)))
+    }
+
+    /// Sign of the in-circle determinant (as [`super::incircle`]).
+    pub fn incircle(a: &Vector2<f64>, b: &Vector2<f64>, c: &Vector2<f64>, d: &Vector2<f64>) -> f64 {
+        let [ax, ay, bx, by, cx, cy, dx, dy] = integers([a.x, a.y, b.x, b.y, c.x, c.y, d.x, d.y]);
+        let (adx, ady, bdx, bdy, cdx, cdy) = (&ax - &dx, &ay - &dy, &bx - &dx, &by - &dy, &cx - &dx, &cy - &dy);
+        let lift = |x: &BigInt, y: &BigInt| x * x + y * y;
+        let det = lift(&adx, &ady) * cross2(&bdx, &cdy, &cdx, &bdy)
+            + lift(&bdx, &bdy) * cross2(&cdx, &ady, &adx, &cdy)
+            + lift(&cdx, &cdy) * cross2(&adx, &bdy, &bdx, &ady);
+        sign(&det)
+    }
+
+    /// The points' coordinates as integer triples, scaled together.
+    fn triples<const P: usize, const K: usize>(p: [&Vector3<f64>; P]) -> [[BigInt; 3]; P] {
+        let mut flat = [0.0; K];
+        for (i, q) in p.iter().enumerate() {
+            flat[3 * i..3 * i + 3].copy_from_slice(&[q.x, q.y, q.z]);
+        }
+        let n = integers(flat);
+        std::array::from_fn(|i| std::array::from_fn(|k| n[3 * i + k].clone()))
+    }
+
+    fn minus(p: &[BigInt; 3], q: &[BigInt; 3]) -> [BigInt; 3] {
+        std::array::from_fn(|k| &p[k] - &q[k])
+    }
+
+    /// Sign of the orientation of the tetrahedron abcd, positive right-handed (as
+    /// [`super::orient3`]).
+    pub fn orient3(a: &Vector3<f64>, b: &Vector3<f64>, c: &Vector3<f64>, d: &Vector3<f64>) -> f64 {
+        let [a, b, c, d] = triples::<4, 12>([a, b, c, d]);
+        let (u, v, w) = (minus(&b, &a), minus(&c, &a), minus(&d, &a));
+        let det = &u[0] * cross2(&v[1], &w[2], &v[2], &w[1]) - &u[1] * cross2(&v[0], &w[2], &v[2], &w[0])
+            + &u[2] * cross2(&v[0], &w[1], &v[1], &w[0]);
+        sign(&det)
+    }
+
+    /// Sign of the in-sphere determinant, positive when `e` is strictly inside the sphere of
+    /// the positive tetrahedron abcd (as [`super::insphere`]).
+    pub fn insphere(a: &Vector3<f64>, b: &Vector3<f64>, c: &Vector3<f64>, d: &Vector3<f64>, e: &Vector3<f64>) -> f64 {
+        let [a, b, c, d, e] = triples::<5, 15>([a, b, c, d, e]);
+        let (p, q, r, s) = (minus(&a, &e), minus(&b, &e), minus(&c, &e), minus(&d, &e));
+        let ab = cross2(&p[0], &q[1], &q[0], &p[1]);
+        let bc = cross2(&q[0], &r[1], &r[0], &q[1]);
+        let cd = cross2(&r[0], &s[1], &s[0], &r[1]);
+        let da = cross2(&s[0], &p[1], &p[0], &s[1]);
+        let ac = cross2(&p[0], &r[1], &r[0], &p[1]);
+        let bd = cross2(&q[0], &s[1], &s[0], &q[1]);
+        let abc = &p[2] * &bc - &q[2] * &ac + &r[2] * &ab;
+        let bcd = &q[2] * &cd - &r[2] * &bd + &s[2] * &bc;
+        let cda = &r[2] * &da + &s[2] * &ac + &p[2] * &cd;
+        let dab = &s[2] * &ab + &p[2] * &bd + &q[2] * &da;
+        let lift = |v: &[BigInt; 3]| v.iter().map(|x| x * x).sum::<BigInt>();
+        let det = dab * lift(&r) - abc * lift(&s) - cda * lift(&q) + bcd * lift(&p);
+        sign(&det)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -398,5 +518,71 @@ mod tests {
         let four = three.mul_unsigned(u128::MAX).add(three.mul_unsigned(u128::MAX));
         assert_eq!(four.add(four).signum(), 1.0);
         assert_eq!(Wide::<6>::ZERO.sub(four.add(four)).signum(), -1.0);
+    }
+
+    /// The big-integer signs equal `robust`'s where `robust` is exact, on the random, lattice
+    /// and near-lattice sets above (2D and 3D, every predicate).
+    #[test]
+    fn big_integer_signs_agree_with_the_adaptive_predicates() {
+        let c2 = |p: &Vector2<f64>| robust::Coord { x: p.x, y: p.y };
+        let mut rng = Rng(0xD1B5_4A32_D192_ED03);
+        let mut zeros = [0usize; 4];
+        for trial in 0..4_000 {
+            let [a, b, c, d, e] = sample::<3, 5>(&mut rng, trial).map(Vector3::from);
+            let o = sign(-robust::orient3d(c3(&a), c3(&b), c3(&c), c3(&d)));
+            let s = sign(-robust::insphere(c3(&a), c3(&b), c3(&c), c3(&d), c3(&e)));
+            assert_eq!(big::orient3(&a, &b, &c, &d), o, "orientation of {a:?} {b:?} {c:?} {d:?}");
+            assert_eq!(big::insphere(&a, &b, &c, &d, &e), s, "in-sphere of {a:?} {b:?} {c:?} {d:?} {e:?}");
+            let [p, q, r, t] = sample::<2, 4>(&mut rng, trial).map(Vector2::from);
+            let o2 = sign(robust::orient2d(c2(&p), c2(&q), c2(&r)));
+            let s2 = sign(robust::incircle(c2(&p), c2(&q), c2(&r), c2(&t)));
+            assert_eq!(big::orient2(&p, &q, &r), o2, "orientation of {p:?} {q:?} {r:?}");
+            assert_eq!(big::incircle(&p, &q, &r, &t), s2, "in-circle of {p:?} {q:?} {r:?} {t:?}");
+            for (z, v) in zeros.iter_mut().zip([o, s, o2, s2]) {
+                *z += (v == 0.0) as usize;
+            }
+        }
+        // The lattice sets make exact zeros of every predicate.
+        assert!(zeros.iter().all(|&z| z > 200), "exact zeros {zeros:?}");
+    }
+
+    /// A power of two scales every determinant by a power of two, so the signs of the full
+    /// predicates (filters, integers, adaptive or big) must not change with it, down to
+    /// subnormal coordinates and up to 1e300; `robust` alone rounds to zero or overflows there.
+    /// (2^200 and 2^205 put the filters' in-sphere products near the largest double.)
+    #[test]
+    fn predicate_signs_do_not_change_with_the_scale() {
+        use crate::math::{D2, D3, Dim};
+        let mut rng = Rng(0x94D0_49BB_1331_11EB);
+        let mut beyond_robust = 0;
+        for trial in 0..1_500 {
+            let p3 = sample::<3, 5>(&mut rng, trial).map(Vector3::from);
+            let p2 = sample::<2, 4>(&mut rng, trial).map(Vector2::from);
+            let signs3 = |p: &[Vector3<f64>; 5]| {
+                let r: Vec<&Vector3<f64>> = p.iter().collect();
+                (sign(D3::orient(&r[..4])), sign(D3::insphere(&r[..4], r[4])))
+            };
+            let signs2 = |p: &[Vector2<f64>; 4]| {
+                let r: Vec<&Vector2<f64>> = p.iter().collect();
+                (sign(D2::orient(&r[..3])), sign(D2::insphere(&r[..3], r[3])))
+            };
+            let (o3, s3) = signs3(&p3);
+            let (o2, s2) = signs2(&p2);
+            for k in [-1040, -1000, -700, -300, -150, 150, 200, 205, 300, 700, 990] {
+                let f = 2f64.powi(k);
+                // Only exact scalings (a subnormal result may lose bits).
+                let exact = |v: f64| (v * f) / f == v;
+                if p3.iter().all(|q| q.iter().all(|&v| exact(v))) {
+                    let q3 = p3.map(|q| q * f);
+                    assert_eq!(signs3(&q3), (o3, s3), "3D {p3:?} scaled by 2^{k}");
+                    let c = q3.iter().flat_map(|q| q.iter().copied()).collect::<Vec<_>>();
+                    beyond_robust += !adaptive_is_exact(&c) as usize;
+                }
+                if p2.iter().all(|q| q.iter().all(|&v| exact(v))) {
+                    assert_eq!(signs2(&p2.map(|q| q * f)), (o2, s2), "2D {p2:?} scaled by 2^{k}");
+                }
+            }
+        }
+        assert!(beyond_robust > 5_000, "{beyond_robust} scaled sets beyond robust's range");
     }
 }

@@ -234,6 +234,54 @@ fn c3(p: &Vector3<f64>) -> robust::Coord3D<f64> {
     robust::Coord3D { x: p.x, y: p.y, z: p.z }
 }
 
+// Shewchuk's adaptive predicates (`robust`) where they are exact, big integers elsewhere (see
+// `exact::adaptive_is_exact`: at scales beyond about 1e-42..1e42 `robust` under- or
+// overflows, and a lattice scaled by 1e-300 was "collinear", one jittered by 1e150 had
+// inverted tetrahedra).
+
+/// Orientation of the triangle abc, positive counter-clockwise (a value of that sign). Out of
+/// line: the callers' filters decide nearly every test, and inlined it made the 2D walk's loop
+/// larger (3.5 % more instructions in a 2D build).
+#[inline(never)]
+fn adaptive_orient2(a: &Vector2<f64>, b: &Vector2<f64>, c: &Vector2<f64>) -> f64 {
+    if crate::exact::adaptive_is_exact(&[a.x, a.y, b.x, b.y, c.x, c.y]) {
+        robust::orient2d(c2(a), c2(b), c2(c))
+    } else {
+        crate::exact::big::orient2(a, b, c)
+    }
+}
+
+/// In-circle determinant, positive when `d` is inside the circle of the counter-clockwise abc.
+fn adaptive_incircle(a: &Vector2<f64>, b: &Vector2<f64>, c: &Vector2<f64>, d: &Vector2<f64>) -> f64 {
+    if crate::exact::adaptive_is_exact(&[a.x, a.y, b.x, b.y, c.x, c.y, d.x, d.y]) {
+        robust::incircle(c2(a), c2(b), c2(c), c2(d))
+    } else {
+        crate::exact::big::incircle(a, b, c, d)
+    }
+}
+
+/// Our orientation (positive right-handed); Shewchuk's orient3d is positive for left-handed
+/// tetrahedra, so negated.
+fn adaptive_orient3(a: &Vector3<f64>, b: &Vector3<f64>, c: &Vector3<f64>, d: &Vector3<f64>) -> f64 {
+    if crate::exact::adaptive_is_exact(&[a.x, a.y, a.z, b.x, b.y, b.z, c.x, c.y, c.z, d.x, d.y, d.z]) {
+        -robust::orient3d(c3(a), c3(b), c3(c), c3(d))
+    } else {
+        crate::exact::big::orient3(a, b, c, d)
+    }
+}
+
+/// In-sphere determinant, positive when `e` is inside the sphere of the positive (our
+/// orientation) tetrahedron abcd; Shewchuk's insphere expects his positive orientation, our
+/// negative one: negated.
+fn adaptive_insphere(a: &Vector3<f64>, b: &Vector3<f64>, c: &Vector3<f64>, d: &Vector3<f64>, e: &Vector3<f64>) -> f64 {
+    let coords = [a.x, a.y, a.z, b.x, b.y, b.z, c.x, c.y, c.z, d.x, d.y, d.z, e.x, e.y, e.z];
+    if crate::exact::adaptive_is_exact(&coords) {
+        -robust::insphere(c3(a), c3(b), c3(c), c3(d), c3(e))
+    } else {
+        crate::exact::big::insphere(a, b, c, d, e)
+    }
+}
+
 impl Dim for D2 {
     const N: usize = 2;
     const NAME: &'static str = "2D";
@@ -261,7 +309,11 @@ impl Dim for D2 {
 
     #[inline(always)]
     fn orient(p: &[&Self::Point]) -> f64 {
-        robust::orient2d(c2(p[0]), c2(p[1]), c2(p[2]))
+        let r = filters::orient2(p[0], p[1], p[2]);
+        if r != 0.0 {
+            return r;
+        }
+        adaptive_orient2(p[0], p[1], p[2])
     }
 
     #[inline(always)]
@@ -288,8 +340,7 @@ impl Dim for D2 {
             return r;
         }
         // Exact, in integers where the coordinates allow (see `crate::exact`).
-        crate::exact::incircle(p[0], p[1], p[2], q)
-            .unwrap_or_else(|| robust::incircle(c2(p[0]), c2(p[1]), c2(p[2]), c2(q)))
+        crate::exact::incircle(p[0], p[1], p[2], q).unwrap_or_else(|| adaptive_incircle(p[0], p[1], p[2], q))
     }
 
     /// Strict in 2D: the 2D repair never needed the tie broken (its local rebuilds succeed
@@ -425,10 +476,8 @@ impl Dim for D3 {
         if r != 0.0 {
             return r;
         }
-        // Exact, in integers where the coordinates allow (see `crate::exact`); Shewchuk's
-        // orient3d is positive for left-handed tetrahedra: negated for our convention.
-        crate::exact::orient3(p[0], p[1], p[2], p[3])
-            .unwrap_or_else(|| -robust::orient3d(c3(p[0]), c3(p[1]), c3(p[2]), c3(p[3])))
+        // Exact, in integers where the coordinates allow (see `crate::exact`), else adaptive.
+        crate::exact::orient3(p[0], p[1], p[2], p[3]).unwrap_or_else(|| adaptive_orient3(p[0], p[1], p[2], p[3]))
     }
 
     #[inline(always)]
@@ -453,10 +502,9 @@ impl Dim for D3 {
             return r;
         }
         // Exact, in integers where the coordinates allow (see `crate::exact`: the lattice fills'
-        // co-spherical points); Shewchuk's insphere expects orient3d > 0, i.e. our negative
-        // orientation.
+        // co-spherical points), else adaptive.
         crate::exact::insphere(p[0], p[1], p[2], p[3], q)
-            .unwrap_or_else(|| -robust::insphere(c3(p[0]), c3(p[1]), c3(p[2]), c3(p[3]), c3(q)))
+            .unwrap_or_else(|| adaptive_insphere(p[0], p[1], p[2], p[3], q))
     }
 
     /// Co-spherical points (every cube of a lattice fill: eight on one sphere) have many
@@ -521,8 +569,8 @@ impl Dim for D3 {
             3 => {
                 // Not collinear: some coordinate-plane projection has non-zero orientation.
                 let proj = |i: usize, j: usize| {
-                    let q = |v: &Vector3<f64>| robust::Coord { x: v[i], y: v[j] };
-                    robust::orient2d(q(p[0]), q(p[1]), q(p[2])) != 0.0
+                    let q = |v: &Vector3<f64>| Vector2::new(v[i], v[j]);
+                    adaptive_orient2(&q(p[0]), &q(p[1]), &q(p[2])) != 0.0
                 };
                 proj(0, 1) || proj(1, 2) || proj(0, 2)
             }
@@ -601,7 +649,7 @@ impl StaticBounds {
 /// plain floating point on coordinate differences and trusted when it exceeds a static bound on
 /// its rounding error computed from the largest difference per axis (the approach of CGAL's
 /// static filters, after Devillers & Pion 2003). They return 0 when uncertain, and the callers
-/// then run Shewchuk's adaptive exact predicate, so the combined result is exact.
+/// then run the exact predicates (integer, adaptive or big), so the combined result is exact.
 ///
 /// Error bounds, by forward error analysis with u = 2^-53 and gamma_k = k u / (1 - k u), for
 /// per-axis bounds m_x, m_y, m_z on the |differences| and L = m_x^2 + m_y^2 (+ m_z^2):
@@ -612,11 +660,26 @@ impl StaticBounds {
 /// - insphere (4x4 with a lifted column): terms <= 24 L m_x m_y m_z, error <= gamma_13: bound
 ///   3.5e-14 L m_x m_y m_z; we use 2e-13.
 ///
-/// Below `TINY` (where products could underflow) the filters always defer to the exact path.
+/// Below `TINY` (where products could underflow) and above `HUGE` (where a sum of products
+/// near the largest double could overflow to an infinity of the wrong sign while the bound
+/// stays finite) the filters always defer to the exact path.
 mod filters {
     use nalgebra::{Vector2, Vector3};
 
     const TINY: f64 = 1e-60;
+    const HUGE: f64 = 1e60;
+
+    /// `robust`'s orientation of the triangle abc (positive counter-clockwise), or 0 when
+    /// uncertain: its bound, 3.3e-16 (|u.x v.y| + |u.y v.x|) <= 6.7e-16 m_x m_y; we use 1e-15.
+    #[inline(always)]
+    pub fn orient2(a: &Vector2<f64>, b: &Vector2<f64>, c: &Vector2<f64>) -> f64 {
+        let (u, v) = (a - c, b - c);
+        let mx = u.x.abs().max(v.x.abs());
+        let my = u.y.abs().max(v.y.abs());
+        let det = u.x * v.y - u.y * v.x;
+        let eps = 1e-15 * mx * my;
+        if mx.min(my) > TINY && mx.max(my) < HUGE && det.abs() > eps { det } else { 0.0 }
+    }
 
     /// Our orientation (positive right-handed) of a tetrahedron, or 0 when uncertain.
     #[inline(always)]
@@ -627,7 +690,7 @@ mod filters {
         let mz = u.z.abs().max(v.z.abs()).max(w.z.abs());
         let det = orient3_det(&u, &v, &w);
         let eps = 1e-14 * mx * my * mz;
-        if mx.min(my).min(mz) > TINY && det.abs() > eps { det } else { 0.0 }
+        if mx.min(my).min(mz) > TINY && mx.max(my).max(mz) < HUGE && det.abs() > eps { det } else { 0.0 }
     }
 
     /// The orientation determinant of the edge vectors `u, v, w` from one vertex.
@@ -645,7 +708,7 @@ mod filters {
         let my = ad.y.abs().max(bd.y.abs()).max(cd.y.abs());
         let det = incircle_det(&ad, &bd, &cd);
         let eps = 2e-14 * (mx * mx + my * my) * mx * my;
-        if mx.min(my) > TINY && det.abs() > eps { det } else { 0.0 }
+        if mx.min(my) > TINY && mx.max(my) < HUGE && det.abs() > eps { det } else { 0.0 }
     }
 
     /// The in-circle determinant of the vertices relative to the query point.
@@ -668,7 +731,7 @@ mod filters {
         let mz = p.z.abs().max(q.z.abs()).max(r.z.abs()).max(s.z.abs());
         let det = insphere_det(&p, &q, &r, &s);
         let eps = 2e-13 * (mx * mx + my * my + mz * mz) * mx * my * mz;
-        if mx.min(my).min(mz) > TINY && det.abs() > eps { det } else { 0.0 }
+        if mx.min(my).min(mz) > TINY && mx.max(my).max(mz) < HUGE && det.abs() > eps { det } else { 0.0 }
     }
 
     /// The in-sphere determinant of the vertices relative to the query point, positive inside.
@@ -1002,6 +1065,30 @@ mod tests {
                 let e = gi.dot(&(s[j] - s[0]));
                 assert!((e - if i == j { 1.0 } else { 0.0 }).abs() < 1e-12);
             }
+        }
+    }
+
+    /// Near the largest doubles a sum of the filters' products can overflow to an infinity of
+    /// the wrong sign while their bound stays finite: they defer there (and below `TINY`), and
+    /// the exact path decides.
+    #[test]
+    fn the_filters_defer_on_coordinates_beyond_their_range() {
+        for scale in [1e61, 1e100, 1e-61] {
+            let v3 = |x: f64, y: f64, z: f64| Vector3::new(x, y, z) * scale;
+            let (a, b, c, d) = (v3(0.0, 0.0, 0.0), v3(1.0, 0.0, 0.0), v3(0.0, 1.0, 0.0), v3(0.0, 0.0, 1.0));
+            let (inside, outside) = (v3(0.3, 0.3, 0.3), v3(2.0, 2.0, 2.0));
+            assert_eq!(filters::orient3(&a, &b, &c, &d), 0.0, "{scale}");
+            assert_eq!(filters::insphere(&a, &b, &c, &d, &inside), 0.0, "{scale}");
+            assert!(D3::orient(&[&a, &b, &c, &d]) > 0.0);
+            assert!(D3::insphere(&[&a, &b, &c, &d], &inside) > 0.0);
+            assert!(D3::insphere(&[&a, &b, &c, &d], &outside) < 0.0);
+            let v2 = |x: f64, y: f64| Vector2::new(x, y) * scale;
+            let (p, q, r) = (v2(0.0, 0.0), v2(1.0, 0.0), v2(0.0, 1.0));
+            assert_eq!(filters::orient2(&p, &q, &r), 0.0, "{scale}");
+            assert_eq!(filters::incircle(&p, &q, &r, &v2(0.3, 0.3)), 0.0, "{scale}");
+            assert!(D2::orient(&[&p, &q, &r]) > 0.0);
+            assert!(D2::insphere(&[&p, &q, &r], &v2(0.3, 0.3)) > 0.0);
+            assert!(D2::insphere(&[&p, &q, &r], &v2(2.0, 2.0)) < 0.0);
         }
     }
 }

@@ -149,6 +149,28 @@ fn duplicates_are_skipped_or_rejected_and_near_duplicates_are_exact() {
 }
 
 #[test]
+fn clouds_at_extreme_scales_are_tessellated_exactly() {
+    // Products of five coordinates under- or overflow there, so the adaptive predicates round
+    // (a lattice scaled by 1e-300 was "collinear", a jittered cloud scaled by 1e150 had
+    // inverted tetrahedra, and one scaled by 1e300 ended in a panic of the walk).
+    for scale in [1e-300, 1e-150, 1e150, 1e300] {
+        for jitter in [0.0, 0.25] {
+            let p2: Vec<_> = lattice::<D2>(144, jitter, 3).iter().map(|p| p * scale).collect();
+            build_and_certify::<D2>(&p2);
+            let p3: Vec<_> = lattice::<D3>(125, jitter, 3).iter().map(|p| p * scale).collect();
+            build_and_certify::<D3>(&p3);
+        }
+    }
+    // Magnitudes some sixty decimal orders apart in one cloud.
+    let mut p3 = lattice::<D3>(125, 0.25, 4);
+    p3.extend([D3::point(&[1e30, 0.5, 0.5]), D3::point(&[-1e30, 0.5, 0.5]), D3::point(&[0.5, 1e-30, 0.5])]);
+    build_and_certify::<D3>(&p3);
+    let mut p2 = lattice::<D2>(144, 0.25, 4);
+    p2.extend([D2::point(&[1e30, 0.5]), D2::point(&[0.5, -1e30])]);
+    build_and_certify::<D2>(&p2);
+}
+
+#[test]
 fn bad_input_gives_typed_errors() {
     let nan = vec![D2::point(&[0.0, 0.0]), D2::point(&[f64::NAN, 1.0]), D2::point(&[1.0, 0.0])];
     assert!(matches!(Delaunay::<D2>::new(&nan), Err(DelaunayError::NonFinite { index: 1, .. })));
