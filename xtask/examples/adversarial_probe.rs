@@ -2,9 +2,9 @@
 // scales and offsets, mixed magnitudes, near-collinear rows, near-duplicate clusters): each is
 // built, validated and, up to 1,500 points, checked against every point's empty sphere.
 // `cargo run --release -p xtask --example adversarial_probe`.
-use pfem_core::delaunay::Delaunay;
+use pfem_core::delaunay::{Delaunay, Options, RepairPolicy};
 use pfem_core::math::{D2, D3, Dim};
-use pfem_core::point_sets::lattice;
+use pfem_core::point_sets::{lattice, pfem_step, spacing};
 
 fn run<D: Dim>(name: &str, pts: &[D::Point]) {
     let t0 = std::time::Instant::now();
@@ -28,6 +28,31 @@ fn run<D: Dim>(name: &str, pts: &[D::Point]) {
             }
             if let Err(m) = e {
                 println!("   {m}");
+            }
+        }
+    }
+}
+
+/// A repair after a typical step (0.1 h jitter, 0.3 h shear) of a framed tessellation, with the
+/// local-only and the default policies, at the given scale.
+fn repair<D: Dim>(name: &str, n: usize, scale: f64) {
+    let p0: Vec<_> = lattice::<D>(n, 0.3, 5).iter().map(|&p| p * scale).collect();
+    let h = spacing::<D>(n) * scale;
+    let p1 = pfem_step::<D>(&p0, h, 0.1, 0.3, 6);
+    for (policy, what) in [(RepairPolicy::local_only(), "local only"), (RepairPolicy::default(), "default")] {
+        let mut t = match Delaunay::<D>::with_options(&p0, Options { frame: Some(0.5), ..Options::default() }) {
+            Ok(t) => t,
+            Err(e) => {
+                println!("{name} repair x {scale:e}: build error {e}");
+                return;
+            }
+        };
+        match t.repair_with(&p1, policy) {
+            Err(e) => println!("{name} repair x {scale:e} ({what}): error {e}"),
+            Ok(r) => {
+                let v = t.validate(&p1);
+                let e = t.check_empty_spheres();
+                println!("{name} repair x {scale:e} ({what}): {r:?}, validate {:?}, empty {:?}", v.is_ok(), e.is_ok());
             }
         }
     }
@@ -123,4 +148,8 @@ fn main() {
         })
         .collect();
     run::<D3>("3D near-duplicate clusters", &p);
+    for scale in [1.0, 1e-300, 1e-150, 1e150, 1e300] {
+        repair::<D2>("2D", 400, scale);
+        repair::<D3>("3D", 343, scale);
+    }
 }

@@ -294,7 +294,12 @@ impl<D: Dim> Delaunay<D> {
                         }
                     }
                 }
-                cand.retain(|&w| w != INF && !is_back[w as usize]);
+                // Only vertices that moved can go back: the frame's corners never do, and at
+                // tiny scales (squared displacements of 1e-600 are zero) the lowest ids, the
+                // corners, came first and were relocated as if they were caller's points.
+                cand.retain(|&w| {
+                    w != INF && !is_back[w as usize] && !same_bits::<D>(&np[w as usize], &self.pos[w as usize])
+                });
                 // Most moved first (ties: the lower id).
                 cand.sort_unstable_by(|&a, &b| {
                     let da = (np[a as usize] - self.pos[a as usize]).norm_sq();
