@@ -111,24 +111,30 @@ impl Wide<4> {
     }
 }
 
+/// `v = m 2^e` with an integer `m` (`None` for zero; for a subnormal `|m| < 2^52`, and for a
+/// value that is not finite `e > 971`).
+fn binary_parts(v: f64) -> Option<(i64, i32)> {
+    if v == 0.0 {
+        return None;
+    }
+    let bits = v.to_bits();
+    let biased = ((bits >> 52) & 0x7ff) as i32;
+    let frac = (bits & ((1u64 << 52) - 1)) as i64;
+    let (m, e) = if biased == 0 { (frac, -1074) } else { (frac | 1 << 52, biased - 1075) };
+    Some((if v < 0.0 { -m } else { m }, e))
+}
+
 /// The coordinates as integers `n` with `x = n 2^E` for one `E`, each below 2^62 in magnitude,
 /// or `None` when they span more binary orders than that (or one is subnormal or not finite).
 fn scaled<const K: usize>(x: [f64; K]) -> Option<[i64; K]> {
     // The binary orders of each coordinate's lowest set bit and just above its highest one.
     let (mut lowest, mut above) = (i32::MAX, i32::MIN);
-    for &v in &x {
-        if v == 0.0 {
-            continue;
-        }
-        let bits = v.to_bits();
-        let biased = ((bits >> 52) & 0x7ff) as i32;
-        if biased == 0 || biased == 0x7ff {
+    for (m, e) in x.iter().filter_map(|&v| binary_parts(v)) {
+        if m.unsigned_abs() < 1 << 52 || e > 971 {
             return None;
         }
-        // The significand with its leading bit: at most 52 trailing zeros.
-        let tz = (bits | 1 << 52).trailing_zeros() as i32;
-        lowest = lowest.min(biased - 1075 + tz);
-        above = above.max(biased - 1022);
+        lowest = lowest.min(e + m.trailing_zeros() as i32);
+        above = above.max(e + 53);
     }
     if lowest == i32::MAX {
         return Some([0; K]);
@@ -142,14 +148,19 @@ fn scaled<const K: usize>(x: [f64; K]) -> Option<[i64; K]> {
     Some(x.map(|v| (v * scale) as i64))
 }
 
-/// The points' coordinates, scaled together (see [`scaled`]), as integer triples.
-fn integer_points<const P: usize, const K: usize>(p: [&Vector3<f64>; P]) -> Option<[[i64; 3]; P]> {
+/// The points' coordinates in one array, point after point.
+fn flat<const P: usize, const K: usize>(p: [&Vector3<f64>; P]) -> [f64; K] {
     debug_assert_eq!(K, 3 * P);
     let mut flat = [0.0; K];
     for (i, q) in p.iter().enumerate() {
         flat[3 * i..3 * i + 3].copy_from_slice(&[q.x, q.y, q.z]);
     }
-    let n = scaled(flat)?;
+    flat
+}
+
+/// The points' coordinates, scaled together (see [`scaled`]), as integer triples.
+fn integer_points<const P: usize, const K: usize>(p: [&Vector3<f64>; P]) -> Option<[[i64; 3]; P]> {
+    let n = scaled(flat::<P, K>(p))?;
     let mut out = [[0i64; 3]; P];
     for (i, o) in out.iter_mut().enumerate() {
         o.copy_from_slice(&n[3 * i..3 * i + 3]);
@@ -253,21 +264,9 @@ pub mod big {
     use nalgebra::{Vector2, Vector3};
     use num_bigint::{BigInt, Sign};
 
-    /// `v = m 2^e` with an integer `m` (`None` for zero).
-    fn parts(v: f64) -> Option<(i64, i32)> {
-        if v == 0.0 {
-            return None;
-        }
-        let bits = v.to_bits();
-        let biased = ((bits >> 52) & 0x7ff) as i32;
-        let frac = (bits & ((1u64 << 52) - 1)) as i64;
-        let (m, e) = if biased == 0 { (frac, -1074) } else { (frac | 1 << 52, biased - 1075) };
-        Some((if v < 0.0 { -m } else { m }, e))
-    }
-
     /// The coordinates as integers `n` with `x = n 2^E` for the lowest `E` among them.
     fn integers<const K: usize>(x: [f64; K]) -> [BigInt; K] {
-        let p = x.map(parts);
+        let p = x.map(super::binary_parts);
         let lowest = p.iter().flatten().map(|&(_, e)| e).min().unwrap_or(0);
         p.map(|q| q.map_or_else(BigInt::default, |(m, e)| BigInt::from(m) << (e - lowest) as usize))
     }
@@ -305,11 +304,7 @@ pub mod big {
 
     /// The points' coordinates as integer triples, scaled together.
     fn triples<const P: usize, const K: usize>(p: [&Vector3<f64>; P]) -> [[BigInt; 3]; P] {
-        let mut flat = [0.0; K];
-        for (i, q) in p.iter().enumerate() {
-            flat[3 * i..3 * i + 3].copy_from_slice(&[q.x, q.y, q.z]);
-        }
-        let n = integers(flat);
+        let n = integers(super::flat::<P, K>(p));
         std::array::from_fn(|i| std::array::from_fn(|k| n[3 * i + k].clone()))
     }
 

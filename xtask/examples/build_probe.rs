@@ -12,11 +12,15 @@ fn main() {
         let p = if jitter < 0.0 { uniform::<D2>(n, 1) } else { lattice::<D2>(n, jitter, 1) };
         let t0 = Instant::now();
         let t = Delaunay::<D2>::new(&p).unwrap();
-        println!("{} {:.3} {:?}", t.simplex_count(), t0.elapsed().as_secs_f64(), t.counters());
+        // Timed before the count of simplices, a pass over every cell.
+        let secs = t0.elapsed().as_secs_f64();
+        println!("{} {secs:.3} {:?}", t.simplex_count(), t.counters());
     } else {
         let p = if jitter < 0.0 { uniform::<D3>(n, 1) } else { lattice::<D3>(n, jitter, 1) };
         let t0 = Instant::now();
         let t = Delaunay::<D3>::new(&p).unwrap();
-        println!("{} {:.3} {:?}", t.simplex_count(), t0.elapsed().as_secs_f64(), t.counters());
+        // Timed before the count of simplices, a pass over every cell.
+        let secs = t0.elapsed().as_secs_f64();
+        println!("{} {secs:.3} {:?}", t.simplex_count(), t.counters());
     }
 }
