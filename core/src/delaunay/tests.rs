@@ -228,6 +228,24 @@ fn repair_after_typical_step_2d_and_3d() {
     assert!(!r3.full_rebuild, "{r3:?}");
 }
 
+/// The vertices a repair relocates go back in with walks that start next to where they were:
+/// a few steps each, where from the last reinsertion along their curve (several spacings away)
+/// the walks of this 2D case took 20 steps per vertex.
+#[test]
+fn relocated_vertices_walk_from_a_former_neighbour() {
+    let p0 = uniform::<D2>(20_000, 1);
+    let p1 = pfem_step::<D2>(&p0, spacing::<D2>(p0.len()), 0.1, 0.3, 7);
+    let mut t = Delaunay::<D2>::with_options(&p0, Options { frame: Some(2.0), ..Options::default() }).unwrap();
+    let before = t.counters().walk_steps;
+    let r = t.repair(&p1).unwrap();
+    certify(&p1, &t);
+    assert!(r.relocated > 100 && !r.full_rebuild, "{r:?}");
+    let per_vertex = (t.counters().walk_steps - before) as f64 / r.relocated as f64;
+    // Measured: 3.9 steps per relocated vertex (19.9 from the curve's last insertion; the test
+    // fails without the hint).
+    assert!(per_vertex < 6.0, "{per_vertex} walk steps per relocated vertex ({r:?})");
+}
+
 /// A repair to the positions the tessellation already has returns at once, unchanged; the
 /// step after it (which reuses its buffers) is exact.
 fn unmoved_then_moved<D: Dim>(n: usize) {
