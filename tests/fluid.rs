@@ -979,7 +979,11 @@ fn bdf2_converges_at_second_order_in_time_and_backward_euler_at_first() {
 }
 
 /// A body of viscoplastic material on a floor, free on its other sides: the largest x and
-/// the largest y of its particles at the start and after `end` seconds.
+/// the largest y of the particles it starts with, at the start and after `end` seconds. (The
+/// remesher may insert particles, for instance in the half-spacing gap between a body's foot
+/// and the floor, where no face or summit moved: with the 2D lattice's Delaunay ties broken
+/// otherwise, one inserted at the standing Bingham block's right foot was 1.2 mm beyond its
+/// face, whose own particles had moved 1.1e-4 m.)
 fn runout(material: &str, rheology: &str, shape: &str, end: f64) -> ([f64; 2], [f64; 2]) {
     let text = format!(
         r#"dim = 2
@@ -1007,9 +1011,10 @@ max_iterations = 60
 "#
     );
     let mut b = parse(&text).unwrap().build::<D2>(None).unwrap();
+    let first = b.sim.world.particles.ids().iter().copied().max().expect("a body has particles");
     let front = |sim: &pfem::core::simulation::Simulation<D2>| {
         let p = &sim.world.particles;
-        let fluid = (0..p.len()).filter(|&i| p.flags()[i].contains(Flags::FLUID));
+        let fluid = (0..p.len()).filter(|&i| p.flags()[i].contains(Flags::FLUID) && p.ids()[i] <= first);
         let x = fluid.clone().map(|i| p.positions()[i].x).fold(f64::NEG_INFINITY, f64::max);
         [x, fluid.map(|i| p.positions()[i].y).fold(f64::NEG_INFINITY, f64::max)]
     };
@@ -1026,7 +1031,7 @@ fn a_bingham_block_stands_below_its_critical_height_and_slumps_above() {
     // critical height H_c = 3.83 tau0 / (rho g) (Terzaghi's vertical cut; Bingham's yield
     // stress plays the cohesion). A block 0.1 m wide and 0.05 m high, rho = 1800 kg/m^3:
     // tau0 = 600 Pa gives H_c = 0.13 m (stands), tau0 = 50 Pa gives H_c = 0.011 m (slumps).
-    // Measured over 0.3 s: the face moves 2e-5 m (Papanastasiou creep) and 0.03 m.
+    // Measured over 0.3 s: the face moves 1.1e-4 m (Papanastasiou creep) and 0.086 m.
     let shape = "box = { min = [0.0, 0.0025], max = [0.1, 0.0525] }";
     for (tau0, stands) in [(600.0, true), (50.0, false)] {
         let material = format!("density = 1800.0\nviscosity = 1.0\nyield_stress = {tau0}");
@@ -1049,7 +1054,7 @@ fn a_granular_heap_rests_below_its_friction_angle_and_flows_above() {
     // 0.38, i.e. 20.8 degrees, mu_2 = 0.64, 32.6 degrees); the test watches the summit. The
     // toe of a resting heap creeps (0.6 h in 0.3 s): its yield stress p tan(phi) vanishes with
     // the pressure at the free surface, where the regularised law is nearly Newtonian.
-    // Measured: the 10 degree summits drop 2e-7 m, the 45 degree ones 0.03 m.
+    // Measured: the 10 degree summits drop 1.2e-4 m, the 45 degree ones 0.03 m.
     for (model, material) in [
         ("model = \"frictional\"", "density = 1500.0\nviscosity = 0.01\nfriction_angle = 25.0"),
         ("model = \"mu-i\"", "density = 1500.0\nviscosity = 0.01"),
