@@ -441,7 +441,7 @@ impl<D: Dim> Delaunay<D> {
             return;
         };
         let w = near[k].1;
-        if w != INF && self.vertex_cells_valid && self.is_vtx[w as usize] {
+        if w != INF && self.vertex_cells_valid && self.is_vtx[w as usize] && self.vertex_cell[w as usize] != NONE {
             self.hint = self.vertex_cell[w as usize];
         }
     }
