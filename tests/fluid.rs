@@ -71,7 +71,8 @@ fn a_tank_moving_at_constant_velocity_carries_its_water_at_rest_relative_to_it()
     // 0.2 m (20 h, remeshed every step) over 1 s. The bounds are the hydrostatic tank's (issue
     // 4: 1 % of rho g depth, 1e-3 m/s). Measured: 4.8e-15 of rho g depth and 3.6e-15 m/s; the
     // fractional step (below) 2.2e-4 and 4.9e-5 m/s, its inner tolerances being relative to the
-    // 0.2 m/s the water carries (at rest they give 2e-8).
+    // 0.2 m/s the water carries (2026-12-25: at rest they give the same, where 2e-8 was once
+    // measured; not explained yet).
     moving_tank("");
 }
 
@@ -118,8 +119,9 @@ fn left_wall_x(sim: &pfem::core::simulation::Simulation<D2>) -> f64 {
 fn a_tank_with_free_slip_walls_stays_at_rest() {
     // Walls that only hold the normal velocity (the tangential one is an unknown of the wall
     // particles) must still hold the water at rest: x = 0, x = w and y = 0 (tank of 0.2 m).
-    // Measured: 2e-14 of rho g depth and 7e-15 m/s, also with the floor or the side walls
-    // alone free-slip; fractional step 2e-8 and 3e-8 m/s (its inner tolerances).
+    // Measured: 9e-15 of rho g depth and 3e-15 m/s, also with the floor or the side walls
+    // alone free-slip; fractional step 2.4e-4 and 5.3e-5 m/s (2026-12-25; 2e-8 and 3e-8 when
+    // first measured).
     let walls = "free_slip = [{ point = [0.0, 0.0], normal = [1.0, 0.0] }, { point = [0.2, 0.0], normal = [-1.0, 0.0] }, { point = [0.0, 0.0], normal = [0.0, 1.0] }]";
     hydrostatic_tank(walls);
     hydrostatic_tank(&format!("scheme = \"fractional-step\"\n{walls}"));
@@ -180,8 +182,8 @@ fn hydrostatic_tank(extra: &str) {
     // Reference: p = rho g (y_s - y) with y_s the free surface (the top row of particles), and
     // v = 0 (issue 4: within 1 % of rho g depth and below 1e-3 m/s over 2 s). The walls rise
     // above the water: without trimming wall tips in the alpha shape the corners drained down
-    // the walls at 0.2 m/s. Measured: monolithic 2e-14 of rho g depth and 1e-14 m/s;
-    // fractional step 2e-8 and 3e-8 m/s (its inner pressure tolerance).
+    // the walls at 0.2 m/s. Measured: monolithic 5e-15 of rho g depth and 3e-15 m/s;
+    // fractional step 2.2e-4 and 4.9e-5 m/s (2026-12-25; 2e-8 and 3e-8 when first measured).
     let (w, depth, h) = (0.2, 0.1, 0.01);
     let s = parse(&tank(w, depth, h, extra)).unwrap();
     let mut b = s.build::<D2>(None).unwrap();
@@ -559,8 +561,8 @@ fn the_pressure_by_conjugate_gradients_takes_the_cholesky_step() {
     // `pressure_solver = "cg"` solves with the pressure operator's symmetric part by conjugate
     // gradients (to 1e-4) inside the same GMRES iterations (to 1e-3) that the Cholesky factor
     // preconditions: the step is the same to those tolerances. Measured on the default dam break
-    // with `passes = 1` to 0.25 s: fronts equal to 1.7e-8 (6e-9 with the Richardson iterations
-    // before GMRES), the same volume change; a hydrostatic tank at rest stays so.
+    // with `passes = 1` to 0.25 s: fronts equal to 7.4e-9, the same volume change; a
+    // hydrostatic tank at rest stays so.
     hydrostatic_tank("scheme = \"fractional-step\"\npressure_solver = \"cg\"");
     let (v_chol, f_chol) = dam_break_volume("scheme = \"fractional-step\"\npasses = 1");
     let (v_cg, f_cg) = dam_break_volume("scheme = \"fractional-step\"\npasses = 1\npressure_solver = \"cg\"");
@@ -682,9 +684,9 @@ fn a_refined_zone_makes_the_fractional_step_iterate_where_its_small_elements_are
 fn one_fractional_step_pass_per_step_follows_the_iterated_splitting() {
     // `passes = 1`: one momentum solve, one pressure solve and the correction per step (the
     // classic incremental projection) instead of iterating the splitting to the monolithic
-    // step. On the default dam break to 0.25 s, measured: fronts within 0.52 % of the iterated
+    // step. On the default dam break to 0.25 s, measured: fronts within 0.67 % of the iterated
     // run's at t = 0.05, 0.1, 0.15 s (later the front's tip jumps between particles, see the
-    // volume test below), largest volume change 0.25 % (0.27 % iterated), 1.8 x cheaper per
+    // volume test below), largest volume change 0.39 % (0.22 % iterated), 1.8 x cheaper per
     // step (docs/performance.md). Bounds: the issue's 1 % for the volume and a third of the
     // L/20-L/40 convergence gap (3 %) for the fronts.
     let (v_it, f_it) = dam_break_volume("scheme = \"fractional-step\"\npasses = \"iterate\"");
@@ -700,10 +702,11 @@ fn the_dam_break_keeps_its_volume_within_a_percent_by_giving_back_what_remeshing
     // Issue 4: at h = L/20 the volume changes by at most 1 % up to t = 0.25 s. Remeshing alone
     // creates more (measured: 2.2 %, mostly the front's tip wetting the floor under it);
     // given back by a potential displacement of the particles, the largest change is about
-    // that of one remesh (measured 0.27 %; up to t = 4 s see docs/validation.md). The fronts
+    // that of one remesh (measured 0.22 %; up to t = 4 s see docs/validation.md). The fronts
     // are printed, not compared: a maximum over particles, the front jumps when its tip
     // particle changes, and two runs whose steps differ in the least differ by 2-5 % by 0.25 s
-    // (with and without: 0.551 and 0.578 m here; 0.5774 and 0.5774 m with probes every 1 ms).
+    // (with and without: 0.558 and 0.559 m here on 2026-12-25, 0.551 and 0.578 m before; 0.5774
+    // and 0.5774 m with probes every 1 ms).
     // The band against the experiment is checked with the correction on (the default) by
     // `the_dam_break_front_runs_ahead_of_martin_and_moyce_within_the_band`.
     let (with, fronts) = dam_break_volume("");
@@ -767,8 +770,8 @@ fn state_difference(a: (&[[f64; 2]], &[f64]), b: (&[[f64; 2]], &[f64])) -> (f64,
 fn the_fractional_step_converges_to_the_monolithic_solution() {
     // Both schemes solve the same discrete equations (the splitting is iterated to the same
     // tolerance), so over the first 20 steps of the dam break they must agree to about the
-    // nonlinear tolerance (1e-6): measured 6e-11 m in positions and 3e-9 of rho g 2L in
-    // pressure.
+    // nonlinear tolerance (1e-6): measured 1.3e-8 m in positions and 3.2e-7 of rho g 2L in
+    // pressure (2026-12-25; 6e-11 m and 3e-9 when first measured).
     let (xm, pm, _) = dam_break_state("", 0.04);
     let (xf, pf, _) = dam_break_state("scheme = \"fractional-step\"\npasses = \"iterate\"", 0.04);
     let (dx, dp) = state_difference((&xm, &pm), (&xf, &pf));
@@ -791,7 +794,7 @@ fn newton_converges_to_the_picard_solution_in_fewer_iterations() {
     eprintln!(
         "newton vs picard after 0.04 s: positions {dx:.2e} m, pressure {dp:.2e} of rho g 2L; iterations per step {inw:.2} vs {ip:.2}"
     );
-    // Measured: 4.6e-9 m, 1.1e-7 of rho g 2L; 3.00 against 3.69 iterations per step.
+    // Measured: 2.5e-9 m, 2.7e-7 of rho g 2L; 3.00 against 3.57 iterations per step.
     assert!(dx < 1e-6, "positions differ by {dx} m");
     assert!(dp < 1e-3, "pressures differ by {dp} of rho g 2L");
     assert!(inw <= 3.0 + 1e-12 && inw < ip, "newton {inw} iterations per step, picard {ip}");
@@ -800,7 +803,7 @@ fn newton_converges_to_the_picard_solution_in_fewer_iterations() {
     let (xc, pc, ic) = dam_break_state("volume_correction = false", 0.04);
     let (dc, _) = state_difference((&xp, &pp), (&xc, &pc));
     eprintln!("chord vs full picard: positions {dc:.2e} m, iterations per step {ic:.2}");
-    // Measured: 6.2e-9 m, 3.92 iterations per step with 1.0 factorisations.
+    // Measured: 1.3e-8 m, 3.86 iterations per step with 1.0 factorisations.
     assert!(dc < 1e-6, "chord positions differ by {dc} m");
 }
 
@@ -847,7 +850,8 @@ fn a_quasi_incompressible_column_settles_with_the_volume_its_pressure_compresses
     // Linear compressibility, dp/dt + K div v = 0 (seed eq. 10): a water column at rest under
     // gravity compresses until p = rho g (y_s - y); the volume lost is then int p / K dV (here
     // rho g H / 2K = 0.5 % with K = 1e5 Pa). Measured with both schemes: pressure 4e-4 of
-    // rho g H off hydrostatic, volume lost within 0.1 % of int p / K. With BDF2 as well: its
+    // rho g H off hydrostatic, volume lost within 0.25 % of int p / K (monolithic exact to the
+    // printed digits, BDF2 0.12 %). With BDF2 as well: its
     // pressure once took BDF2's own rate against the step's volume strain, which settles at
     // 1.5 times the pressure of the volume lost (and grew the heated cavity's acoustic modes).
     let (w, depth, h) = (0.2, 0.1, 0.01);
@@ -880,7 +884,7 @@ fn an_explicit_weakly_compressible_column_settles_to_hydrostatic_pressure() {
     // must be hydrostatic within 1 % of rho g H and the speed below 1e-3 m/s (issue 4's
     // bounds). The step conserves acoustic energy: with the default c_L = 0.06 the ringing
     // decays slowly (measured 22 % of rho g H left at 2 s), with c_L = 0.3 it settles
-    // (measured 4e-3 of rho g H, 2e-4 m/s).
+    // (measured 4e-3 of rho g H, 1.0e-4 m/s).
     // dt = 0.01 s is about 30 times the acoustic limit: the field sub-cycles on each mesh.
     let sub = explicit_tank_settles("no-slip walls", "")["substeps_per_step"];
     println!("  {sub} sub-steps per step");
@@ -1199,8 +1203,9 @@ fn a_3d_tank_at_rest_keeps_hydrostatic_pressure_with_both_implicit_schemes() {
     // climbing a wall; a failed tessellation repair losing vertices (particles falling through
     // the water as isolated ones); the wall-only cells of the edges' cubes filled one per cube
     // (the volume correction then moved the surface); and particles inserted at cube centres.
-    // Measured: 1e-13 of rho g H and 5e-14 m/s (monolithic), 3e-7 and 3e-6 m/s (fractional
-    // step, its CG tolerance); no particle inserted or removed.
+    // Measured: 2e-15 of rho g H and 1e-15 m/s (monolithic), 5.0e-5 and 1.9e-5 m/s (fractional
+    // step, its CG tolerance; 3e-7 and 3e-6 when first measured); no particle inserted or
+    // removed.
     let text =
         |scheme: &str| tank_3d("[time]\nend = 0.5\ndt = 0.01\n[remesh]\nevery = 1", &format!("scheme = \"{scheme}\""));
     for scheme in ["monolithic", "fractional-step"] {
@@ -1509,7 +1514,7 @@ fn a_block_on_a_free_slip_floor_slides_as_a_plug() {
         let (slip, pressure) = block_on_floor(&format!("scheme = \"{scheme}\"\n{bulk}{plane}"));
         let worst = slip.iter().map(|v| (v[0] - expected).abs().max(v[1].abs())).fold(0.0, f64::max);
         eprintln!("{scheme}, free slip: worst deviation {worst:.3e} m/s of {expected}, largest |p| {pressure:.3e} Pa");
-        // Measured: monolithic 1.2e-15 m/s; fractional step 3.6e-9 m/s, its inner tolerances
+        // Measured: monolithic 1.1e-16 m/s; fractional step 3.6e-9 m/s, its inner tolerances
         // (conjugate gradients to 1e-8, pressure to 1e-3), as for its tank at rest; explicit
         // (no solve) 7.8e-16 m/s. The pressure (p = 0 exactly, against rho g L = 180 Pa):
         // 3.2e-14, 6.9e-7 and 1.1e-13 Pa.
@@ -1574,8 +1579,8 @@ type = "fluid"
     let slowest = stuck.iter().map(|v| v[0]).fold(f64::INFINITY, f64::min);
     eprintln!("3D, no slip: slowest {slowest:.4} m/s");
     // Measured: the bottom layer (h / 2 above the wall particles) at 0.82 g t, the plug's
-    // deviations 1.1e-16 m/s (monolithic), 4.8e-9 m/s (fractional step) and 1.4e-16 m/s
-    // (explicit), its largest pressures 3.8e-14, 9.8e-7 and 1.2e-13 Pa.
+    // deviations 1.4e-16 m/s (monolithic), 4.8e-9 m/s (fractional step) and 8.3e-17 m/s
+    // (explicit), its largest pressures 4.4e-14, 9.8e-7 and 2.7e-13 Pa.
     assert!(slowest < 0.9 * expected, "the no-slip floor should hold the block's bottom back: {slowest}");
 }
 
@@ -1623,11 +1628,12 @@ fn a_free_jet_from_an_inlet_falls_on_its_ballistic_parabola() {
         assert_eq!(injected, 600);
         assert!(left > 100, "the jet passes y = -0.5 m by 0.5 s: {left}");
     }
-    // Measured: heights 2.96e-3 m (dt 1e-3) and 8.1e-4 m (5e-4): the time error. Velocities
-    // 1.33e-2 and 0.91e-2 m/s: the interior rows within 7e-4 m/s, the jet's two surface rows
-    // slowed by up to 0.9 % of U when they leave the inlet, whose particles are held against
-    // gravity (the same with zero viscosity: a pressure at the exit, where the held and the
-    // falling fluid meet, as at a nozzle's lip).
+    // Measured: heights 3.02e-3 m (dt 1e-3) and 8.3e-4 m (5e-4): the time error. Velocities
+    // 6.0e-3 and 3.0e-3 m/s (2026-12-25). When first measured they were 1.33e-2 and 0.91e-2
+    // m/s: the interior rows within 7e-4 m/s, the jet's two surface rows slowed by up to 0.9 %
+    // of U when they left the inlet, whose particles are held against gravity (the same with
+    // zero viscosity: a pressure at the exit, where the held and the falling fluid meet, as at
+    // a nozzle's lip).
     assert!(fine.0 < 0.6 * coarse.0, "the heights do not converge in dt: {coarse:?} {fine:?}");
     assert!(coarse.1 < 0.015 * 1.0 && fine.1 < 0.01 * 1.0, "velocities off the ballistic ones: {coarse:?} {fine:?}");
 }
@@ -1663,9 +1669,11 @@ fn a_waterfall_reaches_a_steady_state_where_as_much_leaves_as_enters() {
     // Every particle is accounted for: the initial fill of 12, the inlet's, the remesher's.
     assert_eq!(n2 as i64, 12 + in2 as i64 - out2 as i64 - remeshed_out as i64 + remeshed_in as i64);
     assert_eq!(in2, 360, "90 rows of 4 in 3 s");
-    // Measured, from 2 to 3 s: 120 entered, 96 left the domain, the remesher took 176 and added
-    // 164 (the bottom row along the floor), so 11 stayed: 9 % of the throughput (the channel's
-    // depth still adjusts slowly: 146 particles at 5 s against 128 at 2 s).
+    // Measured (2026-12-25), from 2 to 3 s: 120 entered, 84 left the domain and the remesher
+    // took 35 more than it added (along the floor), so 1 stayed: 1 % of the throughput, 112
+    // fluid particles at 2 s. When first measured: 96 left, the remesher took 12 more than it
+    // added, 11 stayed (9 %), 128 particles at 2 s and 146 at 5 s (the channel's depth still
+    // adjusting).
     let entered = (in2 - in1) as f64;
     assert!(out2 - out1 > 0, "nothing left the domain");
     assert!((n2 as f64 - n1 as f64).abs() < 0.15 * entered, "not steady: {n1} fluid particles at 2 s, {n2} at 3 s");
@@ -1783,7 +1791,7 @@ fn a_3d_tank_rests_on_its_first_mesh_with_no_tetrahedron_climbing_a_wall() {
     eprintln!(
         "3D tank, 5 steps on the first mesh: {climbing} climbing tetrahedra, p off {worst_p:.2e} of rho g H, speed {worst_v:.2e} m/s"
     );
-    // Measured: none; 2.9e-13 and 9e-14 m/s.
+    // Measured: none; 3.3e-15 and 1.4e-15 m/s.
     assert_eq!(climbing, 0);
     assert!(worst_p < 1e-9 && worst_v < 1e-9, "the 3D tank does not rest: {worst_p} {worst_v}");
 }
