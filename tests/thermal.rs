@@ -504,8 +504,11 @@ reference_temperature = 300.0
 fn the_strongly_coupled_cavity_iterates_the_thermo_fluid_cycle() {
     // `after_motion = true` makes thermal -> buoyancy -> fluid -> thermal a cycle, closed by the
     // core's iterated coupler on the temperature (Aitken): each step converges, and the Nusselt
-    // number agrees with the staggered scheme's (L/20, Ra = 1e3; staggered 1.1125). Measured: 2
-    // iterations per step, Nu 1.1127.
+    // number agrees with the staggered scheme's (L/20, Ra = 1e3), run beside it: it was a
+    // constant, 1.1125, which the staggered run no longer gives since the remeshing picked other
+    // lattice diagonals (see the heated cavity's test above). Measured: 2 iterations per step,
+    // Nu 1.1126 against the staggered 1.1113 (0.12 %; 1.1127 against 1.1125 when the bound was
+    // set).
     pfem::link_plugins();
     let text = pfem::cases::thermal::CavityCase::new(1e3, 20)
         .scene()
@@ -521,9 +524,22 @@ fn the_strongly_coupled_cavity_iterates_the_thermo_fluid_cycle() {
     let c = &b.sim.coupling[0];
     eprintln!("{schedule}\nmean iterations {:.2}, max {}, unconverged {}", c.mean(), c.max_iterations, c.unconverged);
     assert_eq!(c.unconverged, 0);
-    let nu = b.sim.fields.iter().find(|f| f.name() == "thermal").unwrap().figures()["heat_flow.hot"];
-    eprintln!("Nu {nu}");
-    assert!((nu / 1.1125 - 1.0).abs() < 2e-3, "{nu}");
+    let nusselt = |sim: &pfem::core::simulation::Simulation<pfem::core::D2>| {
+        sim.fields.iter().find(|f| f.name() == "thermal").unwrap().figures()["heat_flow.hot"]
+    };
+    let nu = nusselt(&b.sim);
+    let staggered = pfem::core::scene::Scene::parse(
+        std::path::Path::new("staggered.toml"),
+        &pfem::cases::thermal::CavityCase::new(1e3, 20).scene(),
+    )
+    .unwrap();
+    let mut b = staggered.build::<pfem::core::D2>(None).unwrap();
+    while !b.sim.finished() {
+        b.sim.step().unwrap();
+    }
+    let nu_staggered = nusselt(&b.sim);
+    eprintln!("Nu {nu}, staggered {nu_staggered}");
+    assert!((nu / nu_staggered - 1.0).abs() < 2e-3, "{nu} against the staggered {nu_staggered}");
 }
 
 #[test]
