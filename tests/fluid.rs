@@ -70,9 +70,9 @@ fn a_tank_moving_at_constant_velocity_carries_its_water_at_rest_relative_to_it()
     // their velocity (not zero): it must keep U and hydrostatic pressure while the tank moves
     // 0.2 m (20 h, remeshed every step) over 1 s. The bounds are the hydrostatic tank's (issue
     // 4: 1 % of rho g depth, 1e-3 m/s). Measured: 4.8e-15 of rho g depth and 3.6e-15 m/s; the
-    // fractional step (below) 2.2e-4 and 4.9e-5 m/s, its inner tolerances being relative to the
-    // 0.2 m/s the water carries (2026-12-25: at rest they give the same, where 2e-8 was once
-    // measured; not explained yet).
+    // fractional step (below) 2.2e-4 and 4.9e-5 m/s, as at rest: one splitting pass per step,
+    // the default (`passes = "auto"`) at this viscous number since 11b1a21 (at rest, iterated
+    // with `passes = "iterate"`: 4.2e-8 and 7.1e-8 m/s).
     moving_tank("");
 }
 
@@ -120,8 +120,8 @@ fn a_tank_with_free_slip_walls_stays_at_rest() {
     // Walls that only hold the normal velocity (the tangential one is an unknown of the wall
     // particles) must still hold the water at rest: x = 0, x = w and y = 0 (tank of 0.2 m).
     // Measured: 9e-15 of rho g depth and 3e-15 m/s, also with the floor or the side walls
-    // alone free-slip; fractional step 2.4e-4 and 5.3e-5 m/s (2026-12-25; 2e-8 and 3e-8 when
-    // first measured).
+    // alone free-slip; fractional step 2.4e-4 and 5.3e-5 m/s (one splitting pass per step, see
+    // `hydrostatic_tank`; 2e-8 and 3e-8 iterated, as first measured).
     let walls = "free_slip = [{ point = [0.0, 0.0], normal = [1.0, 0.0] }, { point = [0.2, 0.0], normal = [-1.0, 0.0] }, { point = [0.0, 0.0], normal = [0.0, 1.0] }]";
     hydrostatic_tank(walls);
     hydrostatic_tank(&format!("scheme = \"fractional-step\"\n{walls}"));
@@ -183,7 +183,9 @@ fn hydrostatic_tank(extra: &str) {
     // v = 0 (issue 4: within 1 % of rho g depth and below 1e-3 m/s over 2 s). The walls rise
     // above the water: without trimming wall tips in the alpha shape the corners drained down
     // the walls at 0.2 m/s. Measured: monolithic 5e-15 of rho g depth and 3e-15 m/s;
-    // fractional step 2.2e-4 and 4.9e-5 m/s (2026-12-25; 2e-8 and 3e-8 when first measured).
+    // fractional step 2.2e-4 and 4.9e-5 m/s: one splitting pass per step, its default at this
+    // viscous number since 11b1a21; iterated (`passes = "iterate"`, as first measured) 4.2e-8
+    // and 7.1e-8 m/s (2e-8 and 3e-8 then).
     let (w, depth, h) = (0.2, 0.1, 0.01);
     let s = parse(&tank(w, depth, h, extra)).unwrap();
     let mut b = s.build::<D2>(None).unwrap();
@@ -1204,8 +1206,8 @@ fn a_3d_tank_at_rest_keeps_hydrostatic_pressure_with_both_implicit_schemes() {
     // the water as isolated ones); the wall-only cells of the edges' cubes filled one per cube
     // (the volume correction then moved the surface); and particles inserted at cube centres.
     // Measured: 2e-15 of rho g H and 1e-15 m/s (monolithic), 5.0e-5 and 1.9e-5 m/s (fractional
-    // step, its CG tolerance; 3e-7 and 3e-6 when first measured); no particle inserted or
-    // removed.
+    // step: one splitting pass per step since 11b1a21, as the 2D tank's; 3e-7 and 3e-6 when
+    // first measured, iterated); no particle inserted or removed.
     let text =
         |scheme: &str| tank_3d("[time]\nend = 0.5\ndt = 0.01\n[remesh]\nevery = 1", &format!("scheme = \"{scheme}\""));
     for scheme in ["monolithic", "fractional-step"] {
@@ -1309,6 +1311,25 @@ fn a_symmetry_plane_gives_the_half_of_a_symmetric_collapse() {
     // explicit scheme's +0.06 to +2.23 %). Measured now: -0.56 to +0.23 % (monolithic), -0.06
     // to +0.25 % (explicit); bound 0.75 % per pair. (The runs still differ a little: the
     // lattice's Delaunay ties are broken by insertion order, which the domain sets.)
+    // Early, the half run's run-out (front minus the column's initial half-width) against the
+    // full run's mean: with the mirror taken for a free surface (the alpha shape's check
+    // removed, 2026-12-25) it was -9.8 % (monolithic) and -6.9 % (explicit) at 0.02 s; as
+    // built +0.29 % and +0.00 %, and within -0.25..+0.51 % (explicit within 0.01 %) when the
+    // lattice's ties were broken three other ways (a trial, docs/performance.md 2026-12-25),
+    // where the pairs at 0.15 s below spread to -1.18 %. Bound 2 %.
+    for scheme in ["", "scheme = \"explicit\"\nbulk_modulus = 3.4e5"] {
+        let l0 = 0.146;
+        let (h, _) = symmetric_collapse(true, 0.02, scheme, 0.5);
+        let (f, f_left) = symmetric_collapse(false, 0.02, scheme, 0.5);
+        let gap = (h - l0) / (0.5 * (f - f_left) - l0) - 1.0;
+        eprintln!(
+            "{scheme:?}: run-out at 0.02 s: half {:.5} m against the full run's {:.5}, {:+.2} %",
+            h - l0,
+            0.5 * (f - f_left) - l0,
+            100.0 * gap
+        );
+        assert!(gap.abs() < 0.02, "{scheme:?}: the half run's run-out at 0.02 s is {:+.2} % off", 100.0 * gap);
+    }
     let safeties = [0.44, 0.46, 0.48, 0.5, 0.52];
     let mut half_mono = 0.0;
     let pair = |scheme: &str, sf: f64| {
