@@ -524,20 +524,8 @@ fn the_strongly_coupled_cavity_iterates_the_thermo_fluid_cycle() {
     let c = &b.sim.coupling[0];
     eprintln!("{schedule}\nmean iterations {:.2}, max {}, unconverged {}", c.mean(), c.max_iterations, c.unconverged);
     assert_eq!(c.unconverged, 0);
-    let nusselt = |sim: &pfem::core::simulation::Simulation<pfem::core::D2>| {
-        sim.fields.iter().find(|f| f.name() == "thermal").unwrap().figures()["heat_flow.hot"]
-    };
-    let nu = nusselt(&b.sim);
-    let staggered = pfem::core::scene::Scene::parse(
-        std::path::Path::new("staggered.toml"),
-        &pfem::cases::thermal::CavityCase::new(1e3, 20).scene(),
-    )
-    .unwrap();
-    let mut b = staggered.build::<pfem::core::D2>(None).unwrap();
-    while !b.sim.finished() {
-        b.sim.step().unwrap();
-    }
-    let nu_staggered = nusselt(&b.sim);
+    let nu = b.sim.fields.iter().find(|f| f.name() == "thermal").unwrap().figures()["heat_flow.hot"];
+    let nu_staggered = pfem::cases::thermal::CavityCase::new(1e3, 20).run(None).unwrap().nu_hot;
     eprintln!("Nu {nu}, staggered {nu_staggered}");
     assert!((nu / nu_staggered - 1.0).abs() < 2e-3, "{nu} against the staggered {nu_staggered}");
 }
