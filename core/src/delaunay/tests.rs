@@ -170,22 +170,29 @@ fn clouds_at_extreme_scales_are_tessellated_exactly() {
     build_and_certify::<D2>(&p2);
 }
 
+/// A typical step of a framed lattice of `n` points scaled by `scale`, repaired with `policy`
+/// and certified.
+fn framed_repair_at_scale<D: Dim>(n: usize, scale: f64, policy: RepairPolicy) {
+    let mut p0 = lattice::<D>(n, 0.3, 5);
+    for p in &mut p0 {
+        for k in 0..D::N {
+            p[k] *= scale;
+        }
+    }
+    let p1 = pfem_step::<D>(&p0, spacing::<D>(n) * scale, 0.1, 0.3, 6);
+    let mut t = Delaunay::<D>::with_options(&p0, Options { frame: Some(0.5), ..Options::default() }).unwrap();
+    t.repair_with(&p1, policy).unwrap();
+    certify(&p1, &t);
+}
+
 #[test]
 fn framed_repairs_at_extreme_scales_are_exact() {
     // At 1e-300 the squared displacements are zero, and the repair once pulled the frame's
     // corners back as if they had moved (a panic on their missing caller's index).
     for scale in [1e-300, 1e300] {
         for policy in [RepairPolicy::local_only(), RepairPolicy::default()] {
-            let p0: Vec<_> = lattice::<D3>(343, 0.3, 5).iter().map(|&p| p * scale).collect();
-            let p1 = pfem_step::<D3>(&p0, spacing::<D3>(343) * scale, 0.1, 0.3, 6);
-            let mut t = Delaunay::<D3>::with_options(&p0, Options { frame: Some(0.5), ..Options::default() }).unwrap();
-            t.repair_with(&p1, policy).unwrap();
-            certify(&p1, &t);
-            let q0: Vec<_> = lattice::<D2>(400, 0.3, 5).iter().map(|&p| p * scale).collect();
-            let q1 = pfem_step::<D2>(&q0, spacing::<D2>(400) * scale, 0.1, 0.3, 6);
-            let mut t = Delaunay::<D2>::with_options(&q0, Options { frame: Some(0.5), ..Options::default() }).unwrap();
-            t.repair_with(&q1, policy).unwrap();
-            certify(&q1, &t);
+            framed_repair_at_scale::<D3>(343, scale, policy);
+            framed_repair_at_scale::<D2>(400, scale, policy);
         }
     }
 }
