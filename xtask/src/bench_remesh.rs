@@ -46,17 +46,42 @@ fn best<T>(repeat: usize, mut f: impl FnMut() -> T) -> (f64, T) {
 
 /// Fastest time of each of `runs` over `repeat` rounds, the runs alternated within each round
 /// (the machine's load drifts: runs of one implementation after another's would compare
-/// different loads), with each run's last result.
-fn best_alternated(repeat: usize, runs: &mut [&mut dyn FnMut() -> usize]) -> Vec<(f64, usize)> {
+/// different loads), with each run's last count. Each run times its own work with [`timed`],
+/// so that what it prepares (a copy of its input) and what it does after (its count, the
+/// result's deallocation) stay outside the timing.
+fn best_alternated(repeat: usize, runs: &mut [&mut dyn FnMut() -> (f64, usize)]) -> Vec<(f64, usize)> {
     let mut out = vec![(f64::INFINITY, 0); runs.len()];
     for _ in 0..repeat.max(1) {
         for (run, o) in runs.iter_mut().zip(out.iter_mut()) {
-            let t0 = Instant::now();
-            let r = run();
-            *o = (o.0.min(t0.elapsed().as_secs_f64()), r);
+            let (t, r) = run();
+            *o = (o.0.min(t), r);
         }
     }
     out
+}
+
+/// The time `work` takes and `count` of its result, which is dropped after the timing.
+fn timed<T>(work: impl FnOnce() -> T, count: impl FnOnce(&T) -> usize) -> (f64, usize) {
+    let t0 = Instant::now();
+    let r = std::hint::black_box(work());
+    let t = t0.elapsed().as_secs_f64();
+    (t, count(&r))
+}
+
+/// Delaunator's triangulation of `points`: its time and its triangles.
+fn delaunator_run(points: &[delaunator::Point]) -> (f64, usize) {
+    timed(|| delaunator::triangulate(points), |t| t.len())
+}
+
+/// Spade's triangulation of `points`: its time and its triangles. Spade takes its points by
+/// value: the copy is made before the timing.
+fn spade_run(points: &[spade::Point2<f64>]) -> (f64, usize) {
+    use spade::Triangulation;
+    let points = points.to_vec();
+    timed(
+        move || spade::DelaunayTriangulation::<spade::Point2<f64>>::bulk_load(points).unwrap(),
+        |t| t.num_inner_faces(),
+    )
 }
 
 /// The point sets: random, a lattice jittered by a quarter spacing, and an exact lattice (the
@@ -77,12 +102,9 @@ fn scratch_2d(kind: &str, n: usize, repeat: usize) -> Case {
     let times = best_alternated(
         repeat,
         &mut [
-            &mut || Delaunay::<D2>::new(&pts).unwrap().simplex_count(),
-            &mut || delaunator::triangulate(&dp).len(),
-            &mut || {
-                use spade::Triangulation;
-                spade::DelaunayTriangulation::<spade::Point2<f64>>::bulk_load(sp.clone()).unwrap().num_inner_faces()
-            },
+            &mut || timed(|| Delaunay::<D2>::new(&pts).unwrap(), |t| t.simplex_count()),
+            &mut || delaunator_run(&dp),
+            &mut || spade_run(&sp),
         ],
     );
     let [(t_pfem, tri), (t_del, dtri), (t_spade, stri)] = times[..] else { unreachable!("three runs") };
@@ -124,29 +146,17 @@ fn scratch_3d(kind: &str, n: usize, repeat: usize, yard: &Yardstick) -> Case {
     let pts = cloud::<D3>(kind, n);
     // The yardsticks, timed in each round beside the build: a 3D rate has no peer to
     // be divided by, and the machine's load moves it by a third from hour to hour.
-    let (mut t, mut t_yard, mut t_spade, mut tets) = (f64::INFINITY, f64::INFINITY, f64::INFINITY, 0);
-    for _ in 0..repeat.max(1) {
-        // The build only, as CGAL's figure: the count of the tetrahedra (a pass over every
-        // cell) and the deallocation are outside the timing.
-        let t0 = Instant::now();
-        let tess = Delaunay::<D3>::new(&pts).unwrap();
-        t = t.min(t0.elapsed().as_secs_f64());
-        tets = tess.simplex_count();
-        drop(tess);
-        let t0 = Instant::now();
-        let tri = delaunator::triangulate(&yard.delaunator);
-        t_yard = t_yard.min(t0.elapsed().as_secs_f64());
-        drop(tri);
-        // (spade takes its points by value: the copy is made before the timing.)
-        let points = yard.spade.clone();
-        let t0 = Instant::now();
-        let tri = {
-            use spade::Triangulation;
-            spade::DelaunayTriangulation::<spade::Point2<f64>>::bulk_load(points).unwrap()
-        };
-        t_spade = t_spade.min(t0.elapsed().as_secs_f64());
-        drop(tri);
-    }
+    // The build only, as CGAL's figure: the count of the tetrahedra (a pass over every cell)
+    // and the deallocation are outside the timing.
+    let times = best_alternated(
+        repeat,
+        &mut [
+            &mut || timed(|| Delaunay::<D3>::new(&pts).unwrap(), |t| t.simplex_count()),
+            &mut || delaunator_run(&yard.delaunator),
+            &mut || spade_run(&yard.spade),
+        ],
+    );
+    let [(t, tets), (t_yard, _), (t_spade, _)] = times[..] else { unreachable!("three runs") };
     let mut seconds = BTreeMap::new();
     seconds.insert("pfem".to_string(), t);
     seconds.insert("yardstick_delaunator_2d_1e6".to_string(), t_yard);
@@ -177,7 +187,7 @@ fn repair_case<D: Dim>(kind: &str, n: usize, jitter: f64, shear: f64, repeat: us
     // The remesher's configuration: a fixed frame around the cloud (the hull never changes).
     let opts = Options { frame: Some(2.0), ..Options::default() };
     let base = Delaunay::<D>::with_options(&p0, opts).unwrap();
-    let (mut report, mut repair_time) = (None, f64::INFINITY);
+    let mut report = None;
     let mut repair = || {
         let mut t = base.clone();
         // As at every step of a run but the first, the tessellation has been repaired before,
@@ -186,14 +196,13 @@ fn repair_case<D: Dim>(kind: &str, n: usize, jitter: f64, shear: f64, repeat: us
         t.repair(&p0).unwrap();
         let t0 = Instant::now();
         report = Some(t.repair(&p1).unwrap());
-        repair_time = repair_time.min(t0.elapsed().as_secs_f64());
-        0
+        (t0.elapsed().as_secs_f64(), 0)
     };
     let times = best_alternated(
         repeat,
-        &mut [&mut repair, &mut || Delaunay::<D>::with_options(&p1, opts).unwrap().simplex_count()],
+        &mut [&mut repair, &mut || timed(|| Delaunay::<D>::with_options(&p1, opts).unwrap(), |t| t.simplex_count())],
     );
-    let (t_rep, t_new) = (repair_time, times[1].0);
+    let (t_rep, t_new) = (times[0].0, times[1].0);
     let mut seconds = BTreeMap::new();
     seconds.insert("pfem_repair".to_string(), t_rep);
     seconds.insert("pfem_scratch".to_string(), t_new);
