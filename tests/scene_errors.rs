@@ -81,6 +81,14 @@ fn wrong_type() {
     let text = BASE.replace("decay_rate = 0.5", "decay_rate = [1]");
     let e = err(&text);
     assert_eq!((e.line, e.key.as_str()), (line_of(&text, "decay_rate = [1]"), "fields[0].decay_rate"), "{e}");
+    // The insertion order's seed is a count: a negative one is refused where it stands.
+    let text = BASE.replace("h = 0.1", "h = 0.1\n[remesh]\norder_seed = -3");
+    let e = err(&text);
+    assert_eq!((e.line, e.key.as_str()), (line_of(&text, "order_seed"), "remesh.order_seed"), "{e}");
+    assert!(e.reason.contains("invalid value"), "{e}");
+    let text = BASE.replace("h = 0.1", "h = 0.1\n[remesh]\norder_seed = 3");
+    let s = Scene::parse(Path::new("scene.toml"), &text).unwrap();
+    assert_eq!(s.spec.remesh.map(|r| r.order_seed), Some(3));
 }
 
 #[test]

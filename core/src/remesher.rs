@@ -162,6 +162,11 @@ pub struct RemeshConfig {
     /// facet through it (fluid climbing a wall above its surface, or reaching over dry wall
     /// ahead of a front).
     pub trim_wall_tips: bool,
+    /// Seed of the tessellation's insertion order (0: the default order). In 2D the order
+    /// chooses among equally Delaunay meshes where four or more particles lie on one circle (the
+    /// diagonal of each square of a lattice fill), so a few seeds measure how much a result
+    /// depends on that choice; in 3D it changes nothing but the numbering of the cells.
+    pub order_seed: u64,
 }
 
 impl Default for RemeshConfig {
@@ -181,6 +186,7 @@ impl Default for RemeshConfig {
             repair: true,
             zones: Vec::new(),
             trim_wall_tips: true,
+            order_seed: 0,
         }
     }
 }
@@ -403,7 +409,7 @@ impl<D: Dim> Remesher<D> {
             }
             _ => Delaunay::<D>::with_options(
                 particles.positions(),
-                Options { frame: Some(FRAME_MARGIN), ..Options::default() },
+                Options { frame: Some(FRAME_MARGIN), order_seed: self.config.order_seed, ..Options::default() },
             )?,
         };
         // Exact duplicates are not vertices: remove them as particles too (a wall particle is

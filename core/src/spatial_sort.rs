@@ -197,8 +197,9 @@ pub fn hilbert_sort<D: Dim>(pts: &[D::Point], ids: &mut [u32]) {
 }
 
 /// Insertion order for `n` points: BRIO rounds (smallest first), Hilbert-sorted within each
-/// round. Rounds smaller than `MIN_ROUND` are merged into the next one.
-pub fn brio_order<D: Dim>(pts: &[D::Point]) -> Vec<u32> {
+/// round. Rounds smaller than `MIN_ROUND` are merged into the next one. `seed` chooses the
+/// rounds' random draw (0: the default order).
+pub fn brio_order<D: Dim>(pts: &[D::Point], seed: u64) -> Vec<u32> {
     const MAX_LEVEL: usize = 24;
     const MIN_ROUND: usize = 64;
     let n = pts.len();
@@ -208,7 +209,8 @@ pub fn brio_order<D: Dim>(pts: &[D::Point]) -> Vec<u32> {
     }
     let (lo, hi) = bounding_box::<D>(pts);
     // Level of point i: geometric (see `brio_level`); higher levels go first.
-    let level: Vec<u8> = (0..n).map(|i| brio_level::<D>(i).min(MAX_LEVEL) as u8).collect();
+    let salt = order_salt(seed);
+    let level: Vec<u8> = (0..n).map(|i| brio_level::<D>(i, salt).min(MAX_LEVEL) as u8).collect();
     let mut counts = [0usize; MAX_LEVEL + 1];
     for &l in &level {
         counts[l as usize] += 1;
@@ -264,9 +266,15 @@ pub fn brio_order<D: Dim>(pts: &[D::Point]) -> Vec<u32> {
 /// off its full run at one step size, where the test allows 0.75 % (docs/performance.md,
 /// 2026-12-24). The 3D tessellation does not depend on the order (its ties are broken by a
 /// symbolic perturbation).
-fn brio_level<D: Dim>(i: usize) -> usize {
+fn brio_level<D: Dim>(i: usize, salt: u64) -> usize {
     let bits = if D::N == 3 { 2 } else { 1 };
-    (mix64(i as u64).trailing_ones() / bits) as usize
+    (mix64(i as u64 ^ salt).trailing_ones() / bits) as usize
+}
+
+/// What the point indices are hashed with for the order's `seed`: nothing for seed 0, so that
+/// the default order is the one every build has had.
+fn order_salt(seed: u64) -> u64 {
+    if seed == 0 { 0 } else { mix64(seed) }
 }
 
 /// The Hilbert key of a point in the cube over the box `lo`..`hi` (a cube keeps the curve
@@ -434,7 +442,7 @@ mod tests {
             return (0..n as u32).collect();
         }
         let (lo, hi) = bounding_box::<D>(pts);
-        let level = |i: usize| brio_level::<D>(i).min(24);
+        let level = |i: usize| brio_level::<D>(i, 0).min(24);
         let mut counts = [0usize; 25];
         for i in 0..n {
             counts[level(i)] += 1;
@@ -460,14 +468,14 @@ mod tests {
     fn the_insertion_order_is_the_stable_sort_by_round_and_key() {
         for n in [65usize, 4095, 4097, 70_000] {
             let p2: Vec<_> = (0..n).map(|i| D2::point(&[(mix64(i as u64) % 1000) as f64, (i % 97) as f64])).collect();
-            assert_eq!(brio_order::<D2>(&p2), brio_order_reference::<D2>(&p2), "2D, {n} points");
+            assert_eq!(brio_order::<D2>(&p2, 0), brio_order_reference::<D2>(&p2), "2D, {n} points");
             let p3: Vec<_> = (0..n)
                 .map(|i| D3::point(&[(i % 31) as f64, (mix64(i as u64) % 50) as f64, (i / 31 % 17) as f64]))
                 .collect();
-            assert_eq!(brio_order::<D3>(&p3), brio_order_reference::<D3>(&p3), "3D, {n} points");
+            assert_eq!(brio_order::<D3>(&p3, 0), brio_order_reference::<D3>(&p3), "3D, {n} points");
             // Every point at one place: all keys equal, the order is by round then index.
             let same = vec![D2::point(&[0.5, 0.5]); n];
-            assert_eq!(brio_order::<D2>(&same), brio_order_reference::<D2>(&same), "coincident, {n} points");
+            assert_eq!(brio_order::<D2>(&same, 0), brio_order_reference::<D2>(&same), "coincident, {n} points");
         }
     }
 
@@ -477,7 +485,7 @@ mod tests {
             let n = 400_000;
             let mut counts = [0usize; 4];
             for i in 0..n {
-                counts[brio_level::<D>(i).min(3)] += 1;
+                counts[brio_level::<D>(i, 0).min(3)] += 1;
             }
             let mut left = n;
             counts[..3]
@@ -499,11 +507,11 @@ mod tests {
     #[test]
     fn brio_order_is_a_permutation() {
         let pts: Vec<_> = (0..1000).map(|i| D2::point(&[(i % 37) as f64, (i / 37) as f64])).collect();
-        let mut o = brio_order::<D2>(&pts);
+        let mut o = brio_order::<D2>(&pts, 0);
         o.sort_unstable();
         assert!(o.iter().enumerate().all(|(i, &v)| i as u32 == v));
         let pts3: Vec<_> =
             (0..500).map(|i| D3::point(&[(i % 7) as f64, (i / 7 % 7) as f64, (i / 49) as f64])).collect();
-        assert_eq!(brio_order::<D3>(&pts3).len(), 500);
+        assert_eq!(brio_order::<D3>(&pts3, 0).len(), 500);
     }
 }

@@ -181,6 +181,14 @@ pub struct Options {
     /// [`Delaunay::repair`] rebuild with a new frame. Must be positive (at 0 a point could sit
     /// on a corner) and finite.
     pub frame: Option<f64>,
+    /// Seed of the insertion order's random rounds (0, the default, is the order every build
+    /// has had). A 2D tessellation breaks its ties (four or more points on one circle, as in
+    /// every square of a lattice) by insertion order, so another seed gives another, equally
+    /// Delaunay mesh of a lattice: a way to measure how much a result depends on that choice.
+    /// A 3D tessellation breaks its ties by a symbolic perturbation: a seed renumbers its cells
+    /// and nothing else.
+    #[serde(default)]
+    pub order_seed: u64,
 }
 
 /// An axis-aligned box: (lower corner, upper corner).
@@ -298,7 +306,7 @@ impl<D: Dim> Delaunay<D> {
 
     /// Tessellates all points with the given duplicate policy.
     pub fn with_policy(pts: &[D::Point], policy: Duplicates) -> Result<Self, DelaunayError> {
-        Self::with_options(pts, Options { duplicates: policy, frame: None })
+        Self::with_options(pts, Options { duplicates: policy, ..Options::default() })
     }
 
     /// Tessellates all points with the given options.
@@ -325,7 +333,7 @@ impl<D: Dim> Delaunay<D> {
         if pts.len() * (D::N * D::N + 4) > MAX_CELLS {
             return Err(DelaunayError::TooLarge);
         }
-        let order = brio_order::<D>(pts);
+        let order = brio_order::<D>(pts, options.order_seed);
         let mut t = Self::empty(pts.len(), options.duplicates);
         t.options = options;
         // Frame corners first (local ids 0..): their box is the hull for good.

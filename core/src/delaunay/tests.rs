@@ -614,3 +614,42 @@ fn removing_2d_lattice_vertices_by_flips_keeps_the_empty_circles() {
     println!("{by_flips} of 180 lattice vertices removed by flips");
     assert!(by_flips > 0);
 }
+
+/// The triangles of `t` as sorted vertex triples (the caller's ids).
+fn triangles(t: &Delaunay<D2>) -> Vec<[u32; 3]> {
+    let mut out: Vec<[u32; 3]> = t
+        .simplices()
+        .map(|(_, mut s)| {
+            s.sort_unstable();
+            s
+        })
+        .collect();
+    out.sort_unstable();
+    out
+}
+
+#[test]
+fn an_order_seed_picks_another_delaunay_mesh_of_a_2d_lattice_and_renumbers_a_3d_one() {
+    // Seed 0 is the default order.
+    let p2 = lattice::<D2>(900, 0.0, 1);
+    let default = Delaunay::<D2>::new(&p2).unwrap();
+    let seeded = |seed| Delaunay::<D2>::with_options(&p2, Options { order_seed: seed, ..Options::default() }).unwrap();
+    assert_eq!(triangles(&seeded(0)), triangles(&default));
+    // Other seeds: exactly Delaunay, the same count and area, other diagonals.
+    for seed in [1u64, 2] {
+        let t = seeded(seed);
+        certify(&p2, &t);
+        assert_eq!(t.simplex_count(), default.simplex_count());
+        assert_eq!(t.hull_measure(), default.hull_measure());
+        let (a, b) = (triangles(&t), triangles(&default));
+        let common = a.iter().filter(|x| b.binary_search(x).is_ok()).count();
+        assert!(common < a.len() * 9 / 10, "seed {seed}: {common} of {} triangles as with seed 0", a.len());
+    }
+    // In 3D the symbolic perturbation decides the ties: the same tetrahedra, numbered otherwise.
+    let p3 = lattice::<D3>(1331, 0.0, 1);
+    let d3 = Delaunay::<D3>::new(&p3).unwrap();
+    let t3 = Delaunay::<D3>::with_options(&p3, Options { order_seed: 7, ..Options::default() }).unwrap();
+    certify(&p3, &t3);
+    assert_eq!(tetrahedra_by_coordinates(&p3, &t3), tetrahedra_by_coordinates(&p3, &d3));
+    assert!(t3.simplices().map(|(_, s)| s).ne(d3.simplices().map(|(_, s)| s)), "the cells are numbered otherwise");
+}

@@ -170,7 +170,8 @@ impl<D: Dim> Delaunay<D> {
             return None;
         }
         let local: Vec<D::Point> = vs.iter().map(|&v| pos[v as usize]).collect();
-        let sub = Delaunay::<D>::with_policy(&local, Duplicates::Reject).ok()?;
+        let options = Options { duplicates: Duplicates::Reject, frame: None, ..self.options };
+        let sub = Delaunay::<D>::with_options(&local, options).ok()?;
         // The small tessellation's cells in our local ids.
         let to_ours = |s: &D::Simplex| {
             let mut g = *s;
@@ -318,7 +319,10 @@ impl<D: Dim> Delaunay<D> {
                 let options = Options { duplicates: self.policy, ..self.options };
                 Delaunay::<D>::with_frame(&pts, options, Some((pos[..k as usize].to_vec(), safe)))?
             }
-            None => Delaunay::<D>::with_policy(&pts, self.policy)?,
+            None => {
+                let options = Options { duplicates: self.policy, frame: None, ..self.options };
+                Delaunay::<D>::with_options(&pts, options)?
+            }
         };
         self.adopt(sub, &ids, frame.map_or(0, |f| f.0));
         Ok(())
