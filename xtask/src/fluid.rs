@@ -213,7 +213,26 @@ fn plot_front(path: &Path, runs: &[(String, &Run)], mm: &[(f64, f64)]) -> Result
 }
 
 /// `cargo xtask validate fluid`.
-pub fn validate(out: &Path, long: bool) -> Result<(), String> {
+/// The largest front difference between L/20 and L/40 at the experiment's times, both runs
+/// meshed with the insertion order's `seed`: which of the equally Delaunay meshes of the
+/// lattice fill's co-circular squares each remesh takes.
+fn convergence_gap(mm: &[(f64, f64)], end: f64, seed: u64) -> Result<f64, String> {
+    let mut z = Vec::new();
+    for n in [20u32, 40] {
+        let base = dam_break_scene(n, "fractional-step/passes=iterate", end, 0.5);
+        let scene = base.replace("[remesh]\nevery = 1\n", &format!("[remesh]\nevery = 1\norder_seed = {seed}\n"));
+        if scene == base {
+            return Err("the dam break scene has no `[remesh] every = 1` to take the order seed".into());
+        }
+        let r = run_scene(&scene)?;
+        println!("  order seed {seed}, h = L/{n}: {} steps, {}", r.steps, r.status);
+        z.push(r);
+    }
+    let gaps = compared(mm).filter_map(|&(t, _)| Some((z[0].z_at(t)? - z[1].z_at(t)?).abs() / z[1].z_at(t)?));
+    Ok(gaps.fold(0.0, f64::max))
+}
+
+pub fn validate(out: &Path, long: bool, seeds: u64) -> Result<(), String> {
     std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
     let mm = martin_moyce()?;
     let end = 0.25;
@@ -281,6 +300,23 @@ pub fn validate(out: &Path, long: bool) -> Result<(), String> {
     }
     println!("largest front difference between L/20 and L/40: {:.1} %", 100.0 * worst_conv);
     json.insert("convergence_l20_l40".into(), serde_json::json!(worst_conv));
+    if seeds > 1 {
+        let mut gaps = vec![worst_conv];
+        for seed in 1..seeds {
+            gaps.push(convergence_gap(&mm, end, seed)?);
+        }
+        let mut sorted = gaps.clone();
+        sorted.sort_by(f64::total_cmp);
+        let mean = gaps.iter().sum::<f64>() / gaps.len() as f64;
+        println!(
+            "over {seeds} insertion orders (remesh.order_seed 0..{}): {} %; mean {:.1} %, median {:.1} %",
+            seeds - 1,
+            gaps.iter().map(|g| format!("{:.1}", 100.0 * g)).collect::<Vec<_>>().join(", "),
+            100.0 * mean,
+            100.0 * sorted[sorted.len() / 2]
+        );
+        json.insert("convergence_l20_l40_by_order_seed".into(), serde_json::json!(gaps));
+    }
     if !within(worst_conv, 0.03) {
         misses.push(format!("the front at L/20 and L/40 differs by {:.1} % (bound 3 %)", 100.0 * worst_conv));
     }

@@ -82,6 +82,11 @@ enum Validate {
         /// Also run the dam break to t = 4 s for the long-time volume.
         #[arg(long)]
         long: bool,
+        /// Also measure the L/20 - L/40 front difference over this many insertion orders
+        /// (`remesh.order_seed` 0, 1, ...): how much of it the choice among equally Delaunay
+        /// meshes of the lattice fill makes. The bound is checked on seed 0.
+        #[arg(long, default_value_t = 1)]
+        seeds: u64,
     },
 }
 
@@ -194,8 +199,8 @@ fn main() {
             let o = thermal::Options { scheme, passes, dt_scale, end };
             thermal::validate(&out.unwrap_or_else(thermal::default_out), &ra, &n, &o)
         }
-        Task::Validate { what: Validate::Fluid { out, long } } => {
-            fluid::validate(&out.unwrap_or_else(fluid::default_out), long)
+        Task::Validate { what: Validate::Fluid { out, long, seeds } } => {
+            fluid::validate(&out.unwrap_or_else(fluid::default_out), long, seeds)
         }
         Task::Study { what: Study::DamBreak { out, schemes, n, explicit_n, safety, replot } } => {
             let out = out.unwrap_or_else(fluid::default_out);
