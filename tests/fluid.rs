@@ -1308,21 +1308,21 @@ type = "fluid"
 #[test]
 fn a_symmetry_plane_gives_the_half_of_a_symmetric_collapse() {
     // A column 2 L wide collapsing both ways (h = L/10), and its right half against a symmetry
-    // plane: the fronts at 0.15 s agree, and nothing crosses the plane. The mesh boundary on the
-    // plane is a mirror, not a free surface: until the alpha shape knew it, the cell between
+    // plane: the fronts agree early and, in the median over step sizes, at 0.15 s, and nothing
+    // crosses the plane. The mesh boundary on the plane is a mirror, not a free surface: until
+    // the alpha shape knew it, the cell between
     // the plane's lowest fluid particle and the floor looked like a wall tip (two wall
     // particles and a free facet through the third) and went, so that particle fell: 64 times
     // the full run's speed after one step, the front 11 % behind, and at 0.15 s the half runs
     // were -1.23 to +1.20 % off the full ones (one pair per step safety 0.44 ... 0.52; the
     // explicit scheme's +0.06 to +2.23 %). Measured now: -0.56 to +0.23 % (monolithic), -0.06
-    // to +0.25 % (explicit); bound 0.75 % per pair. (The runs still differ a little: the
-    // lattice's Delaunay ties are broken by insertion order, which the domain sets.)
+    // to +0.25 % (explicit).
     // Early, the half run's run-out (front minus the column's initial half-width) against the
     // full run's mean: with the mirror taken for a free surface (the alpha shape's check
     // removed, 2026-12-25) it was -9.8 % (monolithic) and -6.9 % (explicit) at 0.02 s; as
-    // built +0.29 % and +0.00 %, and within -0.25..+0.51 % (explicit within 0.01 %) when the
-    // lattice's ties were broken three other ways (a trial, docs/performance.md 2026-12-25),
-    // where the pairs at 0.15 s below spread to -1.18 %. Bound 2 %.
+    // built +0.29 % and +0.00 %; with the lattice's ties broken otherwise, within -0.25..+0.51
+    // % (three trial tie rules, docs/performance.md 2026-12-25) and -0.25..+0.29 % (explicit
+    // within 0.01 %; `remesh.order_seed` 1-4). Bound 2 %.
     for scheme in ["", "scheme = \"explicit\"\nbulk_modulus = 3.4e5"] {
         let l0 = COLLAPSE_HALF_WIDTH;
         let (h, _) = symmetric_collapse(true, 0.02, scheme, 0.5);
@@ -1335,9 +1335,19 @@ fn a_symmetry_plane_gives_the_half_of_a_symmetric_collapse() {
         );
         assert!(gap.abs() < 0.02, "{scheme:?}: the half run's run-out at 0.02 s is {:+.2} % off", 100.0 * gap);
     }
+    // Late, at 0.15 s: one pair per step safety, the half run's front against the mean of the
+    // full run's two. A single explicit pair there depends on which of the equally Delaunay
+    // meshes of the lattice fill each run takes (the insertion order breaks the ties, and the
+    // domain sets the order): over `remesh.order_seed` 1-4 the explicit pair at safety 0.46
+    // came out -0.13, -1.83, -1.89 and -3.05 % (the default order: within -0.06..+0.25 %), the
+    // other explicit pairs within -0.25..+0.60 %, every monolithic pair within -0.28..+0.49 %.
+    // A fault of the mirror shifts every pair; a mesh draw moves one. So each pair is bounded
+    // by its scheme's measured spread (0.75 % monolithic, 4 % explicit: the run stays on
+    // course), and the median of the five by 0.75 % (over the four seeds, explicit -0.02..+0.25
+    // %, monolithic -0.01..+0.05 %).
     let safeties = [0.44, 0.46, 0.48, 0.5, 0.52];
     let mut half_mono = 0.0;
-    let pair = |scheme: &str, sf: f64| {
+    let pair = |scheme: &str, sf: f64, bound: f64| {
         let (h, h_left) = symmetric_collapse(true, 0.15, scheme, sf);
         let (f, f_left) = symmetric_collapse(false, 0.15, scheme, sf);
         let gap = h / (0.5 * (f - f_left)) - 1.0;
@@ -1346,19 +1356,27 @@ fn a_symmetry_plane_gives_the_half_of_a_symmetric_collapse() {
             100.0 * gap
         );
         assert!(h_left >= 0.0, "crossed the plane: {h_left}");
-        assert!(gap.abs() < 0.0075, "half {h} against full {f} (left {f_left})");
-        h
+        assert!(gap.abs() < bound, "half {h} against full {f} (left {f_left})");
+        (h, gap)
     };
+    let median_gap = |mut gaps: Vec<f64>, scheme: &str| {
+        gaps.sort_by(f64::total_cmp);
+        let m = gaps[gaps.len() / 2];
+        eprintln!("{scheme:?}: median gap at 0.15 s {:+.2} %", 100.0 * m);
+        assert!(m.abs() < 0.0075, "{scheme:?}: the median gap at 0.15 s is {:+.2} %", 100.0 * m);
+    };
+    let mut gaps = Vec::new();
     for &sf in &safeties {
-        let h = pair("", sf);
+        let (h, gap) = pair("", sf, 0.0075);
+        gaps.push(gap);
         if sf == 0.5 {
             half_mono = h;
         }
     }
+    median_gap(gaps, "");
     // The explicit scheme holds the plane's component inside each sub-step.
-    for &sf in &safeties {
-        pair("scheme = \"explicit\"\nbulk_modulus = 3.4e5", sf);
-    }
+    let explicit = "scheme = \"explicit\"\nbulk_modulus = 3.4e5";
+    median_gap(safeties.iter().map(|&sf| pair(explicit, sf, 0.04).1).collect(), explicit);
     // The fractional step's half run (its velocity blocks hold the plane's component as an
     // identity row) ends where the monolithic half run does, to its inner tolerances.
     let (half_fs, half_fs_left) =
