@@ -165,7 +165,8 @@ pub struct RemeshConfig {
     /// Seed of the tessellation's insertion order (0: the default order). In 2D the order
     /// chooses among equally Delaunay meshes where four or more particles lie on one circle (the
     /// diagonal of each square of a lattice fill), so a few seeds measure how much a result
-    /// depends on that choice; in 3D it changes nothing but the numbering of the cells.
+    /// depends on that choice; in 3D it gives the same tetrahedra, numbered otherwise, so the
+    /// results differ by round-off only.
     pub order_seed: u64,
 }
 

@@ -198,7 +198,8 @@ pub fn hilbert_sort<D: Dim>(pts: &[D::Point], ids: &mut [u32]) {
 
 /// Insertion order for `n` points: BRIO rounds (smallest first), Hilbert-sorted within each
 /// round. Rounds smaller than `MIN_ROUND` are merged into the next one. `seed` chooses the
-/// rounds' random draw (0: the default order).
+/// rounds' random draw (0: the default order; at most `MIN_ROUND` points make one round, which
+/// no seed changes).
 pub fn brio_order<D: Dim>(pts: &[D::Point], seed: u64) -> Vec<u32> {
     const MAX_LEVEL: usize = 24;
     const MIN_ROUND: usize = 64;
@@ -442,7 +443,10 @@ mod tests {
             return (0..n as u32).collect();
         }
         let (lo, hi) = bounding_box::<D>(pts);
-        let level = |i: usize| brio_level::<D>(i, 0).min(24);
+        // The levels as first written (one or two trailing one bits of the index's hash per
+        // level), not through `brio_level`: seed 0 must keep this order.
+        let bits = if D::N == 3 { 2 } else { 1 };
+        let level = |i: usize| ((mix64(i as u64).trailing_ones() / bits) as usize).min(24);
         let mut counts = [0usize; 25];
         for i in 0..n {
             counts[level(i)] += 1;
@@ -469,6 +473,9 @@ mod tests {
         for n in [65usize, 4095, 4097, 70_000] {
             let p2: Vec<_> = (0..n).map(|i| D2::point(&[(mix64(i as u64) % 1000) as f64, (i % 97) as f64])).collect();
             assert_eq!(brio_order::<D2>(&p2, 0), brio_order_reference::<D2>(&p2), "2D, {n} points");
+            if n > 4096 {
+                assert_ne!(brio_order::<D2>(&p2, 1), brio_order::<D2>(&p2, 0), "another seed, another order");
+            }
             let p3: Vec<_> = (0..n)
                 .map(|i| D3::point(&[(i % 31) as f64, (mix64(i as u64) % 50) as f64, (i / 31 % 17) as f64]))
                 .collect();

@@ -182,12 +182,12 @@ pub struct Options {
     /// on a corner) and finite.
     pub frame: Option<f64>,
     /// Seed of the insertion order's random rounds (0, the default, is the order every build
-    /// has had). A 2D tessellation breaks its ties (four or more points on one circle, as in
-    /// every square of a lattice) by insertion order, so another seed gives another, equally
-    /// Delaunay mesh of a lattice: a way to measure how much a result depends on that choice.
-    /// A 3D tessellation breaks its ties by a symbolic perturbation: a seed renumbers its cells
-    /// and nothing else.
-    #[serde(default)]
+    /// has had; builds of at most 64 points have one round and ignore it). A 2D tessellation
+    /// breaks its ties (four or more points on one circle, as in every square of a lattice) by
+    /// insertion order, so another seed gives another, equally Delaunay mesh of a lattice: a
+    /// way to measure how much a result depends on that choice. A 3D tessellation breaks its
+    /// ties by a symbolic perturbation: another seed gives the same tetrahedra, numbered
+    /// otherwise (so a run's sums go in another order and its results differ by round-off).
     pub order_seed: u64,
 }
 

@@ -630,17 +630,16 @@ fn triangles(t: &Delaunay<D2>) -> Vec<[u32; 3]> {
 
 #[test]
 fn an_order_seed_picks_another_delaunay_mesh_of_a_2d_lattice_and_renumbers_a_3d_one() {
-    // Seed 0 is the default order.
+    // (That seed 0 keeps the order every build has had is checked in spatial_sort.)
     let p2 = lattice::<D2>(900, 0.0, 1);
     let default = Delaunay::<D2>::new(&p2).unwrap();
     let seeded = |seed| Delaunay::<D2>::with_options(&p2, Options { order_seed: seed, ..Options::default() }).unwrap();
-    assert_eq!(triangles(&seeded(0)), triangles(&default));
     // Other seeds: exactly Delaunay, the same count and area, other diagonals.
     for seed in [1u64, 2] {
         let t = seeded(seed);
         certify(&p2, &t);
         assert_eq!(t.simplex_count(), default.simplex_count());
-        assert_eq!(t.hull_measure(), default.hull_measure());
+        assert!((t.hull_measure() / default.hull_measure() - 1.0).abs() < 1e-12);
         let (a, b) = (triangles(&t), triangles(&default));
         let common = a.iter().filter(|x| b.binary_search(x).is_ok()).count();
         assert!(common < a.len() * 9 / 10, "seed {seed}: {common} of {} triangles as with seed 0", a.len());

@@ -17,8 +17,10 @@ use serde::{Deserialize, Serialize};
 /// 02: the saved 3D tessellation breaks in-sphere ties by the symbolic perturbation, which the
 /// repair relies on (it does not retest facets whose points did not move); a 01 tessellation
 /// may break them otherwise. 03: the remesher carries its mirror planes, the fluid's state its
-/// pressure order (a 02 checkpoint cannot be decoded).
-const MAGIC: &[u8; 8] = b"PFEMCK03";
+/// pressure order (a 02 checkpoint cannot be decoded). 04: the remesher's configuration and
+/// the tessellation's options carry the insertion order's seed (postcard stores fields by
+/// position, so a 03 checkpoint cannot be decoded).
+const MAGIC: &[u8; 8] = b"PFEMCK04";
 
 /// Output bookkeeping carried across a restart.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
