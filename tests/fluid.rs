@@ -1308,8 +1308,8 @@ type = "fluid"
 #[test]
 fn a_symmetry_plane_gives_the_half_of_a_symmetric_collapse() {
     // A column 2 L wide collapsing both ways (h = L/10), and its right half against a symmetry
-    // plane: the fronts agree early and, in the median over step sizes, at 0.15 s, and nothing
-    // crosses the plane. The mesh boundary on the plane is a mirror, not a free surface: until
+    // plane: the fronts agree early and at 0.15 s (the explicit scheme's in the median over
+    // step sizes), and nothing crosses the plane. The mesh boundary on the plane is a mirror, not a free surface: until
     // the alpha shape knew it, the cell between
     // the plane's lowest fluid particle and the floor looked like a wall tip (two wall
     // particles and a free facet through the third) and went, so that particle fell: 64 times
@@ -1341,10 +1341,10 @@ fn a_symmetry_plane_gives_the_half_of_a_symmetric_collapse() {
     // domain sets the order): over `remesh.order_seed` 1-4 the explicit pair at safety 0.46
     // came out -0.13, -1.83, -1.89 and -3.05 % (the default order: within -0.06..+0.25 %), the
     // other explicit pairs within -0.25..+0.60 %, every monolithic pair within -0.28..+0.49 %.
-    // A fault of the mirror shifts every pair; a mesh draw moves one. So each pair is bounded
-    // by its scheme's measured spread (0.75 % monolithic, 4 % explicit: the run stays on
-    // course), and the median of the five by 0.75 % (over the four seeds, explicit -0.02..+0.25
-    // %, monolithic -0.01..+0.05 %).
+    // (A trial tie rule, the symbolic perturbation of 2026-12-25, gave a monolithic pair of
+    // -0.98 %.) A fault of the mirror shifts every pair; a mesh draw moves one. So each
+    // monolithic pair is bounded by 0.75 %; each explicit one by 4 % (the run stays on course),
+    // and the explicit pairs' median by 0.75 % (-0.02..+0.25 % over the four seeds).
     let safeties = [0.44, 0.46, 0.48, 0.5, 0.52];
     let mut half_mono = 0.0;
     let pair = |scheme: &str, sf: f64, bound: f64| {
@@ -1359,24 +1359,19 @@ fn a_symmetry_plane_gives_the_half_of_a_symmetric_collapse() {
         assert!(gap.abs() < bound, "half {h} against full {f} (left {f_left})");
         (h, gap)
     };
-    let median_gap = |mut gaps: Vec<f64>, scheme: &str| {
-        gaps.sort_by(f64::total_cmp);
-        let m = gaps[gaps.len() / 2];
-        eprintln!("{scheme:?}: median gap at 0.15 s {:+.2} %", 100.0 * m);
-        assert!(m.abs() < 0.0075, "{scheme:?}: the median gap at 0.15 s is {:+.2} %", 100.0 * m);
-    };
-    let mut gaps = Vec::new();
     for &sf in &safeties {
-        let (h, gap) = pair("", sf, 0.0075);
-        gaps.push(gap);
+        let (h, _) = pair("", sf, 0.0075);
         if sf == 0.5 {
             half_mono = h;
         }
     }
-    median_gap(gaps, "");
     // The explicit scheme holds the plane's component inside each sub-step.
     let explicit = "scheme = \"explicit\"\nbulk_modulus = 3.4e5";
-    median_gap(safeties.iter().map(|&sf| pair(explicit, sf, 0.04).1).collect(), explicit);
+    let mut gaps: Vec<f64> = safeties.iter().map(|&sf| pair(explicit, sf, 0.04).1).collect();
+    gaps.sort_by(f64::total_cmp);
+    let median = gaps[gaps.len() / 2];
+    eprintln!("explicit: median gap at 0.15 s {:+.2} %", 100.0 * median);
+    assert!(median.abs() < 0.0075, "explicit: the median gap at 0.15 s is {:+.2} %", 100.0 * median);
     // The fractional step's half run (its velocity blocks hold the plane's component as an
     // identity row) ends where the monolithic half run does, to its inner tolerances.
     let (half_fs, half_fs_left) =

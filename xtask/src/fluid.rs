@@ -212,7 +212,6 @@ fn plot_front(path: &Path, runs: &[(String, &Run)], mm: &[(f64, f64)]) -> Result
     root.present().map_err(|e| e.to_string())
 }
 
-/// `cargo xtask validate fluid`.
 /// The largest front difference between L/20 and L/40 at the experiment's times, both runs
 /// meshed with the insertion order's `seed`: which of the equally Delaunay meshes of the
 /// lattice fill's co-circular squares each remesh takes.
@@ -226,12 +225,22 @@ fn convergence_gap(mm: &[(f64, f64)], end: f64, seed: u64) -> Result<f64, String
         }
         let r = run_scene(&scene)?;
         println!("  order seed {seed}, h = L/{n}: {} steps, {}", r.steps, r.status);
+        if r.status != "completed" {
+            return Err(format!("order seed {seed}, h = L/{n}: {}", r.status));
+        }
         z.push(r);
     }
-    let gaps = compared(mm).filter_map(|&(t, _)| Some((z[0].z_at(t)? - z[1].z_at(t)?).abs() / z[1].z_at(t)?));
-    Ok(gaps.fold(0.0, f64::max))
+    let mut worst: f64 = 0.0;
+    for &(t, _) in compared(mm) {
+        let (Some(a), Some(b)) = (z[0].z_at(t), z[1].z_at(t)) else {
+            return Err(format!("order seed {seed}: no front at T = {t:.3}"));
+        };
+        worst = worst.max((a - b).abs() / b);
+    }
+    Ok(worst)
 }
 
+/// `cargo xtask validate fluid`.
 pub fn validate(out: &Path, long: bool, seeds: u64) -> Result<(), String> {
     std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
     let mm = martin_moyce()?;
@@ -308,12 +317,14 @@ pub fn validate(out: &Path, long: bool, seeds: u64) -> Result<(), String> {
         let mut sorted = gaps.clone();
         sorted.sort_by(f64::total_cmp);
         let mean = gaps.iter().sum::<f64>() / gaps.len() as f64;
+        let k = sorted.len();
+        let median = if k % 2 == 1 { sorted[k / 2] } else { 0.5 * (sorted[k / 2 - 1] + sorted[k / 2]) };
         println!(
             "over {seeds} insertion orders (remesh.order_seed 0..{}): {} %; mean {:.1} %, median {:.1} %",
             seeds - 1,
             gaps.iter().map(|g| format!("{:.1}", 100.0 * g)).collect::<Vec<_>>().join(", "),
             100.0 * mean,
-            100.0 * sorted[sorted.len() / 2]
+            100.0 * median
         );
         json.insert("convergence_l20_l40_by_order_seed".into(), serde_json::json!(gaps));
     }
