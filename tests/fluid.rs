@@ -1309,21 +1309,21 @@ type = "fluid"
 fn a_symmetry_plane_gives_the_half_of_a_symmetric_collapse() {
     // A column 2 L wide collapsing both ways (h = L/10), and its right half against a symmetry
     // plane: the fronts agree early and at 0.15 s (the explicit scheme's in the median over
-    // step sizes), and nothing crosses the plane. The mesh boundary on the plane is a mirror, not a free surface: until
-    // the alpha shape knew it, the cell between
-    // the plane's lowest fluid particle and the floor looked like a wall tip (two wall
-    // particles and a free facet through the third) and went, so that particle fell: 64 times
-    // the full run's speed after one step, the front 11 % behind, and at 0.15 s the half runs
-    // were -1.23 to +1.20 % off the full ones (one pair per step safety 0.44 ... 0.52; the
-    // explicit scheme's +0.06 to +2.23 %). Measured now: -0.56 to +0.23 % (monolithic), -0.06
-    // to +0.25 % (explicit).
+    // step sizes), and nothing crosses the plane. The mesh boundary on the plane is a mirror,
+    // not a free surface: until the alpha shape knew it, the cell between the plane's lowest
+    // fluid particle and the floor looked like a wall tip (two wall particles and a free facet
+    // through the third) and went, so that particle fell: 64 times the full run's speed after
+    // one step, the front 11 % behind, and at 0.15 s the half runs were -1.23 to +1.20 % off
+    // the full ones (one pair per step safety 0.44 ... 0.52; the explicit scheme's +0.06 to
+    // +2.23 %). Measured now: -0.56 to +0.23 % (monolithic), -0.06 to +0.25 % (explicit).
     // Early, the half run's run-out (front minus the column's initial half-width) against the
     // full run's mean: with the mirror taken for a free surface (the alpha shape's check
     // removed, 2026-12-25) it was -9.8 % (monolithic) and -6.9 % (explicit) at 0.02 s; as
     // built +0.29 % and +0.00 %; with the lattice's ties broken otherwise, within -0.25..+0.51
     // % (three trial tie rules, docs/performance.md 2026-12-25) and -0.25..+0.29 % (explicit
     // within 0.01 %; `remesh.order_seed` 1-4). Bound 2 %.
-    for scheme in ["", "scheme = \"explicit\"\nbulk_modulus = 3.4e5"] {
+    let explicit = "scheme = \"explicit\"\nbulk_modulus = 3.4e5";
+    for scheme in ["", explicit] {
         let l0 = COLLAPSE_HALF_WIDTH;
         let (h, _) = symmetric_collapse(true, 0.02, scheme, 0.5);
         let (f, f_left) = symmetric_collapse(false, 0.02, scheme, 0.5);
@@ -1366,7 +1366,6 @@ fn a_symmetry_plane_gives_the_half_of_a_symmetric_collapse() {
         }
     }
     // The explicit scheme holds the plane's component inside each sub-step.
-    let explicit = "scheme = \"explicit\"\nbulk_modulus = 3.4e5";
     let mut gaps: Vec<f64> = safeties.iter().map(|&sf| pair(explicit, sf, 0.04).1).collect();
     gaps.sort_by(f64::total_cmp);
     let median = gaps[gaps.len() / 2];

@@ -115,6 +115,12 @@ impl Run {
         })
     }
 
+    /// |Z - Z_other| / Z_other at `T = tt`, when both runs reach it.
+    pub fn front_gap(&self, other: &Run, tt: f64) -> Option<f64> {
+        let (a, b) = (self.z_at(tt)?, other.z_at(tt)?);
+        Some((a - b).abs() / b)
+    }
+
     /// Largest relative volume change up to time `t`.
     pub fn volume_change_until(&self, t: f64) -> f64 {
         let v0 = self.series[0].2;
@@ -218,12 +224,7 @@ fn plot_front(path: &Path, runs: &[(String, &Run)], mm: &[(f64, f64)]) -> Result
 fn convergence_gap(mm: &[(f64, f64)], end: f64, seed: u64) -> Result<f64, String> {
     let mut z = Vec::new();
     for n in [20u32, 40] {
-        let base = dam_break_scene(n, "fractional-step/passes=iterate", end, 0.5);
-        let scene = base.replace("[remesh]\nevery = 1\n", &format!("[remesh]\nevery = 1\norder_seed = {seed}\n"));
-        if scene == base {
-            return Err("the dam break scene has no `[remesh] every = 1` to take the order seed".into());
-        }
-        let r = run_scene(&scene)?;
+        let r = run_scene(&validation_scene(n, end, seed)?)?;
         println!("  order seed {seed}, h = L/{n}: {} steps, {}", r.steps, r.status);
         if r.status != "completed" {
             return Err(format!("order seed {seed}, h = L/{n}: {}", r.status));
@@ -232,12 +233,24 @@ fn convergence_gap(mm: &[(f64, f64)], end: f64, seed: u64) -> Result<f64, String
     }
     let mut worst: f64 = 0.0;
     for &(t, _) in compared(mm) {
-        let (Some(a), Some(b)) = (z[0].z_at(t), z[1].z_at(t)) else {
-            return Err(format!("order seed {seed}: no front at T = {t:.3}"));
-        };
-        worst = worst.max((a - b).abs() / b);
+        let gap = z[0].front_gap(&z[1], t).ok_or_else(|| format!("order seed {seed}: no front at T = {t:.3}"))?;
+        worst = worst.max(gap);
     }
     Ok(worst)
+}
+
+/// The validation's dam break at h = L/`n` to `end` (fractional step, iterated; step safety
+/// 0.5), meshed with the insertion order's `seed` (0: the default order, the scene unchanged).
+fn validation_scene(n: u32, end: f64, seed: u64) -> Result<String, String> {
+    let base = dam_break_scene(n, "fractional-step/passes=iterate", end, 0.5);
+    if seed == 0 {
+        return Ok(base);
+    }
+    let scene = base.replace("[remesh]\nevery = 1\n", &format!("[remesh]\nevery = 1\norder_seed = {seed}\n"));
+    if scene == base {
+        return Err("the dam break scene has no `[remesh] every = 1` to take the order seed".into());
+    }
+    Ok(scene)
 }
 
 /// `cargo xtask validate fluid`.
@@ -248,7 +261,7 @@ pub fn validate(out: &Path, long: bool, seeds: u64) -> Result<(), String> {
     let mut runs = Vec::new();
     for n in [20u32, 40] {
         println!("dam break h = L/{n}, fractional step (iterated), to t = {end} s ...");
-        let r = run_scene(&dam_break_scene(n, "fractional-step/passes=iterate", end, 0.5))?;
+        let r = run_scene(&validation_scene(n, end, 0)?)?;
         println!("  {} steps, {:.1} s, {} particles, {}", r.steps, r.seconds, r.particles, r.status);
         runs.push((n, r));
     }
@@ -335,7 +348,7 @@ pub fn validate(out: &Path, long: bool, seeds: u64) -> Result<(), String> {
         // With the volume correction (the default) and without it: the share remeshing makes.
         for (key, extra) in [("volume_4s", ""), ("volume_4s_uncorrected", "volume_correction = false\n")] {
             println!("\nvolume to t = 4 s at h = L/20 {extra}...");
-            let r = run_scene(&(dam_break_scene(20, "fractional-step/passes=iterate", 4.0, 0.5) + extra))?;
+            let r = run_scene(&(validation_scene(20, 4.0, 0)? + extra))?;
             let at = |t: f64| r.volume_change_until(t);
             println!(
                 "  {}: largest volume change to 0.25 s {:.2} %, to 1 s {:.2} %, to 2 s {:.2} %, to 4 s {:.2} % ({} steps, {:.0} s wall)",
@@ -428,10 +441,7 @@ pub fn study(
     for (k, (scheme, n, _, r)) in rows.iter().enumerate() {
         let d = deviations(r, &mm);
         let vs_exp = d.iter().map(|x| x.1.abs()).sum::<f64>() / d.len().max(1) as f64;
-        let vs_fine = times
-            .iter()
-            .filter_map(|&t| Some((r.z_at(t)? - rows[finest].3.z_at(t)?).abs() / rows[finest].3.z_at(t)?))
-            .fold(0.0, f64::max);
+        let vs_fine = times.iter().filter_map(|&t| r.front_gap(&rows[finest].3, t)).fold(0.0, f64::max);
         let dt = r.series.last().map_or(0.0, |s| s.0) / r.steps.max(1) as f64;
         csv += &format!(
             "{scheme},{},{dt:.3e},{},{},{:.3},{vs_exp:.4},{},{:.4},{}\n",
