@@ -257,6 +257,8 @@ struct Scratch<D: Dim> {
     new_verts: Vec<D::Simplex>,
     new_cells: Vec<u32>,
     ridges: RidgeTable,
+    /// 3D: the cone's links by directed edges, for cavities of up to 31 boundary vertices.
+    cone: ConeLinks,
     /// 2D: the cone's ridges (vertices) seen once so far, with their cell and slot.
     open: Vec<(u32, u32)>,
 }
@@ -270,6 +272,7 @@ impl<D: Dim> Default for Scratch<D> {
             new_verts: Vec::new(),
             new_cells: Vec::new(),
             ridges: RidgeTable::new(),
+            cone: ConeLinks::default(),
             open: Vec::new(),
         }
     }
@@ -738,7 +741,8 @@ impl<D: Dim> Delaunay<D> {
     fn fill_cavity(&mut self, v: u32) {
         let sc = &mut self.scratch;
         // The boundary cells' vertices, before the cavity's ids are reused; each new cell is
-        // its boundary cell with `v` in the boundary facet's slot. (Patching one slot of a
+        // its boundary cell with `v` in the boundary facet's slot (in 3D, but for the ridge
+        // table's rare cavities, reordered with `v` last: [`ConeLinks`]). (Patching one slot of a
         // copy and reading the copy whole made the processor wait for the patch: 4 % of a
         // 3D build.)
         sc.new_verts.clear();
@@ -760,12 +764,16 @@ impl<D: Dim> Delaunay<D> {
             };
             sc.new_cells.push(c);
         }
+        let cells = &mut self.cells;
+        if D::N == 3 && sc.cone.link::<D>(cells, &sc.boundary, &sc.new_cells, &sc.new_verts, v, self.is_vtx.len()) {
+            self.after_fill();
+            return;
+        }
         if D::N == 3 {
             sc.ridges.reset(nb * D::N);
         } else {
             sc.open.clear();
         }
-        let cells = &mut self.cells;
         for k in 0..nb {
             let b = sc.boundary[k];
             let c = sc.new_cells[k];
@@ -801,6 +809,13 @@ impl<D: Dim> Delaunay<D> {
                 }
             }
         }
+        self.after_fill();
+    }
+
+    /// Keeps the vertex map valid over the new cells of a filled cavity, and makes one of them
+    /// the next walk's start.
+    fn after_fill(&mut self) {
+        let (sc, cells) = (&self.scratch, &self.cells);
         // Every vertex of a cavity cell is a vertex of a new cell, so a valid vertex map stays
         // valid (a build's is not made: this costs it one test per insertion).
         if self.vertex_cells_valid {
@@ -1103,6 +1118,111 @@ fn ridge_key<D: Dim>(s: &D::Simplex, a: usize, b: usize) -> u64 {
     let (x, y) = (s[i as usize], s[j as usize]);
     let (lo, hi) = if x < y { (x, y) } else { (y, x) };
     ((lo as u64) << 32) | hi as u64
+}
+
+/// The links among a 3D cavity's new cells, by directed edges instead of hashed ridges (the
+/// scheme of Marot, Pellerin and Remacle's HXT, 2019): no key comparisons, where each probe
+/// of [`RidgeTable`] branched on whether its ridge had been seen.
+///
+/// Each new cell is its boundary facet's three vertices, ordered so that the cell is positive
+/// (a ghost by the convention of its hull facet), with the new vertex last. The faces through
+/// the new vertex are then those opposite slots 0, 1 and 2, and the one opposite slot `j` holds
+/// the edge `(j + 1, j + 2)` (mod 3); the neighbour across it, positive too, holds the same
+/// edge reversed. Each cell writes its three faces under their edges in a matrix of the
+/// boundary vertices' small ids, then reads its neighbours under the reversed edges. Its
+/// arrays are allocated on first use (`Default`, used by `mem::take` of the scratch space,
+/// allocates nothing).
+#[derive(Debug, Clone, Default)]
+struct ConeLinks {
+    /// Per local vertex, and last the vertex at infinity: `stamp << 6 | small id`.
+    ids: Vec<u32>,
+    /// The current insertion's stamp (never 0, so fresh entries match none).
+    stamp: u32,
+    /// Directed edge `(a, b)` of small ids, at `a * 32 + b` -> the encoded (cell, slot) whose
+    /// face through the new vertex holds it.
+    map: Vec<u32>,
+    /// Each new cell's small ids, by slot.
+    small: Vec<[u8; 3]>,
+}
+
+/// `FACET_ORDER[i]`: the slots other than `i`, ordered so that `(x, y, z, i)` is an even
+/// permutation of `(0, 1, 2, 3)`: a positive cell with vertex `i` replaced by the new vertex
+/// stays positive when its vertices are read in this order, the new vertex last.
+const FACET_ORDER: [[usize; 3]; 4] = [[1, 3, 2], [0, 2, 3], [0, 3, 1], [0, 1, 2]];
+
+impl ConeLinks {
+    /// Fills the cavity's new cells (`new_cells[k]` over boundary facet `k` of the cavity cell
+    /// whose vertices are `new_verts[k]`, with local vertex `v` last) and links them to the
+    /// outside and to each other. Returns false when the boundary has more than 31 vertices
+    /// (the vertex at infinity counted), having written no cell. `vertices` is the number of
+    /// local vertex ids.
+    fn link<D: Dim>(
+        &mut self,
+        cells: &mut [Cell<D>],
+        boundary: &[BoundaryFacet],
+        new_cells: &[u32],
+        new_verts: &[D::Simplex],
+        v: u32,
+        vertices: usize,
+    ) -> bool {
+        debug_assert_eq!(D::N, 3, "2D cones are linked by a scan of their few ridges");
+        if self.ids.len() <= vertices {
+            self.ids.resize(vertices + 1, 0);
+        }
+        if self.map.is_empty() {
+            self.map = vec![0; 32 * 32];
+        }
+        self.stamp += 1;
+        if self.stamp >= 1 << 26 {
+            self.ids.iter_mut().for_each(|e| *e = 0);
+            self.stamp = 1;
+        }
+        let (stamp, tag) = (self.stamp, self.stamp << 6);
+        // Small ids for the boundary's vertices, before any cell is written.
+        let mut next = 1u32;
+        self.small.clear();
+        for (b, s) in boundary.iter().zip(new_verts) {
+            let order = FACET_ORDER[b.slot as usize & 3];
+            let mut l = [0u8; 3];
+            for (lk, &k) in l.iter_mut().zip(&order) {
+                // The vertex at infinity has the last entry.
+                let e = &mut self.ids[(s[k] as usize).min(vertices)];
+                let fresh = *e >> 6 != stamp;
+                let id = if fresh { next } else { *e & 63 };
+                *e = tag | id;
+                next += fresh as u32;
+                *lk = id as u8;
+            }
+            // At most 34 ids by now: six bits hold them.
+            if next > 32 {
+                return false;
+            }
+            self.small.push(l);
+        }
+        let map = &mut self.map[..32 * 32];
+        let at = |a: u8, b: u8| (a as usize * 32 + b as usize) & 1023;
+        for ((b, s), (&c, l)) in boundary.iter().zip(new_verts).zip(new_cells.iter().zip(&self.small)) {
+            let order = FACET_ORDER[b.slot as usize & 3];
+            let cell = &mut cells[c as usize];
+            cell.v = D::Simplex::default();
+            for (k, &o) in order.iter().enumerate() {
+                cell.v[k] = s[o];
+            }
+            cell.v[3] = v;
+            cell.n[3] = b.outer;
+            cells[cell_of(b.outer) as usize].n[slot_of(b.outer)] = enc(c, 3);
+            map[at(l[1], l[2])] = enc(c, 0);
+            map[at(l[2], l[0])] = enc(c, 1);
+            map[at(l[0], l[1])] = enc(c, 2);
+        }
+        for (&c, l) in new_cells.iter().zip(&self.small) {
+            let n = &mut cells[c as usize].n;
+            n[0] = map[at(l[2], l[1])];
+            n[1] = map[at(l[0], l[2])];
+            n[2] = map[at(l[1], l[0])];
+        }
+        true
+    }
 }
 
 /// A small open-addressing table from ridge keys to encoded (cell, slot), cleared in O(1) by

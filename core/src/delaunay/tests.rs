@@ -418,6 +418,43 @@ fn insert_and_remove_vertices_keep_delaunay() {
     certify(&q, &t2);
 }
 
+/// A 3D cavity whose boundary has more vertices than the directed-edge matrix has small ids
+/// (31) is linked by the ridge table instead: the centre of points on a sphere conflicts with
+/// nearly every cell, and its star spans the whole sphere. The matrix links every other
+/// insertion, of the sphere's points and of a point near the surface.
+#[test]
+fn a_3d_cavity_of_over_31_boundary_vertices_is_linked_by_the_ridge_table() {
+    for n in [40, 200] {
+        let mut r = SplitMix::new(3);
+        let mut p: Vec<Vector3<f64>> = (0..n)
+            .map(|_| {
+                loop {
+                    let q = Vector3::new(2.0 * r.uniform() - 1.0, 2.0 * r.uniform() - 1.0, 2.0 * r.uniform() - 1.0);
+                    let norm = q.norm();
+                    if norm > 0.1 && norm <= 1.0 {
+                        break q / norm;
+                    }
+                }
+            })
+            .collect();
+        let mut t = Delaunay::<D3>::new(&p).unwrap();
+        certify(&p, &t);
+        p.push(Vector3::zeros());
+        p.push(Vector3::new(0.0, 0.0, 0.97));
+        let centre = n as u32;
+        for v in [centre, centre + 1] {
+            t.insert(&p, v).unwrap();
+            certify(&p, &t);
+        }
+        let mut star = Vec::new();
+        t.star(centre, &mut star);
+        let mut around: Vec<u32> = star.iter().flat_map(|&c| t.cell(c)).filter(|&w| w != INF && w != centre).collect();
+        around.sort_unstable();
+        around.dedup();
+        assert!(around.len() > 31, "{n} points: the centre's star spans the sphere: {} vertices", around.len());
+    }
+}
+
 #[test]
 fn regression_3d_repair_with_hull_motion() {
     // Found by proptest: a small degenerate 3D cloud jittered by 0.069.
