@@ -487,7 +487,8 @@ impl Dim for D3 {
 
     #[inline(always)]
     fn insphere_float(p: &[&Self::Point], q: &Self::Point) -> f64 {
-        filters::insphere_det(&(p[0] - q), &(p[1] - q), &(p[2] - q), &(p[3] - q))
+        let lanes = |k: usize| [p[0][k] - q[k], p[1][k] - q[k], p[2][k] - q[k], p[3][k] - q[k]];
+        filters::insphere_det_lanes(lanes(0), lanes(1), lanes(2))
     }
 
     fn static_bounds(ext: &Self::Point) -> StaticBounds {
@@ -734,6 +735,30 @@ mod filters {
         if mx.min(my).min(mz) > TINY && mx.max(my).max(mz) < HUGE && det.abs() > eps { det } else { 0.0 }
     }
 
+    /// [`insphere_det`] with the four points' coordinates as lanes (`x[i]` of point `i`), each
+    /// step one operation over the four lanes, which the compiler can give to vector
+    /// instructions; rounded exactly as [`insphere_det`] (the same products, summed in the same
+    /// order; only a zero's sign may differ), so a filter's decisions do not depend on which
+    /// one ran.
+    #[inline(always)]
+    pub fn insphere_det_lanes(x: [f64; 4], y: [f64; 4], z: [f64; 4]) -> f64 {
+        // Lanes rotated by k: lane i takes lane (i + k) % 4.
+        let rot = |v: [f64; 4], k: usize| [v[k % 4], v[(k + 1) % 4], v[(k + 2) % 4], v[(k + 3) % 4]];
+        let lane = |f: &dyn Fn(usize) -> f64| [f(0), f(1), f(2), f(3)];
+        // [ab, bc, cd, da] and [ac, bd, -ac, -bd].
+        let (x1, y1, x2, y2) = (rot(x, 1), rot(y, 1), rot(x, 2), rot(y, 2));
+        let m1 = lane(&|i| x[i] * y1[i] - x1[i] * y[i]);
+        let m2 = lane(&|i| x[i] * y2[i] - x2[i] * y[i]);
+        // [abc, bcd, cda, dab].
+        let (z1, z2, n1) = (rot(z, 1), rot(z, 2), rot(m1, 1));
+        let t = lane(&|i| (z[i] * n1[i] - z1[i] * m2[i]) + z2[i] * m1[i]);
+        let lift = lane(&|i| x[i] * x[i] + y[i] * y[i] + z[i] * z[i]);
+        // [dlift, alift, blift, clift].
+        let l3 = rot(lift, 3);
+        let w = lane(&|i| t[i] * l3[i]);
+        -((w[0] - w[3]) + (w[2] - w[1]))
+    }
+
     /// The in-sphere determinant of the vertices relative to the query point, positive inside.
     #[inline(always)]
     pub fn insphere_det(p: &Vector3<f64>, q: &Vector3<f64>, r: &Vector3<f64>, s: &Vector3<f64>) -> f64 {
@@ -862,6 +887,29 @@ pub fn quality_with_radius<D: Dim>(p: &[&D::Point], r: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The lane form of the in-sphere determinant rounds exactly as the scalar one, on points
+    /// of every scale and on co-spherical ones (a lattice cube's corners).
+    #[test]
+    fn the_in_sphere_lanes_round_as_the_scalar_determinant() {
+        let mut r = crate::point_sets::SplitMix::new(9);
+        for k in 0..20_000 {
+            let scale = 10f64.powi(k % 9 - 4);
+            let mut p = [Vector3::zeros(); 4];
+            for q in &mut p {
+                *q = Vector3::new(r.uniform() - 0.5, r.uniform() - 0.5, r.uniform() - 0.5) * scale;
+                if k % 3 == 0 {
+                    // On a lattice of the scale: exact ties.
+                    *q = q.map(|c| (c / scale * 4.0).round() * scale / 4.0);
+                }
+            }
+            let lanes = |c: usize| [p[0][c], p[1][c], p[2][c], p[3][c]];
+            let scalar = filters::insphere_det(&p[0], &p[1], &p[2], &p[3]);
+            let lane = filters::insphere_det_lanes(lanes(0), lanes(1), lanes(2));
+            // (Equal as numbers: a zero's sign may differ, and no caller reads it.)
+            assert!(scalar == lane && !scalar.is_nan(), "{p:?}: {scalar:e} {lane:e}");
+        }
+    }
 
     #[test]
     fn orientation_conventions_agree_with_measures() {
