@@ -769,6 +769,11 @@ impl<D: Dim> Delaunay<D> {
             self.after_fill();
             return;
         }
+        if D::N == 2 && nb <= CYCLE_MAX {
+            link_cycle::<D>(cells, &sc.boundary, &sc.new_cells, &sc.new_verts, v);
+            self.after_fill();
+            return;
+        }
         if D::N == 3 {
             sc.ridges.reset(nb * D::N);
         } else {
@@ -1118,6 +1123,51 @@ fn ridge_key<D: Dim>(s: &D::Simplex, a: usize, b: usize) -> u64 {
     let (x, y) = (s[i as usize], s[j as usize]);
     let (lo, hi) = if x < y { (x, y) } else { (y, x) };
     ((lo as u64) << 32) | hi as u64
+}
+
+/// The largest 2D cavity boundary [`link_cycle`] links (larger ones, rare, go to the scan).
+const CYCLE_MAX: usize = 16;
+
+/// Fills a 2D cavity's new cells (`new_cells[k]` is `new_verts[k]` with local vertex `v` in
+/// the slot of boundary edge `k`) and links them to the outside and to each other. The
+/// boundary is a cycle: going round each new (counter-clockwise) cell from `v`, its edge
+/// leaving `v` reaches a boundary vertex the next cell's edge comes back from. So each cell's
+/// neighbour across its outgoing edge is the one cell whose incoming edge starts at the same
+/// vertex, found by comparing that vertex with all the cells' at once, without the branches
+/// of a search that stops when it finds it. The same links as the scan's, in the same slots.
+fn link_cycle<D: Dim>(
+    cells: &mut [Cell<D>],
+    boundary: &[BoundaryFacet],
+    new_cells: &[u32],
+    new_verts: &[D::Simplex],
+    v: u32,
+) {
+    debug_assert!(D::N == 2 && boundary.len() <= CYCLE_MAX);
+    // Per cell, the vertex its incoming edge starts at; `v`, on no boundary, pads.
+    let mut from = [v; CYCLE_MAX];
+    for (k, (b, c)) in boundary.iter().zip(new_cells).enumerate() {
+        let iv = b.slot as usize;
+        let cell = &mut cells[*c as usize];
+        cell.v = new_verts[k];
+        cell.v[iv] = v;
+        cell.n[iv] = b.outer;
+        cells[cell_of(b.outer) as usize].n[slot_of(b.outer)] = enc(*c, iv);
+        from[k & (CYCLE_MAX - 1)] = new_verts[k][(iv + 2) % 3];
+    }
+    for (k, (b, &c)) in boundary.iter().zip(new_cells).enumerate() {
+        let iv = b.slot as usize;
+        // The outgoing edge v -> to is opposite slot iv + 2; the neighbour's incoming edge
+        // to -> v is opposite its slot iv' + 1.
+        let to = new_verts[k][(iv + 1) % 3];
+        let mut hit = 0u32;
+        for (m, &w) in from.iter().enumerate() {
+            hit |= ((w == to) as u32) << m;
+        }
+        let m = hit.trailing_zeros() as usize & (CYCLE_MAX - 1);
+        let (j, jm) = ((iv + 2) % 3, (boundary[m].slot as usize + 1) % 3);
+        cells[c as usize].n[j] = enc(new_cells[m], jm);
+        cells[new_cells[m] as usize].n[jm] = enc(c, j);
+    }
 }
 
 /// The links among a 3D cavity's new cells, by directed edges instead of hashed ridges (the

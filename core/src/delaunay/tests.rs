@@ -455,6 +455,30 @@ fn a_3d_cavity_of_over_31_boundary_vertices_is_linked_by_the_ridge_table() {
     }
 }
 
+/// A 2D cavity whose boundary has more than 16 edges is linked by the scan of open ridges
+/// instead of the cycle's comparisons: the centre of points on a circle conflicts with every
+/// triangle.
+#[test]
+fn a_2d_cavity_of_over_16_boundary_edges_is_linked_by_the_scan() {
+    for n in [12, 17, 40] {
+        let mut p: Vec<Vector2<f64>> = (0..n)
+            .map(|k| {
+                let a = std::f64::consts::TAU * (k as f64 + 0.1 * (k % 3) as f64) / n as f64;
+                Vector2::new(a.cos(), a.sin())
+            })
+            .collect();
+        let mut t = Delaunay::<D2>::new(&p).unwrap();
+        certify(&p, &t);
+        p.push(Vector2::zeros());
+        t.insert(&p, n as u32).unwrap();
+        certify(&p, &t);
+        let mut star = Vec::new();
+        t.star(n as u32, &mut star);
+        let finite = star.iter().filter(|&&c| t.is_finite_cell(c)).count();
+        assert_eq!(finite, n, "the centre's star is a fan over the whole circle");
+    }
+}
+
 #[test]
 fn regression_3d_repair_with_hull_motion() {
     // Found by proptest: a small degenerate 3D cloud jittered by 0.069.
