@@ -888,8 +888,8 @@ pub fn quality_with_radius<D: Dim>(p: &[&D::Point], r: f64) -> f64 {
 mod tests {
     use super::*;
 
-    /// The lane form of the in-sphere determinant rounds exactly as the scalar one, on points
-    /// of every scale and on co-spherical ones (a lattice cube's corners).
+    /// The lane form of the in-sphere determinant rounds exactly as the scalar one, on random
+    /// points of every scale and on points rounded to a coarse grid (exact zeros and ties).
     #[test]
     fn the_in_sphere_lanes_round_as_the_scalar_determinant() {
         let mut r = crate::point_sets::SplitMix::new(9);

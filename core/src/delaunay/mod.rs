@@ -741,7 +741,7 @@ impl<D: Dim> Delaunay<D> {
     fn fill_cavity(&mut self, v: u32) {
         let sc = &mut self.scratch;
         // The boundary cells' vertices, before the cavity's ids are reused; each new cell is
-        // its boundary cell with `v` in the boundary facet's slot (in 3D, but for the ridge
+        // its boundary cell with `v` in the boundary facet's slot (in 3D, except in the ridge
         // table's rare cavities, reordered with `v` last: [`ConeLinks`]). (Patching one slot of a
         // copy and reading the copy whole made the processor wait for the patch: 4 % of a
         // 3D build.)
@@ -1163,6 +1163,8 @@ fn link_cycle<D: Dim>(
         for (m, &w) in from.iter().enumerate() {
             hit |= ((w == to) as u32) << m;
         }
+        // A valid boundary is a simple cycle: exactly one cell comes back from `to`.
+        debug_assert_eq!(hit.count_ones(), 1, "a 2D cavity's boundary is a simple cycle");
         let m = hit.trailing_zeros() as usize & (CYCLE_MAX - 1);
         let (j, jm) = ((iv + 2) % 3, (boundary[m].slot as usize + 1) % 3);
         cells[c as usize].n[j] = enc(new_cells[m], jm);
@@ -1180,8 +1182,7 @@ fn link_cycle<D: Dim>(
 /// the edge `(j + 1, j + 2)` (mod 3); the neighbour across it, positive too, holds the same
 /// edge reversed. Each cell writes its three faces under their edges in a matrix of the
 /// boundary vertices' small ids, then reads its neighbours under the reversed edges. Its
-/// arrays are allocated on first use (`Default`, used by `mem::take` of the scratch space,
-/// allocates nothing).
+/// arrays are allocated on first use (the scratch space's `Default` allocates nothing).
 #[derive(Debug, Clone, Default)]
 struct ConeLinks {
     /// Per local vertex, and last the vertex at infinity: `stamp << 6 | small id`.
@@ -1250,6 +1251,9 @@ impl ConeLinks {
             self.small.push(l);
         }
         let map = &mut self.map[..32 * 32];
+        // (Debug builds: every edge read below must have been written by this cavity.)
+        #[cfg(debug_assertions)]
+        map.fill(NONE);
         let at = |a: u8, b: u8| (a as usize * 32 + b as usize) & 1023;
         for ((b, s), (&c, l)) in boundary.iter().zip(new_verts).zip(new_cells.iter().zip(&self.small)) {
             let order = FACET_ORDER[b.slot as usize & 3];
@@ -1270,6 +1274,7 @@ impl ConeLinks {
             n[0] = map[at(l[2], l[1])];
             n[1] = map[at(l[0], l[2])];
             n[2] = map[at(l[1], l[0])];
+            debug_assert!((0..3).all(|k| n[k] != NONE), "a 3D cavity's boundary is a closed surface");
         }
         true
     }
@@ -1295,8 +1300,8 @@ struct RidgeSlot {
 }
 
 impl RidgeTable {
-    /// An empty table; it allocates on the first `reset` (so that `Default` of the scratch
-    /// space, used by `mem::take`, never allocates).
+    /// An empty table; it allocates on the first `reset` (so that the scratch space's
+    /// `Default` never allocates).
     fn new() -> Self {
         Self { slots: Vec::new(), generation: 1, mask: 0 }
     }

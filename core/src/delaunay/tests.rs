@@ -420,8 +420,8 @@ fn insert_and_remove_vertices_keep_delaunay() {
 
 /// A 3D cavity whose boundary has more vertices than the directed-edge matrix has small ids
 /// (31) is linked by the ridge table instead: the centre of points on a sphere conflicts with
-/// nearly every cell, and its star spans the whole sphere. The matrix links every other
-/// insertion, of the sphere's points and of a point near the surface.
+/// nearly every cell, and its star (the cavity's boundary) spans the sphere, 40 or 200
+/// vertices. Without the fallback, or with its limit past the matrix, the links break.
 #[test]
 fn a_3d_cavity_of_over_31_boundary_vertices_is_linked_by_the_ridge_table() {
     for n in [40, 200] {
