@@ -272,9 +272,8 @@ pub fn validate(out: &Path, long: bool, seeds: u64) -> Result<(), String> {
     println!("|---|---|---|---|---|---|---|");
     let mut worst_conv: f64 = 0.0;
     for &(t, z) in compared(&mm) {
-        let (a, b) = (runs[0].1.z_at(t), runs[1].1.z_at(t));
-        if let (Some(a), Some(b)) = (a, b) {
-            let conv = (a - b).abs() / b;
+        let (a, b, gap) = (runs[0].1.z_at(t), runs[1].1.z_at(t), runs[0].1.front_gap(&runs[1].1, t));
+        if let (Some(a), Some(b), Some(conv)) = (a, b, gap) {
             worst_conv = worst_conv.max(conv);
             println!(
                 "| {t:.3} | {z:.3} | {a:.3} | {:+.1} % | {b:.3} | {:+.1} % | {:.1} % |",
