@@ -173,6 +173,15 @@ pub trait Dim: sealed::Sealed + Copy + Clone + Debug + Default + Send + Sync + '
     /// its magnitude exceeds [`StaticBounds::orient`] for a box holding the points).
     fn orient_float(p: &[&Self::Point]) -> f64;
 
+    /// [`Dim::orient_float`] of the simplex `p` with each vertex in turn replaced by `q` (entry
+    /// `i` for vertex `i`; entries past `N` unused): the signs of a walk's tests across all the
+    /// facets at once, each valid when its magnitude exceeds [`StaticBounds::orient`] (its
+    /// value may differ from [`Dim::orient_float`]'s in rounding, within that bound).
+    #[inline(always)]
+    fn facet_orients_float(p: &[&Self::Point], q: &Self::Point) -> [f64; 4] {
+        facet_orients_by_slot::<Self>(p, q)
+    }
+
     /// The in-sphere determinant in plain floating point, positive inside (the sign of
     /// [`Dim::insphere`] when its magnitude exceeds [`StaticBounds::insphere`]).
     fn insphere_float(p: &[&Self::Point], q: &Self::Point) -> f64;
@@ -485,10 +494,21 @@ impl Dim for D3 {
         filters::orient3_det(&(p[1] - p[0]), &(p[2] - p[0]), &(p[3] - p[0]))
     }
 
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+    #[inline(always)]
+    fn facet_orients_float(p: &[&Self::Point], q: &Self::Point) -> [f64; 4] {
+        filters::avx2::facet_orients([p[0], p[1], p[2], p[3]], q)
+    }
+
     #[inline(always)]
     fn insphere_float(p: &[&Self::Point], q: &Self::Point) -> f64 {
-        let lanes = |k: usize| [p[0][k] - q[k], p[1][k] - q[k], p[2][k] - q[k], p[3][k] - q[k]];
-        filters::insphere_det_lanes(lanes(0), lanes(1), lanes(2))
+        #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+        return filters::avx2::insphere_det([p[0], p[1], p[2], p[3]], q);
+        #[cfg(not(all(target_arch = "x86_64", target_feature = "avx2")))]
+        {
+            let lanes = |k: usize| [p[0][k] - q[k], p[1][k] - q[k], p[2][k] - q[k], p[3][k] - q[k]];
+            filters::insphere_det_lanes(lanes(0), lanes(1), lanes(2))
+        }
     }
 
     fn static_bounds(ext: &Self::Point) -> StaticBounds {
@@ -617,6 +637,23 @@ impl Dim for D3 {
     }
 }
 
+/// [`Dim::facet_orients_float`] one slot at a time, by [`Dim::orient_float`].
+#[inline(always)]
+fn facet_orients_by_slot<D: Dim>(p: &[&D::Point], q: &D::Point) -> [f64; 4] {
+    std::array::from_fn(|i| {
+        if i > D::N {
+            return 0.0;
+        }
+        let mut r = [q; 4];
+        for (k, slot) in r.iter_mut().enumerate().take(D::V) {
+            if k != i {
+                *slot = p[k];
+            }
+        }
+        D::orient_float(&r[..D::V])
+    })
+}
+
 /// Static filters: bounds on the rounding error of [`Dim::orient_float`] and
 /// [`Dim::insphere_float`] valid for every set of points inside one box, so that a
 /// tessellation built over known points can decide most tests without the per-test bound of the
@@ -740,6 +777,7 @@ mod filters {
     /// instructions; rounded exactly as [`insphere_det`] (the same products, summed in the same
     /// order; only a zero's sign may differ), so a filter's decisions do not depend on which
     /// one ran.
+    #[cfg_attr(all(target_arch = "x86_64", target_feature = "avx2"), allow(dead_code))]
     #[inline(always)]
     pub fn insphere_det_lanes(x: [f64; 4], y: [f64; 4], z: [f64; 4]) -> f64 {
         // Lanes rotated by k: lane i takes lane (i + k) % 4.
@@ -757,6 +795,93 @@ mod filters {
         let l3 = rot(lift, 3);
         let w = lane(&|i| t[i] * l3[i]);
         -((w[0] - w[3]) + (w[2] - w[1]))
+    }
+
+    /// Four-lane AVX2 forms of the 3D determinants (lane `i` for point `i`), where the compiler
+    /// gives the lane form only two-lane operations.
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+    pub mod avx2 {
+        use nalgebra::Vector3;
+        use std::arch::x86_64::*;
+
+        /// Lane `i` takes lane `(i + k) % 4`, for `k` = 1, 2, 3.
+        const ROT1: i32 = 0b00_11_10_01;
+        const ROT2: i32 = 0b01_00_11_10;
+        const ROT3: i32 = 0b10_01_00_11;
+
+        /// The points `p` relative to `q` as x, y and z lanes.
+        #[inline(always)]
+        fn lanes(p: [&Vector3<f64>; 4], q: &Vector3<f64>) -> [__m256d; 3] {
+            // SAFETY: AVX2 is enabled at compile time (this module's `cfg`); each 16-byte load
+            // reads a point's x and y, which are contiguous in a `Vector3<f64>`.
+            unsafe {
+                let xy = |v: &Vector3<f64>| _mm_loadu_pd(v.as_ptr());
+                // [x0, y0, x2, y2] and [x1, y1, x3, y3], then unpacked into x and y lanes.
+                let t02 = _mm256_set_m128d(xy(p[2]), xy(p[0]));
+                let t13 = _mm256_set_m128d(xy(p[3]), xy(p[1]));
+                [
+                    _mm256_sub_pd(_mm256_unpacklo_pd(t02, t13), _mm256_set1_pd(q.x)),
+                    _mm256_sub_pd(_mm256_unpackhi_pd(t02, t13), _mm256_set1_pd(q.y)),
+                    _mm256_sub_pd(_mm256_set_pd(p[3].z, p[2].z, p[1].z, p[0].z), _mm256_set1_pd(q.z)),
+                ]
+            }
+        }
+
+        /// [`super::insphere_det_lanes`] of the points `p` relative to `q`: the same operations
+        /// in the same order, without fused multiply-adds, so the same values.
+        #[inline(always)]
+        pub fn insphere_det(p: [&Vector3<f64>; 4], q: &Vector3<f64>) -> f64 {
+            let [x, y, z] = lanes(p, q);
+            // SAFETY: AVX2 is enabled at compile time (this module's `cfg`); no memory is read.
+            unsafe {
+                let (mul, sub, add) = (_mm256_mul_pd, _mm256_sub_pd, _mm256_add_pd);
+                let (x1, y1) = (_mm256_permute4x64_pd::<ROT1>(x), _mm256_permute4x64_pd::<ROT1>(y));
+                let (x2, y2) = (_mm256_permute4x64_pd::<ROT2>(x), _mm256_permute4x64_pd::<ROT2>(y));
+                let m1 = sub(mul(x, y1), mul(x1, y));
+                let m2 = sub(mul(x, y2), mul(x2, y));
+                let (z1, z2) = (_mm256_permute4x64_pd::<ROT1>(z), _mm256_permute4x64_pd::<ROT2>(z));
+                let n1 = _mm256_permute4x64_pd::<ROT1>(m1);
+                let t = add(sub(mul(z, n1), mul(z1, m2)), mul(z2, m1));
+                let lift = add(add(mul(x, x), mul(y, y)), mul(z, z));
+                let w = mul(t, _mm256_permute4x64_pd::<ROT3>(lift));
+                // -((w0 - w3) + (w2 - w1)).
+                let (lo, hi) = (_mm256_castpd256_pd128(w), _mm256_extractf128_pd::<1>(w));
+                let d = _mm_sub_pd(_mm_unpacklo_pd(lo, hi), _mm_shuffle_pd::<0b11>(hi, lo));
+                -(_mm_cvtsd_f64(d) + _mm_cvtsd_f64(_mm_unpackhi_pd(d, d)))
+            }
+        }
+
+        /// The orientations of the tetrahedron `p` with each vertex in turn replaced by `q`.
+        /// With `u_j = p_j - q`, replacing vertex `i` gives `(-1)^i` times the determinant of
+        /// the other three `u` in ascending order, which is `det(u_{i+1}, u_{i+2}, u_{i+3})`
+        /// (indices mod 4: a cyclic, even reordering of them for every `i`). Each lane's
+        /// determinant is a triple product of differences of points of the box, like
+        /// [`super::orient3_det`]'s, so the same static bound holds for it.
+        #[inline(always)]
+        pub fn facet_orients(p: [&Vector3<f64>; 4], q: &Vector3<f64>) -> [f64; 4] {
+            let [x, y, z] = lanes(p, q);
+            // SAFETY: AVX2 is enabled at compile time (this module's `cfg`); the store writes
+            // the four lanes into a four-entry array.
+            unsafe {
+                let (mul, sub, add) = (_mm256_mul_pd, _mm256_sub_pd, _mm256_add_pd);
+                let r1 = |v| _mm256_permute4x64_pd::<ROT1>(v);
+                let r2 = |v| _mm256_permute4x64_pd::<ROT2>(v);
+                let r3 = |v| _mm256_permute4x64_pd::<ROT3>(v);
+                // u = lanes + 1, v = lanes + 2, w = lanes + 3: u . (v x w).
+                let (ux, uy, uz) = (r1(x), r1(y), r1(z));
+                let (vx, vy, vz) = (r2(x), r2(y), r2(z));
+                let (wx, wy, wz) = (r3(x), r3(y), r3(z));
+                let cx = sub(mul(vy, wz), mul(vz, wy));
+                let cy = sub(mul(vz, wx), mul(vx, wz));
+                let cz = sub(mul(vx, wy), mul(vy, wx));
+                let det = add(add(mul(ux, cx), mul(uy, cy)), mul(uz, cz));
+                // (-1)^i: the sign bit of lanes 1 and 3 flipped (exact).
+                let signed = _mm256_xor_pd(det, _mm256_set_pd(-0.0, 0.0, -0.0, 0.0));
+                let mut out = [0.0; 4];
+                _mm256_storeu_pd(out.as_mut_ptr(), signed);
+                out
+            }
+        }
     }
 
     /// The in-sphere determinant of the vertices relative to the query point, positive inside.
@@ -888,8 +1013,9 @@ pub fn quality_with_radius<D: Dim>(p: &[&D::Point], r: f64) -> f64 {
 mod tests {
     use super::*;
 
-    /// The lane form of the in-sphere determinant rounds exactly as the scalar one, on random
-    /// points of every scale and on points rounded to a coarse grid (exact zeros and ties).
+    /// The lane form of the in-sphere determinant rounds exactly as the scalar one, and the AVX2
+    /// form as the lane form, on random points of every scale and on points rounded to a coarse
+    /// grid (exact zeros and ties).
     #[test]
     fn the_in_sphere_lanes_round_as_the_scalar_determinant() {
         let mut r = crate::point_sets::SplitMix::new(9);
@@ -908,6 +1034,18 @@ mod tests {
             let lane = filters::insphere_det_lanes(lanes(0), lanes(1), lanes(2));
             // (Equal as numbers: a zero's sign may differ, and no caller reads it.)
             assert!(scalar == lane && !scalar.is_nan(), "{p:?}: {scalar:e} {lane:e}");
+            // The AVX2 form, relative to a query point (the lanes' differences made first).
+            #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+            {
+                let mut q = Vector3::new(r.uniform() - 0.5, r.uniform() - 0.5, r.uniform() - 0.5) * scale;
+                if k % 3 == 0 {
+                    q = q.map(|c| (c / scale * 4.0).round() * scale / 4.0);
+                }
+                let diff = |c: usize| [p[0][c] - q[c], p[1][c] - q[c], p[2][c] - q[c], p[3][c] - q[c]];
+                let lane = filters::insphere_det_lanes(diff(0), diff(1), diff(2));
+                let avx = filters::avx2::insphere_det([&p[0], &p[1], &p[2], &p[3]], &q);
+                assert!(avx == lane && !avx.is_nan(), "{p:?} {q:?}: {avx:e} {lane:e}");
+            }
         }
     }
 
@@ -927,6 +1065,44 @@ mod tests {
         assert!(D3::insphere(&[&o, &x, &y, &z], &Vector3::new(0.2, 0.2, 0.2)) > 0.0);
         assert!(D3::insphere(&[&o, &x, &y, &z], &Vector3::new(2.0, 2.0, 2.0)) < 0.0);
         assert_eq!(D3::insphere(&[&o, &x, &y, &z], &Vector3::new(1.0, 1.0, 1.0)), 0.0);
+    }
+
+    /// The walk's orientations across all facets at once have the exact sign wherever they
+    /// clear the static bound of the points' box, and stay within it at exact zeros: random
+    /// points and points of a coarse lattice (coplanar and collinear sets), in 3D (AVX2 where
+    /// built for it, and the portable form) and 2D.
+    #[test]
+    fn the_facet_orientations_have_the_exact_sign_beyond_the_static_bound() {
+        let mut r = crate::point_sets::SplitMix::new(17);
+        let b3 = D3::static_bounds(&Vector3::new(1.0, 1.0, 1.0)).orient;
+        let b2 = D2::static_bounds(&Vector2::new(1.0, 1.0)).orient;
+        let (mut zeros, mut decided) = (0, 0);
+        for k in 0..20_000 {
+            let lattice = k % 2 == 0;
+            let mut c = || if lattice { (r.uniform() * 4.0).floor() / 4.0 } else { r.uniform() };
+            let p: Vec<Vector3<f64>> = (0..5).map(|_| Vector3::new(c(), c(), c())).collect();
+            let q2: Vec<Vector2<f64>> = p.iter().map(|v| Vector2::new(v.x, v.y)).collect();
+            let f3 = D3::facet_orients_float(&[&p[0], &p[1], &p[2], &p[3]], &p[4]);
+            let g3 = facet_orients_by_slot::<D3>(&[&p[0], &p[1], &p[2], &p[3]], &p[4]);
+            let f2 = D2::facet_orients_float(&[&q2[0], &q2[1], &q2[2]], &q2[4]);
+            for i in 0..4 {
+                let mut t = [&p[0], &p[1], &p[2], &p[3]];
+                t[i] = &p[4];
+                let exact = D3::orient(&t);
+                zeros += (exact == 0.0) as usize;
+                decided += (f3[i].abs() > b3) as usize;
+                assert!(f3[i].abs() <= b3 || f3[i].signum() == exact.signum(), "3D {k} {i}: {:e} {exact:e}", f3[i]);
+                assert!(g3[i].abs() <= b3 || g3[i].signum() == exact.signum(), "3D by slot {k} {i}");
+                if i < 3 {
+                    let mut t = [&q2[0], &q2[1], &q2[2]];
+                    t[i] = &q2[4];
+                    let exact = D2::orient(&t);
+                    assert!(f2[i].abs() <= b2 || f2[i].signum() == exact.signum(), "2D {k} {i}: {:e} {exact:e}", f2[i]);
+                }
+            }
+        }
+        // Both kinds of case occurred: exact zeros (left to the exact path) and decided tests.
+        assert!(zeros > 1000 && decided > 40_000, "{zeros} zeros, {decided} decided");
     }
 
     #[test]

@@ -605,13 +605,26 @@ impl<D: Dim> Delaunay<D> {
             }
             let vs = self.cells[s as usize].v;
             let start = (self.next_rand() % D::V as u64) as usize;
+            // The orientations across all the cell's facets first, as independent work with no
+            // branch between them (in 3D four lanes at once; the one across the facet walked in
+            // by is not needed). A value beyond the static bound has the exact sign, so every
+            // facet is decided as the test of one facet decides it: the walk takes the same steps.
+            let bound = self.bounds.orient;
+            let filtered = bound < f64::INFINITY && vs.as_ref().iter().all(|&w| w >= self.n_frame);
+            let dets =
+                if filtered { D::facet_orients_float(&points::<D>(pos, &vs, D::V, p)[..D::V], p) } else { [0.0; 4] };
             for k in 0..D::V {
                 let i = (start + k) % D::V;
                 let n = cell_of(self.cells[s as usize].n[i]);
                 if n == prev {
                     continue;
                 }
-                if self.orient_replace_filtered(pos, &vs, i, p) < 0.0 {
+                let o = if filtered && dets[i].abs() > bound {
+                    dets[i]
+                } else {
+                    self.orient_replace_filtered(pos, &vs, i, p)
+                };
+                if o < 0.0 {
                     if self.is_ghost(n) {
                         self.counters.walk_steps += steps;
                         return Location::Hull(n);
