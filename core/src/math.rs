@@ -173,10 +173,16 @@ pub trait Dim: sealed::Sealed + Copy + Clone + Debug + Default + Send + Sync + '
     /// its magnitude exceeds [`StaticBounds::orient`] for a box holding the points).
     fn orient_float(p: &[&Self::Point]) -> f64;
 
+    /// Whether the walk computes [`Dim::facet_orients_float`] before deciding a cell's facets:
+    /// where it is cheaper than the one-facet tests it runs ahead of (measured: in 2D, and in 3D
+    /// with the AVX2 lanes; four scalar 3D orientations cost more than the branches they save).
+    const FACETS_AT_ONCE: bool;
+
     /// [`Dim::orient_float`] of the simplex `p` with each vertex in turn replaced by `q` (entry
     /// `i` for vertex `i`; entries past `N` unused): the signs of a walk's tests across all the
-    /// facets at once, each valid when its magnitude exceeds [`StaticBounds::orient`] (its
-    /// value may differ from [`Dim::orient_float`]'s in rounding, within that bound).
+    /// facets at once, each the exact sign when its magnitude exceeds [`StaticBounds::orient`]
+    /// (its value may round otherwise than [`Dim::orient_float`]'s, each within that bound of
+    /// the exact one).
     #[inline(always)]
     fn facet_orients_float(p: &[&Self::Point], q: &Self::Point) -> [f64; 4] {
         facet_orients_by_slot::<Self>(p, q)
@@ -294,6 +300,7 @@ fn adaptive_insphere(a: &Vector3<f64>, b: &Vector3<f64>, c: &Vector3<f64>, d: &V
 impl Dim for D2 {
     const N: usize = 2;
     const NAME: &'static str = "2D";
+    const FACETS_AT_ONCE: bool = true;
     type Point = Vector2<f64>;
     type Simplex = [u32; 3];
     type Facet = [u32; 2];
@@ -447,6 +454,7 @@ fn perturbed_inside(vertices: &[&Vector3<f64>], q: &Vector3<f64>, sign_with_q_at
 impl Dim for D3 {
     const N: usize = 3;
     const NAME: &'static str = "3D";
+    const FACETS_AT_ONCE: bool = cfg!(all(target_arch = "x86_64", target_feature = "avx2"));
     type Point = Vector3<f64>;
     type Simplex = [u32; 4];
     type Facet = [u32; 3];
@@ -691,8 +699,8 @@ impl StaticBounds {
 ///
 /// Error bounds, by forward error analysis with u = 2^-53 and gamma_k = k u / (1 - k u), for
 /// per-axis bounds m_x, m_y, m_z on the |differences| and L = m_x^2 + m_y^2 (+ m_z^2):
-/// - orient3 (det of three difference rows): terms <= 6 m_x m_y m_z, relative error <= gamma_7:
-///   bound 4.7e-15 m_x m_y m_z; we use 1e-14.
+/// - orient3 (det of three difference rows): terms <= 6 m_x m_y m_z, relative error <= gamma_8
+///   (the rounded differences counted): bound 5.3e-15 m_x m_y m_z; we use 1e-14.
 /// - incircle (3x3 with a lifted column): terms <= 6 L m_x m_y, error <= gamma_8: bound
 ///   5.4e-15 L m_x m_y; we use 2e-14.
 /// - insphere (4x4 with a lifted column): terms <= 24 L m_x m_y m_z, error <= gamma_13: bound
@@ -1019,6 +1027,8 @@ mod tests {
     #[test]
     fn the_in_sphere_lanes_round_as_the_scalar_determinant() {
         let mut r = crate::point_sets::SplitMix::new(9);
+        #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+        let mut rq = crate::point_sets::SplitMix::new(10);
         for k in 0..20_000 {
             let scale = 10f64.powi(k % 9 - 4);
             let mut p = [Vector3::zeros(); 4];
@@ -1037,7 +1047,9 @@ mod tests {
             // The AVX2 form, relative to a query point (the lanes' differences made first).
             #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
             {
-                let mut q = Vector3::new(r.uniform() - 0.5, r.uniform() - 0.5, r.uniform() - 0.5) * scale;
+                // (Its own generator: the cases above are the same in every build.)
+                let rq = &mut rq;
+                let mut q = Vector3::new(rq.uniform() - 0.5, rq.uniform() - 0.5, rq.uniform() - 0.5) * scale;
                 if k % 3 == 0 {
                     q = q.map(|c| (c / scale * 4.0).round() * scale / 4.0);
                 }
@@ -1069,17 +1081,21 @@ mod tests {
 
     /// The walk's orientations across all facets at once have the exact sign wherever they
     /// clear the static bound of the points' box, and stay within it at exact zeros: random
-    /// points and points of a coarse lattice (coplanar and collinear sets), in 3D (AVX2 where
-    /// built for it, and the portable form) and 2D.
+    /// points, points of a coarse lattice (coplanar and collinear sets) and that lattice nudged
+    /// by 1e-15 to 1e-12, in 3D (AVX2 where built for it, and the portable form) and 2D.
     #[test]
     fn the_facet_orientations_have_the_exact_sign_beyond_the_static_bound() {
         let mut r = crate::point_sets::SplitMix::new(17);
         let b3 = D3::static_bounds(&Vector3::new(1.0, 1.0, 1.0)).orient;
         let b2 = D2::static_bounds(&Vector2::new(1.0, 1.0)).orient;
-        let (mut zeros, mut decided) = (0, 0);
-        for k in 0..20_000 {
-            let lattice = k % 2 == 0;
-            let mut c = || if lattice { (r.uniform() * 4.0).floor() / 4.0 } else { r.uniform() };
+        let (mut zeros, mut near, mut decided) = (0, 0, 0);
+        for k in 0..30_000 {
+            // Random points; a coarse lattice (exact zeros, computed exactly in floating point);
+            // that lattice moved by 1e-15 to 1e-12 (near zero, where rounding matters).
+            let (lattice, nudge) = (k % 3 != 0, if k % 3 == 2 { 10f64.powi(-12 - k / 3 % 4) } else { 0.0 });
+            let mut c = || {
+                if lattice { (r.uniform() * 4.0).floor() / 4.0 + nudge * (r.uniform() - 0.5) } else { r.uniform() }
+            };
             let p: Vec<Vector3<f64>> = (0..5).map(|_| Vector3::new(c(), c(), c())).collect();
             let q2: Vec<Vector2<f64>> = p.iter().map(|v| Vector2::new(v.x, v.y)).collect();
             let f3 = D3::facet_orients_float(&[&p[0], &p[1], &p[2], &p[3]], &p[4]);
@@ -1090,19 +1106,22 @@ mod tests {
                 t[i] = &p[4];
                 let exact = D3::orient(&t);
                 zeros += (exact == 0.0) as usize;
+                near += (exact != 0.0 && f3[i].abs() <= b3) as usize;
                 decided += (f3[i].abs() > b3) as usize;
-                assert!(f3[i].abs() <= b3 || f3[i].signum() == exact.signum(), "3D {k} {i}: {:e} {exact:e}", f3[i]);
-                assert!(g3[i].abs() <= b3 || g3[i].signum() == exact.signum(), "3D by slot {k} {i}");
+                let sure = |f: f64, b: f64, exact: f64| f.abs() <= b || (exact != 0.0 && f.signum() == exact.signum());
+                assert!(sure(f3[i], b3, exact), "3D {k} {i}: {:e} {exact:e}", f3[i]);
+                assert!(sure(g3[i], b3, exact), "3D by slot {k} {i}: {:e} {exact:e}", g3[i]);
                 if i < 3 {
                     let mut t = [&q2[0], &q2[1], &q2[2]];
                     t[i] = &q2[4];
                     let exact = D2::orient(&t);
-                    assert!(f2[i].abs() <= b2 || f2[i].signum() == exact.signum(), "2D {k} {i}: {:e} {exact:e}", f2[i]);
+                    assert!(sure(f2[i], b2, exact), "2D {k} {i}: {:e} {exact:e}", f2[i]);
                 }
             }
         }
-        // Both kinds of case occurred: exact zeros (left to the exact path) and decided tests.
-        assert!(zeros > 1000 && decided > 40_000, "{zeros} zeros, {decided} decided");
+        // Every kind of case occurred: exact zeros, near zeros left to the exact path, and
+        // decided tests.
+        assert!(zeros > 1000 && near > 1000 && decided > 40_000, "{zeros} zeros, {near} near, {decided} decided");
     }
 
     #[test]

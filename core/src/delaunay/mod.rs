@@ -606,11 +606,11 @@ impl<D: Dim> Delaunay<D> {
             let vs = self.cells[s as usize].v;
             let start = (self.next_rand() % D::V as u64) as usize;
             // The orientations across all the cell's facets first, as independent work with no
-            // branch between them (in 3D four lanes at once; the one across the facet walked in
-            // by is not needed). A value beyond the static bound has the exact sign, so every
+            // branch between them (in 3D four AVX2 lanes at once, else one facet at a time as
+            // before; the one across the facet walked in by is not needed). A value beyond the static bound has the exact sign, so every
             // facet is decided as the test of one facet decides it: the walk takes the same steps.
             let bound = self.bounds.orient;
-            let filtered = bound < f64::INFINITY && vs.as_ref().iter().all(|&w| w >= self.n_frame);
+            let filtered = D::FACETS_AT_ONCE && bound < f64::INFINITY && vs.as_ref().iter().all(|&w| w >= self.n_frame);
             let dets =
                 if filtered { D::facet_orients_float(&points::<D>(pos, &vs, D::V, p)[..D::V], p) } else { [0.0; 4] };
             for k in 0..D::V {
