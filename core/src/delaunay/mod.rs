@@ -607,8 +607,9 @@ impl<D: Dim> Delaunay<D> {
             let start = (self.next_rand() % D::V as u64) as usize;
             // The orientations across all the cell's facets first, as independent work with no
             // branch between them (in 3D four AVX2 lanes at once, else one facet at a time as
-            // before; the one across the facet walked in by is not needed). A value beyond the static bound has the exact sign, so every
-            // facet is decided as the test of one facet decides it: the walk takes the same steps.
+            // before; the one across the facet walked in by is not needed). A value beyond the
+            // static bound has the exact sign, and a smaller one goes straight to the exact test,
+            // so every facet is decided as before: the walk takes the same steps.
             let bound = self.bounds.orient;
             let filtered = D::FACETS_AT_ONCE && bound < f64::INFINITY && vs.as_ref().iter().all(|&w| w >= self.n_frame);
             let dets =
@@ -619,10 +620,13 @@ impl<D: Dim> Delaunay<D> {
                 if n == prev {
                     continue;
                 }
-                let o = if filtered && dets[i].abs() > bound {
+                let o = if !filtered {
+                    self.orient_replace_filtered(pos, &vs, i, p)
+                } else if dets[i].abs() > bound {
                     dets[i]
                 } else {
-                    self.orient_replace_filtered(pos, &vs, i, p)
+                    // (The filter's value for this facet is already known to be uncertain.)
+                    orient_replace::<D>(pos, &vs, i, p)
                 };
                 if o < 0.0 {
                     if self.is_ghost(n) {
