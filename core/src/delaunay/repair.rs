@@ -559,6 +559,10 @@ impl<D: Dim> Delaunay<D> {
         let mut c = 0u32;
         while (c as usize) < self.cells.len() {
             self.prefetch_ahead(pos, c);
+            if self.facets_clear(pos, still, c) {
+                c += 1;
+                continue;
+            }
             // The cell's in-sphere cofactors serve all its facets (computed on first need).
             let mut cof: Option<([f64; 4], f64)> = None;
             for i in 0..D::V {
@@ -604,6 +608,40 @@ impl<D: Dim> Delaunay<D> {
             c += 1;
         }
         self.settle_stuck(pos, &mut stack, &mut stuck, report)
+    }
+
+    /// Whether the sweep can pass finite cell `c` by: each of its facets is tested from the
+    /// other side, or has its points at rest, or is clearly locally Delaunay. All facets are
+    /// tested with no branch between them (whether the neighbour's id is lower is a coin toss
+    /// in memory order); a cell where any facet may need work (a ghost, a flip, an uncertain
+    /// test) goes through the sweep's per-facet loop.
+    #[inline(always)]
+    fn facets_clear(&self, pos: &[D::Point], still: &[bool], c: u32) -> bool {
+        let cell = &self.cells[c as usize];
+        let s = cell.v;
+        if s[0] == DEAD {
+            return true;
+        }
+        if s.contains(INF) {
+            return false;
+        }
+        let rest = s.as_ref().iter().all(|&w| still[w as usize]);
+        let mut r: [&D::Point; 4] = [&pos[s[0] as usize]; 4];
+        for j in 1..D::V {
+            r[j] = &pos[s[j] as usize];
+        }
+        let (k, pm) = D::sphere_cofactors(&r[..D::V]);
+        let mut clear = true;
+        for i in 0..D::V {
+            let e = cell.n[i];
+            let n = cell_of(e);
+            let b = self.cells[n as usize].v[slot_of(e)];
+            let hull = b == INF;
+            let q = if hull { s[0] } else { b };
+            let t = sphere_test::<D>(&k, pm, r[0], &pos[q as usize]);
+            clear &= (n < c) | hull | (t < 0.0) | (rest && still[q as usize]);
+        }
+        clear
     }
 
     /// Asks for what the orientation sweep of cell `c + PREFETCH_AHEAD` will read: its
@@ -730,7 +768,7 @@ impl<D: Dim> Delaunay<D> {
 
     /// Sign of the orientation of a candidate cell: exact for finite cells; for a ghost, whether
     /// `witness` lies strictly on the inner side of its hull facet.
-    fn candidate_sign(pos: &[D::Point], s: &D::Simplex, witness: u32) -> f64 {
+    pub(super) fn candidate_sign(pos: &[D::Point], s: &D::Simplex, witness: u32) -> f64 {
         match s.position(INF) {
             None => orient_cell::<D>(pos, s),
             Some(k) => {
@@ -771,51 +809,119 @@ impl<D: Dim> Delaunay<D> {
                 n_neg += 1;
             }
         }
-        if D::N == 2 && n_neg == 0 {
-            self.flip22(c, i, stack);
-            return Flip::Done;
-        }
-        let mut olds = [c, n, NONE];
-        let mut news = [D::Simplex::default(); 3];
-        let mut n_new = 0;
-        let n_old;
-        match n_neg {
-            // 2-2 (2D) or 2-3 (3D): the segment between the apexes crosses the shared facet.
-            0 => {
-                n_old = 2;
-                for x in (0..D::V).filter(|&x| x != i) {
-                    news[n_new] = cand[x];
-                    n_new += 1;
-                }
-            }
-            // 3-2 (3D): the edge opposite x is shared by exactly three cells c, n and t.
-            1 if D::N == 3 => {
+        match (D::N, n_neg) {
+            (2, 0) => self.flip22(c, i, stack),
+            // 2-3: the segment between the apexes crosses the shared facet.
+            (3, 0) => self.flip23(c, i, &cand, stack),
+            // 3-2: the edge opposite x is shared by exactly three cells c, n and t.
+            (3, 1) => {
                 let x = negative[0];
                 let t = self.neighbor(c, x);
                 if t == n || !self.cells[t as usize].v.contains(b) {
                     return Flip::Stuck;
                 }
-                olds[2] = t;
-                n_old = 3;
-                for y in (0..D::V).filter(|&y| y != i && y != x) {
-                    news[n_new] = cand[y];
-                    n_new += 1;
-                }
+                self.flip32(c, i, x, t, &cand, stack);
             }
             _ => return Flip::Stuck,
         }
-        match self.replace(&olds[..n_old], &news[..n_new]) {
-            Some(ids) => {
-                for &m in &ids {
-                    for k in 0..D::V {
-                        stack.push(enc(m, k));
+        Flip::Done
+    }
+
+    /// Frees the cells `olds` and allocates `news` in their place as [`Self::replace`] does
+    /// (the same ids in the same order, the old cells marked with a new epoch), without linking.
+    fn swap_cells<const K: usize, const M: usize>(&mut self, olds: [u32; K], news: [D::Simplex; M]) -> [u32; M] {
+        self.bump_epoch();
+        for c in olds {
+            self.cells[c as usize].m = self.epoch;
+        }
+        for c in olds {
+            self.release(c);
+        }
+        news.map(|s| self.alloc(s))
+    }
+
+    /// Sets neighbour `slot` of the new cell `c` to the outer `e` (encoded), and `e`'s back.
+    #[inline(always)]
+    fn link_outer(&mut self, c: u32, slot: usize, e: u32) {
+        self.cells[c as usize].n[slot] = e;
+        self.cells[cell_of(e) as usize].n[slot_of(e)] = enc(c, slot);
+    }
+
+    /// After a flip: the vertex map, the new cells' facets queued (all of them, in `ids`'
+    /// order, as after [`Self::replace`]) and the next walk's start.
+    fn after_flip(&mut self, ids: &[u32], stack: &mut Vec<u32>) {
+        if self.vertex_cells_valid {
+            for &m in ids {
+                for &w in self.cells[m as usize].v.as_ref() {
+                    if w != INF {
+                        self.vertex_cell[w as usize] = m;
                     }
                 }
-                self.hint = ids[0];
-                Flip::Done
             }
-            None => Flip::Stuck,
         }
+        for &m in ids {
+            for k in 0..D::V {
+                stack.push(enc(m, k));
+            }
+        }
+        self.hint = ids[0];
+    }
+
+    /// The 3D 2-3 flip of facet (c, i) in place: cells `c = (a, f..)` and its neighbour `n`
+    /// across the facet `f` opposite `a`, with apex `b`, become the three cells `cand[x]` (c
+    /// with `f`'s vertex in slot x replaced by `b`). New cell x keeps c's outer neighbour across
+    /// slot x, takes n's across `f[x]` in slot i, and meets new cell y in slot y (their facet
+    /// `a b f[z]`). What [`Self::replace`] makes of the same cells, without its sort of twenty
+    /// facets and its three allocations per flip (1-2 µs of a 3D flip).
+    pub(super) fn flip23(&mut self, c: u32, i: usize, cand: &[D::Simplex; 4], stack: &mut Vec<u32>) {
+        let e = self.cells[c as usize].n[i];
+        let n = cell_of(e);
+        let (vc, cn) = (self.cells[c as usize].v, self.cells[c as usize].n);
+        let (vn, nn) = (self.cells[n as usize].v, self.cells[n as usize].n);
+        let xs: [usize; 3] = std::array::from_fn(|k| if k < i { k } else { k + 1 });
+        let outer_n = xs.map(|x| nn[vn.position(vc[x]).expect("the shared facet")]);
+        let ids = self.swap_cells([c, n], xs.map(|x| cand[x]));
+        for (k, &x) in xs.iter().enumerate() {
+            self.link_outer(ids[k], x, cn[x]);
+            self.link_outer(ids[k], i, outer_n[k]);
+            for (m, &y) in xs.iter().enumerate() {
+                if m != k {
+                    self.cells[ids[k] as usize].n[y] = enc(ids[m], x);
+                }
+            }
+        }
+        self.after_flip(&ids, stack);
+    }
+
+    /// The 3D 3-2 flip in place: cells `c = (a, w, u, v)` (`w` in slot x), its neighbour `n`
+    /// across the facet opposite `a`, with apex `b`, and `t`, c's neighbour across slot x, all
+    /// around the edge `u v`, become `cand[y]` and `cand[z]` (c with `u` or `v` replaced by
+    /// `b`). With `y` `u`'s slot and `z` `v`'s: new cell y keeps c's outer neighbour across
+    /// slot y, takes n's across `u` in slot i, t's across `u` in slot x, and meets new cell z
+    /// in slot z (their facet `a b w`).
+    pub(super) fn flip32(&mut self, c: u32, i: usize, x: usize, t: u32, cand: &[D::Simplex; 4], stack: &mut Vec<u32>) {
+        let n = cell_of(self.cells[c as usize].n[i]);
+        let (vc, cn) = (self.cells[c as usize].v, self.cells[c as usize].n);
+        let (vn, nn) = (self.cells[n as usize].v, self.cells[n as usize].n);
+        let (vt, tn) = (self.cells[t as usize].v, self.cells[t as usize].n);
+        let mut ys = [0usize; 2];
+        for (m, y) in (0..4).filter(|&y| y != i && y != x).enumerate() {
+            ys[m] = y;
+        }
+        let outer = ys.map(|y| {
+            let u = vc[y];
+            (cn[y], nn[vn.position(u).expect("n holds the edge")], tn[vt.position(u).expect("t holds the edge")])
+        });
+        let ids = self.swap_cells([c, n, t], ys.map(|y| cand[y]));
+        for k in 0..2 {
+            let (y, z) = (ys[k], ys[1 - k]);
+            let (of_c, of_n, of_t) = outer[k];
+            self.link_outer(ids[k], y, of_c);
+            self.link_outer(ids[k], i, of_n);
+            self.link_outer(ids[k], x, of_t);
+            self.cells[ids[k] as usize].n[z] = enc(ids[1 - k], y);
+        }
+        self.after_flip(&ids, stack);
     }
 
     /// The 2D edge flip of facet (c, i) in place, for a convex quadrilateral: what

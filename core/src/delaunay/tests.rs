@@ -713,3 +713,73 @@ fn an_order_seed_picks_another_delaunay_mesh_of_a_2d_lattice_and_renumbers_a_3d_
     assert_eq!(tetrahedra_by_coordinates(&p3, &t3), tetrahedra_by_coordinates(&p3, &d3));
     assert!(t3.simplices().map(|(_, s)| s).ne(d3.simplices().map(|(_, s)| s)), "the cells are numbered otherwise");
 }
+
+/// Every 2-3 and 3-2 flip the geometry allows in a 3D tessellation (without and with a frame,
+/// so ghosts too), done in place and by the generic `replace`: the same cells in the same slots,
+/// the same neighbours, vertex map, facets queued and walk start.
+#[test]
+fn in_place_3d_flips_make_what_replace_makes() {
+    let pts = uniform::<D3>(300, 3);
+    let (mut flips23, mut flips32) = (0, 0);
+    for frame in [None, Some(2.0)] {
+        let mut t = Delaunay::<D3>::with_options(&pts, Options { frame, ..Options::default() }).unwrap();
+        t.ensure_vertex_cells();
+        let pos = t.pos.clone();
+        for c in 0..t.cells.len() as u32 {
+            for i in 0..4 {
+                if !t.is_alive(c) {
+                    continue;
+                }
+                let e = t.cells[c as usize].n[i];
+                let (n, b) = (cell_of(e), t.cells[cell_of(e) as usize].v[slot_of(e)]);
+                let vc = t.cells[c as usize].v;
+                let mut cand = [[0u32; 4]; 4];
+                let mut negative = Vec::new();
+                let mut flat = false;
+                for x in (0..4).filter(|&x| x != i) {
+                    cand[x] = vc;
+                    cand[x][x] = b;
+                    let sign = Delaunay::<D3>::candidate_sign(&pos, &cand[x], vc[x]);
+                    flat |= sign == 0.0;
+                    if sign < 0.0 {
+                        negative.push(x);
+                    }
+                }
+                if b == INF || flat || negative.len() > 1 {
+                    continue;
+                }
+                let (mut a, mut r) = (t.clone(), t.clone());
+                let (mut stack_a, mut stack_r) = (Vec::new(), Vec::new());
+                let ids = if negative.is_empty() {
+                    flips23 += 1;
+                    a.flip23(c, i, &cand, &mut stack_a);
+                    let news: Vec<[u32; 4]> = (0..4).filter(|&x| x != i).map(|x| cand[x]).collect();
+                    r.replace(&[c, n], &news)
+                } else {
+                    let x = negative[0];
+                    let u = t.neighbor(c, x);
+                    if !t.cells[u as usize].v.contains(b) {
+                        continue;
+                    }
+                    flips32 += 1;
+                    a.flip32(c, i, x, u, &cand, &mut stack_a);
+                    let news: Vec<[u32; 4]> = (0..4).filter(|&y| y != i && y != x).map(|y| cand[y]).collect();
+                    r.replace(&[c, n, u], &news)
+                };
+                let ids = ids.expect("replace links a flip the geometry allows");
+                for &m in &ids {
+                    stack_r.extend((0..4).map(|k| enc(m, k)));
+                    for &w in r.cells[m as usize].v.iter().filter(|&&w| w != INF) {
+                        r.vertex_cell[w as usize] = m;
+                    }
+                }
+                r.hint = ids[0];
+                let cells = |d: &Delaunay<D3>| d.cells.iter().map(|x| (x.v, x.n, x.m)).collect::<Vec<_>>();
+                assert_eq!(cells(&a), cells(&r), "cell {c} facet {i} frame {frame:?}");
+                assert_eq!((&a.free, &a.vertex_cell, a.hint, a.epoch), (&r.free, &r.vertex_cell, r.hint, r.epoch));
+                assert_eq!(stack_a, stack_r);
+            }
+        }
+    }
+    assert!(flips23 > 1000 && flips32 > 1000, "{flips23} 2-3 and {flips32} 3-2 flips compared");
+}
