@@ -847,8 +847,11 @@ impl<D: Dim> Delaunay<D> {
         self.cells[cell_of(e) as usize].n[slot_of(e)] = enc(c, slot);
     }
 
-    /// After a flip: the vertex map, the new cells' facets queued (all of them, in `ids`'
-    /// order, as after [`Self::replace`]) and the next walk's start.
+    /// After a flip: the vertex map, the new cells' outer facets queued (in `ids`' order) and
+    /// the next walk's start. The facets between new cells are locally Delaunay: the flip made
+    /// the Delaunay tessellation of its five points (strictly: it flips only a facet whose apex
+    /// is strictly inside the sphere), so testing them, as after [`Self::replace`], only ever
+    /// found nothing to do (half of a 2-3 flip's twelve facets).
     fn after_flip(&mut self, ids: &[u32], stack: &mut Vec<u32>) {
         if self.vertex_cells_valid {
             for &m in ids {
@@ -861,7 +864,9 @@ impl<D: Dim> Delaunay<D> {
         }
         for &m in ids {
             for k in 0..D::V {
-                stack.push(enc(m, k));
+                if !ids.contains(&cell_of(self.cells[m as usize].n[k])) {
+                    stack.push(enc(m, k));
+                }
             }
         }
         self.hint = ids[0];
@@ -925,9 +930,9 @@ impl<D: Dim> Delaunay<D> {
     }
 
     /// The 2D edge flip of facet (c, i) in place, for a convex quadrilateral: what
-    /// [`Self::replace`] does for it (the same cells under the same ids, the same neighbours and
-    /// facets queued in the same order), without its sort of the facets and its three
-    /// allocations per flip. With `a = c[i]`, `p = c[i+1]`, `q = c[i+2]` and `b` the apex of
+    /// [`Self::replace`] does for it (the same cells under the same ids, the same neighbours, the
+    /// outer edges queued in the same order; see [`Self::after_flip`] for the diagonal), without
+    /// its sort of the facets and its three allocations per flip. With `a = c[i]`, `p = c[i+1]`, `q = c[i+2]` and `b` the apex of
     /// the neighbour `n` across `pq`, the cells become `(a, b, q)` and `(a, p, b)`, in `c`'s
     /// slots.
     fn flip22(&mut self, c: u32, i: usize, stack: &mut Vec<u32>) {
@@ -972,9 +977,12 @@ impl<D: Dim> Delaunay<D> {
                 }
             }
         }
+        // The new diagonal, `(a, b)`, is locally Delaunay: only the four outer edges are queued.
         for m in [n, c] {
             for k in 0..3 {
-                stack.push(enc(m, k));
+                if cell_of(self.cells[m as usize].n[k]) != if m == n { c } else { n } {
+                    stack.push(enc(m, k));
+                }
             }
         }
         self.bump_epoch();

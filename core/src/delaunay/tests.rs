@@ -716,7 +716,7 @@ fn an_order_seed_picks_another_delaunay_mesh_of_a_2d_lattice_and_renumbers_a_3d_
 
 /// Every 2-3 and 3-2 flip the geometry allows in a 3D tessellation (without and with a frame,
 /// so ghosts too), done in place and by the generic `replace`: the same cells in the same slots,
-/// the same neighbours, vertex map, facets queued and walk start.
+/// the same neighbours, vertex map, outer facets queued and walk start.
 #[test]
 fn in_place_3d_flips_make_what_replace_makes() {
     let pts = uniform::<D3>(300, 3);
@@ -768,7 +768,8 @@ fn in_place_3d_flips_make_what_replace_makes() {
                 };
                 let ids = ids.expect("replace links a flip the geometry allows");
                 for &m in &ids {
-                    stack_r.extend((0..4).map(|k| enc(m, k)));
+                    // The facets between new cells are left out (locally Delaunay by the flip).
+                    stack_r.extend((0..4).filter(|&k| !ids.contains(&r.neighbor(m, k))).map(|k| enc(m, k)));
                     for &w in r.cells[m as usize].v.iter().filter(|&&w| w != INF) {
                         r.vertex_cell[w as usize] = m;
                     }
