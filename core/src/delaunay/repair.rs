@@ -610,11 +610,11 @@ impl<D: Dim> Delaunay<D> {
         self.settle_stuck(pos, &mut stack, &mut stuck, report)
     }
 
-    /// Whether the sweep can pass finite cell `c` by: each of its facets is tested from the
-    /// other side, or has its points at rest, or is clearly locally Delaunay. All facets are
-    /// tested with no branch between them (whether the neighbour's id is lower is a coin toss
-    /// in memory order); a cell where any facet may need work (a ghost, a flip, an uncertain
-    /// test) goes through the sweep's per-facet loop.
+    /// Whether the sweep can pass cell `c` by: a free slot, or a finite cell each of whose
+    /// facets is tested from the other side, or has its points at rest, or is clearly locally
+    /// Delaunay (a ghost never is passed by). All facets are tested with no branch between them
+    /// (whether the neighbour's id is lower is a coin toss in memory order); a cell where any
+    /// facet may need work (a flip, an uncertain test) goes through the sweep's per-facet loop.
     #[inline(always)]
     fn facets_clear(&self, pos: &[D::Point], still: &[bool], c: u32) -> bool {
         let cell = &self.cells[c as usize];
@@ -848,10 +848,15 @@ impl<D: Dim> Delaunay<D> {
     }
 
     /// After a flip: the vertex map, the new cells' outer facets queued (in `ids`' order) and
-    /// the next walk's start. The facets between new cells are locally Delaunay: the flip made
-    /// the Delaunay tessellation of its five points (strictly: it flips only a facet whose apex
-    /// is strictly inside the sphere), so testing them, as after [`Self::replace`], only ever
-    /// found nothing to do (half of a 2-3 flip's twelve facets).
+    /// the next walk's start. The facets between new cells need no test (half of a 2-3 flip's
+    /// twelve): between finite cells, the in-sphere determinant of a new cell against its new
+    /// neighbour's apex is the flipped facet's with two rows swapped, so of the opposite sign
+    /// (with the 3D perturbation too); a finite cell facing a new ghost has the apex at
+    /// infinity, and a ghost facing a new cell is beyond its hull facet by the candidate signs
+    /// `try_flip` checked. (Queued as after [`Self::replace`], such an entry could be popped
+    /// stale, after its cell id was reused or its neighbour changed, and send a stuck facet
+    /// through the flips once more: the flips and local rebuilds, and so the cells' numbers,
+    /// can differ from then, never the tessellation.)
     fn after_flip(&mut self, ids: &[u32], stack: &mut Vec<u32>) {
         if self.vertex_cells_valid {
             for &m in ids {
@@ -930,11 +935,11 @@ impl<D: Dim> Delaunay<D> {
     }
 
     /// The 2D edge flip of facet (c, i) in place, for a convex quadrilateral: what
-    /// [`Self::replace`] does for it (the same cells under the same ids, the same neighbours, the
-    /// outer edges queued in the same order; see [`Self::after_flip`] for the diagonal), without
-    /// its sort of the facets and its three allocations per flip. With `a = c[i]`, `p = c[i+1]`, `q = c[i+2]` and `b` the apex of
-    /// the neighbour `n` across `pq`, the cells become `(a, b, q)` and `(a, p, b)`, in `c`'s
-    /// slots.
+    /// [`Self::replace`] does for it (the same cells under the same ids, the same neighbours,
+    /// the outer edges queued in the same order; see [`Self::after_flip`] for the diagonal),
+    /// without its sort of the facets and its three allocations per flip. With `a = c[i]`,
+    /// `p = c[i+1]`, `q = c[i+2]` and `b` the apex of the neighbour `n` across `pq`, the cells
+    /// become `(a, b, q)` and `(a, p, b)`, in `c`'s slots.
     fn flip22(&mut self, c: u32, i: usize, stack: &mut Vec<u32>) {
         let (i1, i2) = ((i + 1) % 3, (i + 2) % 3);
         let e = self.cells[c as usize].n[i];
@@ -977,7 +982,8 @@ impl<D: Dim> Delaunay<D> {
                 }
             }
         }
-        // The new diagonal, `(a, b)`, is locally Delaunay: only the four outer edges are queued.
+        // Only the four outer edges are queued: after a Delaunay flip the new diagonal `(a, b)`
+        // is locally Delaunay (`remove_by_flips`, whose flips are not, ignores the queue).
         for m in [n, c] {
             for k in 0..3 {
                 if cell_of(self.cells[m as usize].n[k]) != if m == n { c } else { n } {

@@ -714,17 +714,22 @@ fn an_order_seed_picks_another_delaunay_mesh_of_a_2d_lattice_and_renumbers_a_3d_
     assert!(t3.simplices().map(|(_, s)| s).ne(d3.simplices().map(|(_, s)| s)), "the cells are numbered otherwise");
 }
 
-/// Every 2-3 and 3-2 flip the geometry allows in a 3D tessellation (without and with a frame,
-/// so ghosts too), done in place and by the generic `replace`: the same cells in the same slots,
-/// the same neighbours, vertex map, outer facets queued and walk start.
+/// Every 2-3 and 3-2 flip the geometry allows in a 3D tessellation whose points then moved
+/// (without and with a frame; ghosts are outer neighbours only, since a hull's convexity allows
+/// no flip of a ghost), done in place and by the generic `replace`: the same cells in the same
+/// slots, the same neighbours, marks, free list, vertex map, outer facets queued and walk
+/// start. After a flip of a facet that was not locally Delaunay, the facets between the new
+/// cells, which are not queued, are locally Delaunay.
 #[test]
 fn in_place_3d_flips_make_what_replace_makes() {
     let pts = uniform::<D3>(300, 3);
-    let (mut flips23, mut flips32) = (0, 0);
+    let (mut flips23, mut flips32, mut delaunay_flips) = (0, 0, 0);
     for frame in [None, Some(2.0)] {
         let mut t = Delaunay::<D3>::with_options(&pts, Options { frame, ..Options::default() }).unwrap();
         t.ensure_vertex_cells();
-        let pos = t.pos.clone();
+        // Moved a little, so that some facets are no longer locally Delaunay.
+        let pos = pfem_step::<D3>(&t.pos, spacing::<D3>(pts.len()), 0.15, 0.0, 11);
+        let positive = |c: u32| t.is_ghost(c) || orient_cell::<D3>(&pos, &t.cells[c as usize].v) > 0.0;
         for c in 0..t.cells.len() as u32 {
             for i in 0..4 {
                 if !t.is_alive(c) {
@@ -745,9 +750,10 @@ fn in_place_3d_flips_make_what_replace_makes() {
                         negative.push(x);
                     }
                 }
-                if b == INF || flat || negative.len() > 1 {
+                if b == INF || flat || negative.len() > 1 || !positive(c) || !positive(n) {
                     continue;
                 }
+                let conflict = conflicts::<D3>(&pos, &vc, &pos[b as usize]);
                 let (mut a, mut r) = (t.clone(), t.clone());
                 let (mut stack_a, mut stack_r) = (Vec::new(), Vec::new());
                 let ids = if negative.is_empty() {
@@ -757,16 +763,24 @@ fn in_place_3d_flips_make_what_replace_makes() {
                     r.replace(&[c, n], &news)
                 } else {
                     let x = negative[0];
-                    let u = t.neighbor(c, x);
-                    if !t.cells[u as usize].v.contains(b) {
+                    let third = t.neighbor(c, x);
+                    if !t.cells[third as usize].v.contains(b) {
                         continue;
                     }
                     flips32 += 1;
-                    a.flip32(c, i, x, u, &cand, &mut stack_a);
+                    a.flip32(c, i, x, third, &cand, &mut stack_a);
                     let news: Vec<[u32; 4]> = (0..4).filter(|&y| y != i && y != x).map(|y| cand[y]).collect();
-                    r.replace(&[c, n, u], &news)
+                    r.replace(&[c, n, third], &news)
                 };
                 let ids = ids.expect("replace links a flip the geometry allows");
+                if conflict {
+                    delaunay_flips += 1;
+                    for &m in &ids {
+                        for k in (0..4).filter(|&k| ids.contains(&a.neighbor(m, k))) {
+                            assert!(!a.facet_violates(&pos, m, k), "cell {c} facet {i}: new facet {m}/{k}");
+                        }
+                    }
+                }
                 for &m in &ids {
                     // The facets between new cells are left out (locally Delaunay by the flip).
                     stack_r.extend((0..4).filter(|&k| !ids.contains(&r.neighbor(m, k))).map(|k| enc(m, k)));
@@ -783,4 +797,5 @@ fn in_place_3d_flips_make_what_replace_makes() {
         }
     }
     assert!(flips23 > 1000 && flips32 > 1000, "{flips23} 2-3 and {flips32} 3-2 flips compared");
+    assert!(delaunay_flips > 100, "{delaunay_flips} flips of facets that were not locally Delaunay");
 }
