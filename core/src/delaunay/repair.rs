@@ -90,6 +90,14 @@ const SAMPLE_MARGIN: f64 = 1.25;
 /// How many cells ahead the repair's sweeps ask for what they will read (32 measured the same).
 const PREFETCH_AHEAD: usize = 16;
 
+/// The flip sweep asks ahead for the points opposite a cell's facets only when the cells take
+/// more than this: that prefetch must load the neighbour cells to find the points, and where
+/// the cells stay in the last-level cache those loads cost more than they save. Without it,
+/// 2D repairs of 2e4 and 1e5 jittered-lattice points took 0.88-0.96 of the time (cells of 1.1
+/// and 5.6 MB; 1e5 random points the same), 3D of 2e4 (4.7 MB) the same; with it, 2D at 1e6
+/// (56 MB) 0.88-0.94 and 3D at 1e5 (23 MB) 0.92-0.99 (`repair_probe`, alternated, 2026-12-25).
+const PREFETCH_APEX_BYTES: usize = 8 << 20;
+
 /// Per local vertex, whether it is where it was, bit for bit (a coordinate turning from 0.0 to
 /// -0.0 changes its rank in the perturbation's order, so it counts as moved).
 fn unmoved<D: Dim>(now: &[D::Point], before: &[D::Point]) -> Vec<bool> {
@@ -661,7 +669,8 @@ impl<D: Dim> Delaunay<D> {
     /// Asks for what the flip sweep of cell `c + PREFETCH_AHEAD` will read: its neighbour
     /// cells (a sweep in memory order meets them scattered, and waiting for each was most of
     /// the sweep's time), and for the cell half as far ahead, whose neighbours are cached by
-    /// now, the points opposite its facets.
+    /// now, the points opposite its facets (for large tessellations, see
+    /// [`PREFETCH_APEX_BYTES`]).
     #[inline(always)]
     fn prefetch_ahead(&self, pos: &[D::Point], c: u32) {
         if let Some(far) = self.cells.get(c as usize + PREFETCH_AHEAD) {
@@ -672,7 +681,7 @@ impl<D: Dim> Delaunay<D> {
             }
         }
         if let Some(near) = self.cells.get(c as usize + PREFETCH_AHEAD / 2) {
-            if near.v[0] != DEAD {
+            if near.v[0] != DEAD && std::mem::size_of_val(&self.cells[..]) > PREFETCH_APEX_BYTES {
                 for &e in near.n.as_ref() {
                     let b = self.cells.get(cell_of(e) as usize).map_or(INF, |n| n.v[slot_of(e)]);
                     if let Some(p) = pos.get(b as usize) {
