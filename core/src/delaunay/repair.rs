@@ -20,7 +20,7 @@
 
 use super::{DEAD, Delaunay, DelaunayError, INF, NONE, cell_of, enc, prefetch, slot_of};
 use super::{conflicts, orient_cell, orient_replace};
-use crate::math::{Dim, Vector, VertexArray, sphere_test};
+use crate::math::{Dim, Vector, VertexArray, gather, sphere_test};
 
 /// What a repair did.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -571,7 +571,8 @@ impl<D: Dim> Delaunay<D> {
                 c += 1;
                 continue;
             }
-            // The cell's in-sphere cofactors serve all its facets (computed on first need).
+            // The cell's in-sphere cofactors serve all its facets (computed on first need; the
+            // screen's were measured no cheaper to pass in).
             let mut cof: Option<([f64; 4], f64)> = None;
             for i in 0..D::V {
                 if !self.is_alive(c) {
@@ -593,9 +594,7 @@ impl<D: Dim> Delaunay<D> {
                     let s = self.cells[c as usize].v;
                     let (k, pm) = *cof.get_or_insert_with(|| {
                         let mut r: [&D::Point; 4] = [&pos[s[0] as usize]; 4];
-                        for j in 1..D::V {
-                            r[j] = &pos[s[j] as usize];
-                        }
+                        gather::<D>(pos, s.as_ref(), &mut r[..D::V]);
                         D::sphere_cofactors(&r[..D::V])
                     });
                     // A clearly empty sphere needs no further work; otherwise decide exactly.
@@ -635,9 +634,7 @@ impl<D: Dim> Delaunay<D> {
         }
         let rest = s.as_ref().iter().all(|&w| still[w as usize]);
         let mut r: [&D::Point; 4] = [&pos[s[0] as usize]; 4];
-        for j in 1..D::V {
-            r[j] = &pos[s[j] as usize];
-        }
+        gather::<D>(pos, s.as_ref(), &mut r[..D::V]);
         let (k, pm) = D::sphere_cofactors(&r[..D::V]);
         let mut clear = true;
         for i in 0..D::V {
@@ -983,25 +980,11 @@ impl<D: Dim> Delaunay<D> {
         for (cell, slot, outer) in [(ca, i, n_bq), (ca, i1, c_aq), (cb, i, n_pb), (cb, i2, c_ap)] {
             self.cells[cell_of(outer) as usize].n[slot_of(outer)] = enc(cell, slot);
         }
-        if self.vertex_cells_valid {
-            let (first, second) = if i1 < i2 { ((ca, va), (cb, vb)) } else { ((cb, vb), (ca, va)) };
-            for (cell, s) in [first, second] {
-                for &w in s.as_ref().iter().filter(|&&w| w != INF) {
-                    self.vertex_cell[w as usize] = cell;
-                }
-            }
-        }
-        // Only the four outer edges are queued: after a Delaunay flip the new diagonal `(a, b)`
-        // is locally Delaunay (`remove_by_flips`, whose flips are not, ignores the queue).
-        for m in [n, c] {
-            for k in 0..3 {
-                if cell_of(self.cells[m as usize].n[k]) != if m == n { c } else { n } {
-                    stack.push(enc(m, k));
-                }
-            }
-        }
         self.bump_epoch();
-        self.hint = n;
+        // `replace` lists n's cell first either way; only the four outer edges are queued: after
+        // a Delaunay flip the new diagonal `(a, b)` is locally Delaunay (`remove_by_flips`,
+        // whose flips are not, ignores the queue).
+        self.after_flip(&[n, c], stack);
     }
 
     /// Removes the interior 2D vertex `l` by flips: edges at `l` whose quadrilateral is convex
